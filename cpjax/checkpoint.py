@@ -1,0 +1,120 @@
+"""Safe checkpoints: flax msgpack for arrays, JSON for the manifest. Never pickle.
+
+A checkpoint is a pair ``NAME.msgpack`` + ``NAME.json``.  The manifest records what made it (env,
+algorithm, seed, return, command, the network configuration) and is checked on load, so a
+mismatched checkpoint fails with a message naming what differs.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import flax.serialization
+import jax
+import numpy as np
+
+
+class CheckpointError(ValueError):
+    """A checkpoint is missing or does not match what the caller expected."""
+
+
+def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically (temp file in the same folder, then rename)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def atomic_write_text(path: str | os.PathLike, text: str) -> None:
+    atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def _paths(path: str | os.PathLike) -> tuple[Path, Path]:
+    p = Path(path)
+    if p.suffix in (".msgpack", ".json"):
+        p = p.with_suffix("")
+    return p.with_suffix(".msgpack"), p.with_suffix(".json")
+
+
+def save(path: str | os.PathLike, tree: Any, manifest: dict) -> None:
+    """Save a pytree of arrays and its manifest.
+
+    Args:
+      path: ``NAME`` or ``NAME.msgpack``; writes ``NAME.msgpack`` and ``NAME.json``.
+      tree: a pytree of arrays (params, optimizer state, ...).
+      manifest: JSON-serialisable metadata.
+    """
+    blob, meta = _paths(path)
+    state = flax.serialization.to_state_dict(jax.device_get(tree))
+    atomic_write_bytes(blob, flax.serialization.msgpack_serialize(state))
+    atomic_write_text(meta, json.dumps(_jsonable(manifest), indent=2, sort_keys=True) + "\n")
+
+
+def load_manifest(path: str | os.PathLike) -> dict:
+    _, meta = _paths(path)
+    if not meta.exists():
+        raise CheckpointError(f"checkpoint manifest {meta} does not exist")
+    return json.loads(meta.read_text())
+
+
+def load(path: str | os.PathLike, template: Any, expect: dict | None = None) -> tuple[Any, dict]:
+    """Load a checkpoint into the structure of ``template``.
+
+    Args:
+      path: ``NAME`` or ``NAME.msgpack``.
+      template: a pytree with the expected structure and shapes.
+      expect: manifest entries that must match, e.g. ``{"env": "driving", "algo": "ddpg"}``.
+    Returns:
+      ``(tree, manifest)``.
+    Raises:
+      CheckpointError: missing files, a manifest entry that differs from ``expect``, or arrays whose
+        structure or shapes differ from ``template``.
+    """
+    blob, _ = _paths(path)
+    manifest = load_manifest(path)
+    for k, v in (expect or {}).items():
+        if manifest.get(k) != v:
+            raise CheckpointError(
+                f"checkpoint {blob} has {k}={manifest.get(k)!r}, expected {k}={v!r}"
+            )
+    if not blob.exists():
+        raise CheckpointError(f"checkpoint {blob} does not exist")
+    raw = flax.serialization.msgpack_restore(blob.read_bytes())
+    try:
+        tree = flax.serialization.from_state_dict(template, raw)
+    except (ValueError, KeyError, TypeError) as e:
+        raise CheckpointError(f"checkpoint {blob} does not match the expected structure: {e}") from e
+    t_leaves = jax.tree_util.tree_leaves(template)
+    l_leaves = jax.tree_util.tree_leaves(tree)
+    for a, b in zip(t_leaves, l_leaves):
+        if np.shape(a) != np.shape(b):
+            raise CheckpointError(
+                f"checkpoint {blob} holds an array of shape {np.shape(b)} where {np.shape(a)} is expected"
+            )
+    return tree, manifest
+
+
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, (np.generic,)):
+        return x.item()
+    if isinstance(x, (np.ndarray, jax.Array)):
+        return np.asarray(x).tolist()
+    return x

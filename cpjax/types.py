@@ -1,0 +1,227 @@
+"""The protocols every swappable part of cpjax implements.
+
+Conventions used throughout the package:
+
+* Everything is written for ONE instance (one state, one observation, one candidate) and batched
+  with ``jax.vmap`` at the edge.
+* Observations are flat float vectors ``[obs_dim]``.
+* Actions are either continuous ``[act_dim]`` float vectors in ``[low, high]`` (``BoxSpace``) or a
+  scalar int32 index (``DiscreteSpace``).  An N-step candidate attack sequence is therefore
+  ``[N, act_dim]`` or ``[N]``.
+* Anything that changes compiled shapes (N, M, K, hidden sizes) is static; anything a user sweeps
+  (thresholds, budgets, C&W constants, parameters) is a traced argument.
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple, Protocol, runtime_checkable
+
+import flax.struct
+import jax
+import jax.numpy as jnp
+
+Array = jax.Array
+PRNGKey = jax.Array
+Params = Any
+PyTree = Any
+
+
+# ----------------------------------------------------------------------------------- action spaces
+@flax.struct.dataclass
+class BoxSpace:
+    """A continuous action box ``[low, high]^act_dim``."""
+
+    act_dim: int = flax.struct.field(pytree_node=False)
+    low: float = flax.struct.field(pytree_node=False, default=-1.0)
+    high: float = flax.struct.field(pytree_node=False, default=1.0)
+
+    @property
+    def discrete(self) -> bool:
+        return False
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        return (self.act_dim,)
+
+    def sample(self, key: PRNGKey) -> Array:
+        return jax.random.uniform(key, self.shape, minval=self.low, maxval=self.high)
+
+    def clip(self, action: Array) -> Array:
+        return jnp.clip(action, self.low, self.high)
+
+
+@flax.struct.dataclass
+class DiscreteSpace:
+    """``n`` discrete actions; an action is a scalar int32 index."""
+
+    n: int = flax.struct.field(pytree_node=False)
+
+    @property
+    def discrete(self) -> bool:
+        return True
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        return ()
+
+    def sample(self, key: PRNGKey) -> Array:
+        return jax.random.randint(key, (), 0, self.n, dtype=jnp.int32)
+
+    def clip(self, action: Array) -> Array:
+        return jnp.clip(action, 0, self.n - 1).astype(jnp.int32)
+
+
+ActionSpace = BoxSpace | DiscreteSpace
+
+
+# ------------------------------------------------------------------------------------ environments
+class StepResult(NamedTuple):
+    obs: Array
+    state: PyTree
+    reward: Array
+    done: Array
+    info: dict
+
+
+@runtime_checkable
+class Env(Protocol):
+    """A pure, unbatched environment in the gymnax style.
+
+    ``reset(key, params) -> (obs, state)`` and
+    ``step(key, state, action, params) -> (obs, state, reward, done, info)``.
+    The state is a pytree (a ``flax.struct.dataclass``), so it can be copied ("forked") K times by
+    broadcasting, which is what the simulator predictor of the Critical Point attack does.
+    """
+
+    name: str
+    obs_dim: int
+    action_space: ActionSpace
+
+    @property
+    def default_params(self) -> PyTree: ...
+
+    def reset(self, key: PRNGKey, params: PyTree) -> tuple[Array, PyTree]: ...
+
+    def step(
+        self, key: PRNGKey, state: PyTree, action: Array, params: PyTree
+    ) -> tuple[Array, PyTree, Array, Array, dict]: ...
+
+    def observe(self, state: PyTree, params: PyTree) -> Array: ...
+
+
+# ------------------------------------------------------------------------------------------ policy
+@runtime_checkable
+class Policy(Protocol):
+    """A victim (or any) deterministic policy, as the attacker sees it.
+
+    ``output`` is the raw network output the perturbation attacks: logits ``[n]`` for a discrete
+    policy, the action ``[act_dim]`` (already squashed into the box) for a continuous one.
+    ``act`` is the action the agent takes: ``argmax(logits)`` or ``output``.
+    """
+
+    action_space: ActionSpace
+
+    def output(self, params: Params, obs: Array) -> Array: ...
+
+    def act(self, params: Params, obs: Array) -> Array: ...
+
+
+# --------------------------------------------------------------------------------------- predictors
+@runtime_checkable
+class Predictor(Protocol):
+    """What the Critical Point attack rolls forward: the learned model P(s, a) -> s' or the simulator.
+
+    A predictor works on its own *planning state* ``z``: the observation for a learned model, the
+    full environment state for the simulator.  ``params`` is the model's parameters or the env's.
+    """
+
+    def init(self, params: Params, env_state: PyTree, obs: Array) -> PyTree: ...
+
+    def step(self, params: Params, z: PyTree, action: Array) -> PyTree: ...
+
+    def observe(self, params: Params, z: PyTree) -> Array: ...
+
+
+@runtime_checkable
+class Divergence(Protocol):
+    """T(s): a scalar that grows as the agent approaches the least favourable state.
+
+    Takes an observation ``[obs_dim]``, returns a scalar.
+    """
+
+    def __call__(self, obs: Array) -> Array: ...
+
+
+# ----------------------------------------------------------------------------------------- planners
+@runtime_checkable
+class Planner(Protocol):
+    """Proposes candidate N-step attack sequences.
+
+    ``num_candidates`` (K) and ``horizon`` (N) are static.  ``candidate(key, z, i)`` returns the i-th
+    candidate ``[N, *action_shape]``: written for one index so the attack can evaluate any number of
+    candidates in memory-bounded chunks.  Planners that build all candidates jointly (CEM, random
+    shooting) precompute them in ``prepare`` and index into the result.
+    """
+
+    num_candidates: int
+    horizon: int
+
+    def prepare(self, key: PRNGKey, z: PyTree) -> PyTree: ...
+
+    def candidate(self, prepared: PyTree, i: Array) -> Array: ...
+
+
+# ------------------------------------------------------------------------------------ perturbations
+class PerturbationResult(NamedTuple):
+    adv_obs: Array  # [obs_dim] the perturbed observation the victim sees
+    success: Array  # bool: the victim's output reaches the target
+    l2: Array  # ||delta||_2
+    linf: Array  # ||delta||_inf
+
+
+@runtime_checkable
+class Perturbation(Protocol):
+    """How-to-attack: finds delta so that the victim's policy outputs ``target`` on ``obs + delta``.
+
+    ``hyper`` holds the traced hyper-parameters (e.g. the C&W constant, step size, budget).
+    """
+
+    def __call__(
+        self, policy_params: Params, obs: Array, target: Array, hyper: PyTree
+    ) -> PerturbationResult: ...
+
+
+# ------------------------------------------------------------------------------- when-to-attack
+class AttackDecision(NamedTuple):
+    attack: Array  # bool scalar: start an N-step attack now
+    plan: Array  # [N, *action_shape]: the target actions forced on the victim for the next N steps
+    score: Array  # scalar: the criterion behind the decision (DAM, action preference c, p, ...)
+
+
+@runtime_checkable
+class Scheduler(Protocol):
+    """When-to-attack and which action: Critical Point, antagonist, strategically-timed, uniform, random.
+
+    ``horizon`` (N, static) is the length of the plan a decision commits to.  ``decide`` is called by
+    the attacked-episode driver on every step where no plan is in progress and the budget allows.
+
+    Args of ``decide``:
+      params: the scheduler's traced parameters (e.g. ``{"delta": Δ}`` for CP).
+      key: a PRNG key.
+      env_state: the true environment state (unbatched).
+      obs: ``[obs_dim]`` the clean observation.
+      t: int32 scalar, the step index in the episode.
+      victim_params: the victim's policy parameters (the scheduler may query the victim).
+    """
+
+    horizon: int
+
+    def decide(
+        self,
+        params: PyTree,
+        key: PRNGKey,
+        env_state: PyTree,
+        obs: Array,
+        t: Array,
+        victim_params: Params,
+    ) -> AttackDecision: ...
