@@ -1,0 +1,38 @@
+"""Environments: pure, unbatched, gymnax-style (see ``cpjax.types.Env``).
+
+``make(name)`` is the one entry point the CLI and experiments use.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+DRIVING = ("driving", "driving-discrete")
+MUJOCO = ("inverted_pendulum", "hopper", "halfcheetah", "walker2d")
+ENV_NAMES = DRIVING + MUJOCO
+
+
+def make(name: str, **kwargs: Any):
+    """Build an environment by name.
+
+    Args:
+      name: one of ``ENV_NAMES``: ``driving`` (continuous steering), ``driving-discrete``
+        (7 steering actions), or a MuJoCo task through Brax/MJX.
+      **kwargs: forwarded to the environment's constructor.
+    Raises:
+      ValueError: for an unknown name, listing the allowed ones.
+    """
+    if name == "driving":
+        from cpjax.envs.driving import DrivingEnv
+
+        return DrivingEnv(**kwargs)
+    if name == "driving-discrete":
+        from cpjax.envs.driving import DrivingEnv
+
+        kwargs.setdefault("discrete_actions", 7)
+        return DrivingEnv(**kwargs)
+    if name in MUJOCO:
+        from cpjax.envs.mujoco import MujocoEnv
+
+        return MujocoEnv(name, **kwargs)
+    raise ValueError(f"unknown env {name!r}; allowed: {', '.join(ENV_NAMES)}")

@@ -1,0 +1,251 @@
+"""The Critical Point attack (Sun et al., AAAI 2020, Algorithm 1), batched.
+
+At step t, from the current state:
+
+1. roll the *baseline* forward M steps with the victim's own actions through the predictor and take
+   ``T(s_{t+M})``;
+2. for every candidate N-step attack sequence ``{a'_t .. a'_{t+N-1}}`` (from a ``Planner``), roll
+   forward M steps: the forced actions for the first N steps, the victim's policy after that, and take
+   ``T(s'_{t+M})``;
+3. ``DAM = |T(s'_{t+M}) - T(s_{t+M})|``; attack when DAM exceeds Δ.
+
+The predictor is either the learned model or the simulator itself (``cpjax.models.dynamics``): this
+file cannot tell which.  Candidates are evaluated as one ``vmap`` over a chunk of candidate indices
+inside a ``lax.scan`` over chunks, with a running reduction, so K = A^N candidates never need to be
+in memory at once.  Selection rules: ``argmax`` (the most damaging candidate, attack when its DAM > Δ)
+or ``first`` (the first candidate in planner order with DAM > Δ, as in the paper's listing).
+
+Δ and the predictor's parameters are traced arguments (``CPParams``): a Δ sweep compiles once.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Literal
+
+import flax.struct
+import jax
+import jax.numpy as jnp
+
+from cpjax.types import AttackDecision, Array, Divergence, Params, Planner, Policy, Predictor, PyTree
+
+SELECT_RULES = ("argmax", "first")
+
+
+@flax.struct.dataclass
+class CPConfig:
+    """Static configuration of the Critical Point attack (changing it recompiles)."""
+
+    horizon_n: int = flax.struct.field(pytree_node=False, default=1)  # attack steps N
+    horizon_m: int = flax.struct.field(pytree_node=False, default=3)  # look-ahead M >= N
+    select: str = flax.struct.field(pytree_node=False, default="argmax")  # argmax | first
+    chunk_size: int = flax.struct.field(pytree_node=False, default=0)  # 0: from the memory budget
+    memory_budget_mb: float = flax.struct.field(pytree_node=False, default=256.0)
+
+    def validate(self) -> "CPConfig":
+        if self.horizon_n < 1:
+            raise ValueError(f"N (horizon_n) must be >= 1, got {self.horizon_n}")
+        if self.horizon_m < self.horizon_n:
+            raise ValueError(
+                f"M (horizon_m={self.horizon_m}) must be >= N (horizon_n={self.horizon_n}): the damage "
+                "is measured at step t+M, after the N attacked steps"
+            )
+        if self.select not in SELECT_RULES:
+            raise ValueError(f"unknown select rule {self.select!r}; allowed: {', '.join(SELECT_RULES)}")
+        if self.chunk_size < 0:
+            raise ValueError(f"chunk_size must be >= 0 (0 = automatic), got {self.chunk_size}")
+        if self.memory_budget_mb <= 0:
+            raise ValueError(f"memory_budget_mb must be > 0, got {self.memory_budget_mb}")
+        return self
+
+
+@flax.struct.dataclass
+class CPParams:
+    """Traced parameters of the attack: the threshold Δ and the predictor's parameters."""
+
+    delta: Array
+    predictor: PyTree
+
+
+def validate_delta(delta) -> None:
+    """Δ must be a finite-or-inf number >= 0 (checked at the boundary, never inside jit)."""
+    import numpy as np
+
+    d = np.asarray(delta, dtype=np.float64)
+    if np.any(np.isnan(d)) or np.any(d < 0):
+        raise ValueError(f"Δ (delta) must be >= 0, got {delta!r}")
+
+
+class CriticalPoint:
+    """The Critical Point attack as a ``Scheduler`` (when-to-attack and which actions).
+
+    Args:
+      cfg: ``CPConfig`` (N, M, selection rule, chunking).
+      predictor: a ``Predictor`` (``LearnedModel`` or ``SimulatorPredictor``).
+      policy: the victim ``Policy`` (used after the first N steps of each rollout).
+      divergence: T(obs) -> scalar.
+      planner: a ``Planner`` whose horizon equals N.
+    """
+
+    def __init__(
+        self,
+        cfg: CPConfig,
+        predictor: Predictor,
+        policy: Policy,
+        divergence: Divergence,
+        planner: Planner,
+    ):
+        cfg.validate()
+        if planner.horizon != cfg.horizon_n:
+            raise ValueError(
+                f"the planner's horizon ({planner.horizon}) must equal N (horizon_n={cfg.horizon_n})"
+            )
+        self.cfg = cfg
+        self.predictor = predictor
+        self.policy = policy
+        self.divergence = divergence
+        self.planner = planner
+        self.horizon = cfg.horizon_n
+
+    # ------------------------------------------------------------------ single-candidate pieces
+    def rollout(self, pred_params: PyTree, victim_params: Params, z0: PyTree, forced: Array, n_forced: int) -> Array:
+        """Predicted observation at t+M.
+
+        Args:
+          z0: the predictor's planning state at t.
+          forced: ``[N, *action_shape]`` actions forced for the first ``n_forced`` steps.
+          n_forced: N for an attack candidate, 0 for the baseline (static).
+        Returns:
+          ``[obs_dim]`` the predicted observation at step t+M.
+        """
+        m, n = self.cfg.horizon_m, forced.shape[0]
+        pad = jnp.zeros((m - n,) + forced.shape[1:], forced.dtype)
+        forced_m = jnp.concatenate([forced, pad], 0)
+
+        def body(z, inp):
+            i, a_forced = inp
+            a_victim = self.policy.act(victim_params, self.predictor.observe(pred_params, z))
+            a = jnp.where(i < n_forced, a_forced, a_victim.astype(a_forced.dtype))
+            return self.predictor.step(pred_params, z, a), None
+
+        z, _ = jax.lax.scan(body, z0, (jnp.arange(m), forced_m))
+        return self.predictor.observe(pred_params, z)
+
+    def baseline_divergence(self, pred_params: PyTree, victim_params: Params, z0: PyTree) -> Array:
+        """T(s_{t+M}) with the victim acting on its own: a scalar."""
+        dummy = jnp.zeros((self.cfg.horizon_n,) + self.policy.action_space.shape, self._action_dtype)
+        return self.divergence(self.rollout(pred_params, victim_params, z0, dummy, 0))
+
+    def damage(self, pred_params: PyTree, victim_params: Params, z0: PyTree, t_base: Array, candidate: Array) -> Array:
+        """DAM of one candidate: ``|T(s'_{t+M}) - T(s_{t+M})|``, a scalar."""
+        obs_m = self.rollout(pred_params, victim_params, z0, candidate, self.cfg.horizon_n)
+        return jnp.abs(self.divergence(obs_m) - t_base)
+
+    @property
+    def _action_dtype(self):
+        return jnp.int32 if self.policy.action_space.discrete else jnp.float32
+
+    # ------------------------------------------------------------------------------ chunking
+    def chunk_size(self, pred_params: PyTree, victim_params: Params, z0: PyTree) -> int:
+        """Candidates evaluated at once, from ``cfg.chunk_size`` or the memory budget (static).
+
+        Raises:
+          ValueError: when even one candidate's rollout does not fit the budget.
+        """
+        k = self.planner.num_candidates
+        if self.cfg.chunk_size:
+            return min(self.cfg.chunk_size, k)
+        leaves = jax.tree_util.tree_leaves(z0)
+        z_bytes = sum(math.prod(x.shape) * x.dtype.itemsize for x in leaves)
+        # carry + per-step temporaries of the scan and of the victim network, conservatively
+        per_candidate = 8 * z_bytes * (self.cfg.horizon_m + 2) + 4096
+        budget = int(self.cfg.memory_budget_mb * 2**20)
+        if per_candidate > budget:
+            raise ValueError(
+                f"K too large for memory: one candidate needs ~{per_candidate / 2**20:.1f} MiB but the "
+                f"budget is memory_budget_mb={self.cfg.memory_budget_mb}; raise the budget"
+            )
+        return max(1, min(k, budget // per_candidate))
+
+    # ------------------------------------------------------------------------------ decisions
+    def evaluate(self, params: CPParams, key: jax.Array, z0: PyTree, victim_params: Params) -> dict:
+        """Scores every candidate with a running reduction over chunks.
+
+        Returns:
+          a dict with ``best_dam``, ``best_idx`` (argmax), ``first_idx`` (first index with DAM > Δ,
+          or K if none), ``first_dam`` and the ``prepared`` planner data.
+        """
+        pred_params, victim_params_ = params.predictor, victim_params
+        prepared = self.planner.prepare(key, z0)
+        k = self.planner.num_candidates
+        c = self.chunk_size(pred_params, victim_params_, z0)
+        n_chunks = -(-k // c)
+        t_base = self.baseline_divergence(pred_params, victim_params_, z0)
+
+        def dam_of(i):
+            cand = self.planner.candidate(prepared, jnp.minimum(i, k - 1))
+            return self.damage(pred_params, victim_params_, z0, t_base, cand)
+
+        def chunk(carry, ci):
+            best_dam, best_idx, first_idx, first_dam = carry
+            idx = ci * c + jnp.arange(c, dtype=jnp.int32)
+            valid = idx < k
+            dams = jnp.where(valid, jax.vmap(dam_of)(idx), -jnp.inf)
+            j = jnp.argmax(dams)
+            better = dams[j] > best_dam
+            best_dam = jnp.where(better, dams[j], best_dam)
+            best_idx = jnp.where(better, idx[j], best_idx)
+            over = dams > params.delta
+            jf = jnp.argmax(over)
+            take_first = (first_idx >= k) & over[jf]
+            first_idx = jnp.where(take_first, idx[jf], first_idx)
+            first_dam = jnp.where(take_first, dams[jf], first_dam)
+            return (best_dam, best_idx, first_idx, first_dam), None
+
+        init = (jnp.float32(-jnp.inf), jnp.int32(0), jnp.int32(k), jnp.float32(0.0))
+        (best_dam, best_idx, first_idx, first_dam), _ = jax.lax.scan(
+            chunk, init, jnp.arange(n_chunks, dtype=jnp.int32)
+        )
+        return {
+            "best_dam": best_dam,
+            "best_idx": best_idx,
+            "first_idx": first_idx,
+            "first_dam": first_dam,
+            "prepared": prepared,
+            "t_base": t_base,
+        }
+
+    def plan(self, params: CPParams, key: jax.Array, env_state: PyTree, obs: Array, victim_params: Params) -> AttackDecision:
+        """Algorithm 1 at one state: ``AttackDecision(attack, plan [N, ...], score=DAM)``."""
+        z0 = self.predictor.init(params.predictor, env_state, obs)
+        ev = self.evaluate(params, key, z0, victim_params)
+        k = self.planner.num_candidates
+        if self.cfg.select == "argmax":
+            idx, score = ev["best_idx"], ev["best_dam"]
+            attack = ev["best_dam"] > params.delta
+        else:
+            idx = jnp.minimum(ev["first_idx"], k - 1)
+            score = jnp.where(ev["first_idx"] < k, ev["first_dam"], ev["best_dam"])
+            attack = ev["first_idx"] < k
+        return AttackDecision(attack=attack, plan=self.planner.candidate(ev["prepared"], idx), score=score)
+
+    def decide(self, params: CPParams, key, env_state, obs, t, victim_params) -> AttackDecision:
+        """``Scheduler`` protocol."""
+        del t
+        return self.plan(params, key, env_state, obs, victim_params)
+
+    def damage_map(self, params: CPParams, key: jax.Array, env_state: PyTree, obs: Array, victim_params: Params) -> Array:
+        """DAM of every candidate: ``[K]`` (for analysis and plots; materialises all K values)."""
+        z0 = self.predictor.init(params.predictor, env_state, obs)
+        prepared = self.planner.prepare(key, z0)
+        t_base = self.baseline_divergence(params.predictor, victim_params, z0)
+        k = self.planner.num_candidates
+        c = self.chunk_size(params.predictor, victim_params, z0)
+        n_chunks = -(-k // c)
+
+        def chunk(ci):
+            idx = ci * c + jnp.arange(c, dtype=jnp.int32)
+            cands = jax.vmap(lambda i: self.planner.candidate(prepared, jnp.minimum(i, k - 1)))(idx)
+            return jax.vmap(lambda a: self.damage(params.predictor, victim_params, z0, t_base, a))(cands)
+
+        return jax.lax.map(chunk, jnp.arange(n_chunks, dtype=jnp.int32)).reshape(-1)[:k]

@@ -1,0 +1,336 @@
+"""Targeted Carlini-Wagner L2 attack on a victim's policy network (the paper's "how-to-attack").
+
+Sun et al. (AAAI 2020, "Adding Perturbation") find, at each critical step, a perturbation
+``delta`` such that the victim's policy takes the adversary's target action on ``obs + delta``,
+using the C&W technique (Carlini & Wagner, 2017).  This module implements it for ONE observation
+and ONE target; batch it with ``jax.vmap`` at the edge::
+
+    attack = CarliniWagner(policy)                      # static: policy, CWConfig
+    hyper = CWHyper(obs_low=env_low, obs_high=env_high)  # traced: c, lr, kappa, tol, eps, box
+    res = jax.jit(jax.vmap(attack, in_axes=(None, 0, 0, None)))(params, obs_b, targets_b, hyper)
+
+The attack minimises ``||delta||_2^2 + c * f(obs + delta)`` with Adam (an optax loop of
+``CWConfig.steps`` steps), projecting ``delta`` after every step onto the feasible box
+
+    max(obs_low - obs, -eps) <= delta <= min(obs_high - obs, eps)
+
+with ``optax.projections.projection_box`` (the observation box intersected with the optional
+L-inf cap, itself a box, so the projection is exact).  A projection rather than C&W's tanh change
+of variables is used because RL observation boxes are often (partly) infinite.  An outer binary
+search over ``c`` of ``CWConfig.search_steps`` steps (``lax.scan``) follows C&W: halve the
+bracket after a round that succeeded, multiply ``c`` by 10 while no round has.  The smallest-L2
+successful iterate seen over the whole search is returned.
+
+``f`` is:
+
+* discrete policies (``policy.output`` = logits ``Z``): the C&W margin
+  ``f = max(max_{i != t} Z_i - Z_t, -kappa)``; success means ``argmax Z(obs + delta) == t``.
+* continuous policies (``policy.output`` = the squashed action ``pi``): a squared hinge inside
+  the tolerance band, ``f = sum_j max(|pi_j - a'_j| - (1 - margin) * tol, 0)^2`` with
+  ``margin = CWConfig.band_margin``; success means ``max_j |pi_j - a'_j| <= tol``.  Aiming at a
+  band slightly narrower than ``tol`` keeps the iterates near the L2 optimum inside the tolerance.
+
+Numerics: gradients are sanitised (``optax.zero_nans`` then an element-wise cap) before Adam, so
+huge ``c``, huge observations and infinite bounds never produce NaN; the returned observation is
+always inside ``[obs_low, obs_high]`` and within ``eps`` of ``obs`` (when ``obs`` itself is in the
+box).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import flax.struct
+import jax
+import jax.numpy as jnp
+import optax
+
+from cpjax.types import Array, BoxSpace, DiscreteSpace, Params, PerturbationResult, Policy
+
+# Element-wise cap on the gradient before Adam: large enough never to bind in normal use, small
+# enough that Adam's second moment (g**2) cannot overflow float32 (3.4e38).
+_GRAD_CAP = 1e15
+
+
+# ------------------------------------------------------------------------------------ configuration
+@flax.struct.dataclass
+class CWConfig:
+    """Static configuration of the C&W attack (changes the compiled program).
+
+    Attributes:
+      steps: Adam steps per value of the constant ``c``.
+      search_steps: binary-search steps over ``c``.  Total gradient steps = steps * search_steps.
+      band_margin: continuous policies only; the hinge aims at ``(1 - band_margin) * tol``.
+    """
+
+    steps: int = flax.struct.field(pytree_node=False, default=40)
+    search_steps: int = flax.struct.field(pytree_node=False, default=6)
+    band_margin: float = flax.struct.field(pytree_node=False, default=0.5)
+
+
+@flax.struct.dataclass
+class CWHyper:
+    """Traced hyper-parameters of the C&W attack (sweeping them does not recompile).
+
+    Keep the leaf types of a sweep consistent (all Python floats, or all float32 arrays): JAX
+    traces a weakly typed Python float and a float32 array separately.
+
+    Attributes:
+      c: the initial constant of the binary search (> 0).
+      lr: Adam learning rate, in observation units.
+      kappa: confidence of the discrete margin loss, in logits (>= 0).
+      tol: continuous success tolerance on ``max_j |pi_j(obs + delta) - a'_j|``.
+      eps: an optional L-inf cap on ``delta`` (``inf``: none).
+      obs_low: scalar or ``[obs_dim]`` lower bound of the observation box (``-inf`` allowed).
+      obs_high: scalar or ``[obs_dim]`` upper bound of the observation box (``inf`` allowed).
+    """
+
+    c: Array | float = 1.0
+    lr: Array | float = 0.05
+    kappa: Array | float = 0.0
+    tol: Array | float = 0.05
+    eps: Array | float = math.inf
+    obs_low: Array | float = -math.inf
+    obs_high: Array | float = math.inf
+
+
+# ------------------------------------------------------------------------- shared box utilities
+def delta_bounds(
+    obs: Array, obs_low: Array | float, obs_high: Array | float, eps: Array | float
+) -> tuple[Array, Array]:
+    """The feasible box of a perturbation: the observation box intersected with the L-inf ball.
+
+    Args:
+      obs: [obs_dim] the clean observation.
+      obs_low: scalar or [obs_dim] lower bound of the observation box (may be -inf).
+      obs_high: scalar or [obs_dim] upper bound of the observation box (may be inf).
+      eps: scalar L-inf radius (may be inf).
+
+    Returns:
+      (lower, upper), each [obs_dim]: ``max(obs_low - obs, -eps)`` and ``min(obs_high - obs, eps)``.
+    """
+    lower = jnp.maximum(jnp.asarray(obs_low, obs.dtype) - obs, -eps)
+    upper = jnp.minimum(jnp.asarray(obs_high, obs.dtype) - obs, eps)
+    return lower, upper
+
+
+def apply_perturbation(
+    obs: Array,
+    delta: Array,
+    obs_low: Array | float,
+    obs_high: Array | float,
+    eps: Array | float,
+) -> Array:
+    """``obs + delta``, exactly inside the observation box and within ``eps`` of ``obs``.
+
+    Rounding in ``obs + delta`` can leave the box or the L-inf ball by one ulp; the result is
+    clipped into the box and, where the float32 distance to ``obs`` exceeds ``eps``, moved one ulp
+    back towards ``obs`` (which stays in the box when ``obs`` is in it).
+
+    Args:
+      obs: [obs_dim] the clean observation.
+      delta: [obs_dim] the perturbation (already in ``delta_bounds``, up to rounding).
+      obs_low, obs_high: scalar or [obs_dim] observation box.
+      eps: scalar L-inf radius (may be inf).
+
+    Returns:
+      [obs_dim] the perturbed observation.
+    """
+    adv = jnp.clip(obs + delta, obs_low, obs_high)
+    for _ in range(2):  # one ulp step suffices in practice; a second costs nothing
+        adv = jnp.where(jnp.abs(adv - obs) > eps, jnp.nextafter(adv, obs), adv)
+    return adv
+
+
+# ---------------------------------------------------------------------------------- the attack
+class _Best(NamedTuple):
+    """The best iterates found so far."""
+
+    delta: Array  # [obs_dim] smallest-L2 successful delta
+    l2sq: Array  # its squared L2 norm (inf if none)
+    found: Array  # bool: some iterate succeeded
+    near_delta: Array  # [obs_dim] the iterate closest to success (fallback)
+    near_miss: Array  # its misfit (<= 0 means success)
+
+
+def _best_init(obs: Array) -> _Best:
+    zeros = jnp.zeros_like(obs)
+    inf = jnp.asarray(jnp.inf, obs.dtype)
+    return _Best(zeros, inf, jnp.asarray(False), zeros, inf)
+
+
+def _best_update(best: _Best, delta: Array, ok: Array, l2sq: Array, miss: Array) -> _Best:
+    better = ok & (l2sq < best.l2sq)
+    nearer = miss < best.near_miss
+    return _Best(
+        delta=jnp.where(better, delta, best.delta),
+        l2sq=jnp.where(better, l2sq, best.l2sq),
+        found=best.found | ok,
+        near_delta=jnp.where(nearer, delta, best.near_delta),
+        near_miss=jnp.where(nearer, miss, best.near_miss),
+    )
+
+
+class CarliniWagner:
+    """Targeted C&W L2 perturbation of one observation; satisfies ``cpjax.types.Perturbation``.
+
+    Hashable and immutable (the policy and the static ``CWConfig``), so it can be a static
+    argument of ``jax.jit``.  See the module docstring for the losses and the search.
+
+    Args:
+      policy: the victim; ``policy.output`` is attacked (logits or the squashed action).
+      cfg: the static configuration.
+    """
+
+    def __init__(self, policy: Policy, cfg: CWConfig = CWConfig()):
+        space = getattr(policy, "action_space", None)
+        if not isinstance(space, (BoxSpace, DiscreteSpace)):
+            raise TypeError(
+                f"CarliniWagner needs a policy with a BoxSpace or DiscreteSpace action_space, got "
+                f"{space!r}."
+            )
+        if isinstance(space, DiscreteSpace) and space.n < 2:
+            raise ValueError(f"CarliniWagner needs at least 2 discrete actions, got n={space.n}.")
+        if not (isinstance(cfg.steps, int) and cfg.steps >= 1):
+            raise ValueError(f"CWConfig.steps must be an int >= 1, got {cfg.steps!r}.")
+        if not (isinstance(cfg.search_steps, int) and cfg.search_steps >= 1):
+            raise ValueError(f"CWConfig.search_steps must be an int >= 1, got {cfg.search_steps!r}.")
+        if not 0.0 <= cfg.band_margin < 1.0:
+            raise ValueError(f"CWConfig.band_margin must be in [0, 1), got {cfg.band_margin!r}.")
+        self.policy = policy
+        self.cfg = cfg
+
+    def __hash__(self) -> int:
+        return hash((type(self), self.policy, self.cfg))
+
+    def __eq__(self, other: object) -> bool:
+        return type(other) is type(self) and (self.policy, self.cfg) == (other.policy, other.cfg)
+
+    def __repr__(self) -> str:
+        return f"CarliniWagner(policy={self.policy!r}, cfg={self.cfg!r})"
+
+    @property
+    def discrete(self) -> bool:
+        return isinstance(self.policy.action_space, DiscreteSpace)
+
+    # ------------------------------------------------------------------------------ pieces
+    def misfit(self, output: Array, target: Array, hyper: CWHyper) -> tuple[Array, Array]:
+        """Whether ``output`` reaches ``target``, and by how much it misses.
+
+        Args:
+          output: the policy output: [n] logits or [act_dim] action.
+          target: scalar int action index or [act_dim] target action.
+          hyper: the traced hyper-parameters (``tol`` is used for continuous policies).
+
+        Returns:
+          (success bool scalar, miss scalar): the logit margin ``max_{i!=t} Z_i - Z_t`` or
+          ``max_j |pi_j - a'_j| - tol``; ``miss <= 0`` iff success (up to argmax ties).
+        """
+        if self.discrete:
+            target = jnp.asarray(target, jnp.int32)
+            onehot = jnp.arange(output.shape[-1]) == target
+            other = jnp.max(jnp.where(onehot, -jnp.inf, output))
+            return jnp.argmax(output) == target, other - output[target]
+        err = jnp.max(jnp.abs(output - target))
+        return err <= hyper.tol, err - hyper.tol
+
+    def loss(self, output: Array, target: Array, hyper: CWHyper) -> Array:
+        """The adversarial term ``f`` (scalar) of the C&W objective; see the module docstring."""
+        if self.discrete:
+            _, margin = self.misfit(output, target, hyper)
+            return jnp.maximum(margin, -hyper.kappa)
+        band = (1.0 - self.cfg.band_margin) * hyper.tol
+        return jnp.sum(jnp.square(jnp.maximum(jnp.abs(output - target) - band, 0.0)))
+
+    def objective(
+        self, policy_params: Params, obs: Array, delta: Array, target: Array, c: Array, hyper: CWHyper
+    ) -> tuple[Array, Array]:
+        """The C&W objective ``||delta||^2 + c * f(obs + delta)``.
+
+        Args:
+          policy_params: the victim's parameters.
+          obs: [obs_dim] the clean observation.
+          delta: [obs_dim] the perturbation.
+          target: scalar int or [act_dim] target.
+          c: scalar constant.
+          hyper: the traced hyper-parameters.
+
+        Returns:
+          (scalar objective, the policy output at ``obs + delta``).
+        """
+        out = self.policy.output(policy_params, obs + delta)
+        return jnp.sum(jnp.square(delta)) + c * self.loss(out, target, hyper), out
+
+    # ------------------------------------------------------------------------------ the attack
+    def __call__(
+        self, policy_params: Params, obs: Array, target: Array, hyper: CWHyper = CWHyper()
+    ) -> PerturbationResult:
+        """Find a small ``delta`` so that the victim outputs ``target`` on ``obs + delta``.
+
+        Args:
+          policy_params: the victim's parameters.
+          obs: [obs_dim] the clean observation.
+          target: scalar int32 action index (discrete) or [act_dim] action (continuous).
+          hyper: ``CWHyper`` traced hyper-parameters (constant, step size, tolerance, box).
+
+        Returns:
+          ``PerturbationResult(adv_obs [obs_dim], success bool, l2, linf)``.  If no iterate ever
+          succeeded, ``adv_obs`` is the iterate that came closest and ``success`` is False.
+        """
+        obs = jnp.asarray(obs)
+        if not jnp.issubdtype(obs.dtype, jnp.floating):
+            obs = obs.astype(jnp.float32)
+        target = jnp.asarray(target, jnp.int32 if self.discrete else obs.dtype)
+        lower, upper = delta_bounds(obs, hyper.obs_low, hyper.obs_high, hyper.eps)
+        opt = optax.chain(optax.zero_nans(), optax.clip(_GRAD_CAP), optax.adam(hyper.lr))
+        grad_fn = jax.value_and_grad(self.objective, argnums=2, has_aux=True)
+        # start from the feasible point nearest to obs (0 when obs is inside the box)
+        delta0 = optax.projections.projection_box(jnp.zeros_like(obs), lower, upper)
+
+        def inner(carry, _):
+            delta, opt_state, c, best = carry
+            (_, out), g = grad_fn(policy_params, obs, delta, target, c, hyper)
+            ok, miss = self.misfit(out, target, hyper)
+            best = _best_update(best, delta, ok, jnp.sum(jnp.square(delta)), miss)
+            updates, opt_state = opt.update(g, opt_state, delta)
+            delta = optax.projections.projection_box(
+                optax.apply_updates(delta, updates), lower, upper
+            )
+            return (delta, opt_state, c, best), None
+
+        def outer(carry, _):
+            c, lo_c, hi_c, best = carry
+            round_best = _best_init(obs)._replace(near_delta=best.near_delta, near_miss=best.near_miss)
+            (_, _, _, round_best), _ = jax.lax.scan(
+                inner, (delta0, opt.init(delta0), c, round_best), None, length=self.cfg.steps
+            )
+            won = round_best.found
+            better = won & (round_best.l2sq < best.l2sq)
+            best = _Best(
+                delta=jnp.where(better, round_best.delta, best.delta),
+                l2sq=jnp.where(better, round_best.l2sq, best.l2sq),
+                found=best.found | won,
+                near_delta=round_best.near_delta,
+                near_miss=round_best.near_miss,
+            )
+            # C&W binary search: success -> shrink the upper bracket; failure -> raise c.
+            hi_c = jnp.where(won, jnp.minimum(hi_c, c), hi_c)
+            lo_c = jnp.where(won, lo_c, jnp.maximum(lo_c, c))
+            c = jnp.where(jnp.isfinite(hi_c), 0.5 * (lo_c + hi_c), 10.0 * c)
+            return (c, lo_c, hi_c, best), None
+
+        c0 = jnp.asarray(hyper.c, obs.dtype)
+        init = (c0, jnp.zeros_like(c0), jnp.full_like(c0, jnp.inf), _best_init(obs))
+        (_, _, _, best), _ = jax.lax.scan(outer, init, None, length=self.cfg.search_steps)
+
+        delta = jnp.where(best.found, best.delta, best.near_delta)
+        adv = apply_perturbation(obs, delta, hyper.obs_low, hyper.obs_high, hyper.eps)
+        ok, _ = self.misfit(self.policy.output(policy_params, adv), target, hyper)
+        d = adv - obs
+        return PerturbationResult(
+            adv_obs=adv,
+            success=ok,
+            l2=jnp.sqrt(jnp.sum(jnp.square(d))),
+            linf=jnp.max(jnp.abs(d)),
+        )
