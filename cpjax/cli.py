@@ -1,0 +1,60 @@
+"""A typed command line generated from a frozen dataclass (one dataclass per experiment).
+
+Each field becomes ``--field-name``; its type annotation gives the parser (``int``, ``float``,
+``str``, ``bool`` as ``--flag/--no-flag``, ``tuple[float, ...]`` as a space-separated list,
+``Literal[...]`` as choices) and ``field(metadata={"help": ...})`` its help text.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import typing
+from typing import Any, Literal, TypeVar, get_args, get_origin
+
+T = TypeVar("T")
+
+
+def _parser_for(tp: Any) -> dict:
+    origin = get_origin(tp)
+    if origin is Literal:
+        choices = get_args(tp)
+        return {"type": type(choices[0]), "choices": choices}
+    if origin in (tuple, list):
+        args = [a for a in get_args(tp) if a is not Ellipsis]
+        return {"type": args[0] if args else str, "nargs": "+"}
+    if origin in (typing.Union, getattr(__import__("types"), "UnionType", None)):
+        args = [a for a in get_args(tp) if a is not type(None)]
+        return _parser_for(args[0])
+    return {"type": tp}
+
+
+def build_parser(cls: type, description: str | None = None) -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        description=description or cls.__doc__, formatter_class=argparse.ArgumentDefaultsHelpFormatter
+    )
+    hints = typing.get_type_hints(cls)
+    for f in dataclasses.fields(cls):
+        tp = hints[f.name]
+        name = "--" + f.name.replace("_", "-")
+        help_ = f.metadata.get("help", "")
+        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()  # type: ignore[misc]
+        if tp is bool:
+            parser.add_argument(name, action=argparse.BooleanOptionalAction, default=default, help=help_)
+            continue
+        kw = _parser_for(tp)
+        parser.add_argument(name, default=default, help=help_, **kw)
+    return parser
+
+
+def parse(cls: type[T], argv: list[str] | None = None, description: str | None = None) -> T:
+    """Parse ``argv`` into an instance of the dataclass ``cls`` (then ``cls.__post_init__`` validates)."""
+    ns = build_parser(cls, description).parse_args(argv)
+    kwargs = {}
+    hints = typing.get_type_hints(cls)
+    for f in dataclasses.fields(cls):
+        v = getattr(ns, f.name)
+        if get_origin(hints[f.name]) is tuple and v is not None:
+            v = tuple(v)
+        kwargs[f.name] = v
+    return cls(**kwargs)

@@ -1,0 +1,203 @@
+"""Shipped victims and prediction models, and the factory that assembles an attack from them.
+
+Checkpoints live in ``cpjax/checkpoints/<env>/`` as ``NAME.msgpack`` + ``NAME.json`` (flax msgpack
+and a JSON manifest; never pickle).  A victim's manifest records the algorithm and its full training
+config, so the network is rebuilt from the config and the arrays are checked against it on load.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from cpjax import checkpoint
+from cpjax.checkpoint import CheckpointError
+from cpjax.models.dynamics import LearnedModel, ModelParams, SimulatorPredictor
+from cpjax.types import Env, Params, Policy, PyTree
+
+CHECKPOINTS = Path(__file__).parent / "checkpoints"
+DEFAULT_VICTIM = {
+    "driving": "driving/victim_ddpg",
+    "driving-discrete": "driving-discrete/victim_ppo",
+    "inverted_pendulum": "inverted_pendulum/victim_ppo",
+    "hopper": "hopper/victim_ppo",
+    "halfcheetah": "halfcheetah/victim_ppo",
+    "walker2d": "walker2d/victim_ppo",
+}
+
+
+def resolve(path: str | Path | None, env_name: str, kind: str) -> Path:
+    """A checkpoint path: explicit, else the shipped default for ``env_name`` (kind: victim|model)."""
+    if path:
+        return Path(path)
+    if env_name not in DEFAULT_VICTIM:
+        raise ValueError(f"no shipped {kind} for env {env_name!r}; allowed: {', '.join(DEFAULT_VICTIM)}")
+    victim = CHECKPOINTS / DEFAULT_VICTIM[env_name]
+    return victim if kind == "victim" else victim.parent / "model"
+
+
+# ------------------------------------------------------------------------------------- victims
+def _trainer(algo: str, config: dict, env: Env):
+    if algo == "ppo":
+        from cpjax.agents.ppo.train import PPOConfig, make_train
+
+        return make_train(_from_dict(PPOConfig, config), env)
+    if algo in ("ddpg", "td3"):
+        from cpjax.agents.ddpg.train import DDPGConfig, make_train
+
+        return make_train(_from_dict(DDPGConfig, config), env)
+    raise CheckpointError(f"unknown victim algorithm {algo!r}; allowed: ppo, ddpg, td3")
+
+
+def _from_dict(cls, d: dict):
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    kw = {}
+    for k, v in d.items():
+        if k in fields:
+            kw[k] = tuple(v) if isinstance(v, list) else v
+    return cls(**kw)
+
+
+def _export(algo: str, trainer, state):
+    if algo == "ppo":
+        from cpjax.agents.ppo.train import export_policy
+    else:
+        from cpjax.agents.ddpg.train import export_policy
+    return export_policy(trainer, state)
+
+
+def save_victim(path: str | Path, algo: str, config: Any, env: Env, params: Params, **manifest: Any) -> None:
+    """Save an exported victim (policy params only) with a manifest that can rebuild it."""
+    from cpjax.agents.common import config_dict
+
+    checkpoint.save(path, params, {"kind": "victim", "algo": algo, "env": env.name, "config": config_dict(config), **manifest})
+
+
+def load_victim(path: str | Path, env: Env) -> tuple[Policy, Params, dict]:
+    """Load a victim for ``env``.
+
+    Returns:
+      ``(policy, params, manifest)`` where ``policy`` satisfies ``cpjax.types.Policy``.
+    Raises:
+      CheckpointError: missing files, a victim of another env, or arrays that do not match.
+    """
+    manifest = checkpoint.load_manifest(path)
+    if manifest.get("kind") != "victim":
+        raise CheckpointError(f"{path} is not a victim checkpoint (kind={manifest.get('kind')!r})")
+    if manifest.get("env") != env.name:
+        raise CheckpointError(f"victim {path} was trained on env={manifest.get('env')!r}, not env={env.name!r}")
+    trainer = _trainer(manifest["algo"], manifest["config"], env)
+    policy, template = _export(manifest["algo"], trainer, trainer.init(jax.random.key(0)))
+    params, _ = checkpoint.load(path, template)
+    return policy, params, manifest
+
+
+# ------------------------------------------------------------------------------------ models
+def save_model(path: str | Path, model: LearnedModel, params: ModelParams, env: Env, **manifest: Any) -> None:
+    checkpoint.save(path, params, {"kind": "model", "env": env.name, "model": model.config(), **manifest})
+
+
+def load_model(path: str | Path, env: Env) -> tuple[LearnedModel, ModelParams, dict]:
+    """Load a learned prediction model for ``env`` (checked against its observation size)."""
+    manifest = checkpoint.load_manifest(path)
+    if manifest.get("kind") != "model":
+        raise CheckpointError(f"{path} is not a model checkpoint (kind={manifest.get('kind')!r})")
+    if manifest.get("env") != env.name:
+        raise CheckpointError(f"model {path} was trained on env={manifest.get('env')!r}, not env={env.name!r}")
+    cfg = manifest["model"]
+    if cfg["obs_dim"] != env.obs_dim:
+        raise CheckpointError(f"model {path} has obs_dim={cfg['obs_dim']}, env {env.name} has {env.obs_dim}")
+    model = LearnedModel(env.obs_dim, env.action_space, tuple(cfg["hidden"]))
+    params, _ = checkpoint.load(path, model.init_params(jax.random.key(0)))
+    return model, params, manifest
+
+
+# --------------------------------------------------------------------------------- the factory
+class AttackSetup(NamedTuple):
+    env: Env
+    env_params: PyTree
+    policy: Policy
+    victim_params: Params
+    victim_manifest: dict
+    scheduler: Any
+    predictor_params: PyTree
+    model_manifest: dict | None
+    perturbation: Any
+    perturb_hyper: PyTree
+
+
+def obs_box(env: Env) -> tuple[Any, Any]:
+    low = getattr(env, "obs_low", None)
+    high = getattr(env, "obs_high", None)
+    low = low() if callable(low) else low
+    high = high() if callable(high) else high
+    if low is None:
+        low, high = -jnp.inf, jnp.inf
+    return jnp.asarray(low, jnp.float32), jnp.asarray(high, jnp.float32)
+
+
+def build_perturbation(policy: Policy, env: Env, kind: str = "cw", steps: int = 60, search: int = 4, **hyper: Any):
+    """``(perturbation, hyper)`` for ``kind`` in {cw, fgsm, force} (force: ``(None, zeros)``)."""
+    low, high = obs_box(env)
+    if kind == "cw":
+        from cpjax.attacks.cw import CarliniWagner, CWConfig, CWHyper
+
+        pert = CarliniWagner(policy, CWConfig(steps=steps, search_steps=search))
+        h = CWHyper(obs_low=low, obs_high=high, **{k: jnp.float32(v) for k, v in hyper.items()})
+        return pert, jax.tree.map(lambda x: jnp.asarray(x, jnp.float32), h)
+    if kind == "fgsm":
+        from cpjax.attacks.fgsm import FGSM, FGSMHyper
+
+        h = FGSMHyper(obs_low=low, obs_high=high, **{k: jnp.float32(v) for k, v in hyper.items()})
+        return FGSM(policy), jax.tree.map(lambda x: jnp.asarray(x, jnp.float32), h)
+    if kind == "force":
+        return None, jnp.float32(0.0)
+    raise ValueError(f"unknown perturbation {kind!r}; allowed: cw, fgsm, force")
+
+
+def build_cp_attack(
+    env_name: str,
+    victim: str | None = None,
+    model: str | None = None,
+    predictor: str = "model",
+    n: int = 1,
+    m: int = 3,
+    select: str = "argmax",
+    action_set: str = "steering",
+    action_set_size: int | None = None,
+    divergence: str = "default",
+    perturbation: str = "cw",
+    cw_steps: int = 60,
+    cw_search: int = 4,
+    chunk_size: int = 0,
+    env_kwargs: dict | None = None,
+) -> AttackSetup:
+    """Assemble env + shipped victim + predictor + CP scheduler + perturbation from names."""
+    from cpjax.attacks.critical_point import CPConfig, CriticalPoint
+    from cpjax.divergences import get_divergence
+    from cpjax.envs import make
+    from cpjax.planners.enumerate import Enumerate, action_set as make_action_set
+
+    env = make(env_name, **(env_kwargs or {}))
+    env_params = env.default_params
+    policy, vparams, vman = load_victim(resolve(victim, env_name, "victim"), env)
+    if predictor == "model":
+        lm, mparams, mman = load_model(resolve(model, env_name, "model"), env)
+        pred, pred_params = lm, mparams
+    elif predictor == "sim":
+        pred, pred_params, mman = SimulatorPredictor(env), env_params, None
+    else:
+        raise ValueError(f"unknown predictor {predictor!r}; allowed: model, sim")
+    if env.action_space.discrete:
+        action_set = "grid"
+    elif action_set == "steering" and env.action_space.act_dim != 1:
+        action_set = "grid"
+    acts = make_action_set(env.action_space, action_set, action_set_size)
+    planner = Enumerate(acts, horizon=n)
+    cp = CriticalPoint(CPConfig(horizon_n=n, horizon_m=m, select=select, chunk_size=chunk_size), pred, policy, get_divergence(env_name, divergence), planner)
+    pert, hyper = build_perturbation(policy, env, perturbation, cw_steps, cw_search)
+    return AttackSetup(env, env_params, policy, vparams, vman, cp, pred_params, mman, pert, hyper)
