@@ -17,9 +17,12 @@ The attack minimises ``||delta||_2^2 + c * f(obs + delta)`` with Adam (an optax 
 with ``optax.projections.projection_box`` (the observation box intersected with the optional
 L-inf cap, itself a box, so the projection is exact).  A projection rather than C&W's tanh change
 of variables is used because RL observation boxes are often (partly) infinite.  An outer binary
-search over ``c`` of ``CWConfig.search_steps`` steps (``lax.scan``) follows C&W: halve the
-bracket after a round that succeeded, multiply ``c`` by 10 while no round has.  The smallest-L2
-successful iterate seen over the whole search is returned.
+search over ``c`` of ``CWConfig.search_steps`` steps (``lax.scan``) follows C&W: bisect the
+bracket after each round, multiplying ``c`` by 10 while no round has succeeded (a round succeeds
+when an iterate of its second half does).  Each round starts from the best success so far (or
+where the previous round ended); ``CWConfig.warm_start=False`` restores C&W's restart from zero.
+The smallest-L2 successful iterate seen over the whole search is returned; every iterate is
+checked, so the result is never worse than the first success found.
 
 ``f`` is:
 
@@ -31,9 +34,16 @@ successful iterate seen over the whole search is returned.
   band slightly narrower than ``tol`` keeps the iterates near the L2 optimum inside the tolerance.
 
 Numerics: gradients are sanitised (``optax.zero_nans`` then an element-wise cap) before Adam, so
-huge ``c``, huge observations and infinite bounds never produce NaN; the returned observation is
-always inside ``[obs_low, obs_high]`` and within ``eps`` of ``obs`` (when ``obs`` itself is in the
-box).
+huge ``c``, huge (finite) observations and infinite bounds never produce NaN; the returned
+observation is always inside ``[obs_low, obs_high]`` and within ``eps`` of ``obs`` (when ``obs``
+itself is in the box).
+
+Tuning and cost: ``lr`` is in observation units; about 0.05 times the typical scale of an
+observation coordinate works (normalise observations with very different scales).  The initial
+``c`` matters little (Adam is scale-free and the search brackets it).  The default 30 x 6 = 180
+Adam steps (one forward and backward pass of the victim each) reach an L2 within about 1-2% of a
+2000-step search on small MLP victims, and cost about 5 ms per call on a 2-core CPU for a batch of
+64 observations (2x64 tanh MLP, 23-dim observation; about 13 ms for 200).
 """
 
 from __future__ import annotations
@@ -51,6 +61,8 @@ from cpjax.types import Array, BoxSpace, DiscreteSpace, Params, PerturbationResu
 # Element-wise cap on the gradient before Adam: large enough never to bind in normal use, small
 # enough that Adam's second moment (g**2) cannot overflow float32 (3.4e38).
 _GRAD_CAP = 1e15
+# Cap on the binary-search constant, so that 10 * c never overflows float32.
+_C_MAX = 1e30
 
 
 # ------------------------------------------------------------------------------------ configuration
@@ -62,11 +74,15 @@ class CWConfig:
       steps: Adam steps per value of the constant ``c``.
       search_steps: binary-search steps over ``c``.  Total gradient steps = steps * search_steps.
       band_margin: continuous policies only; the hinge aims at ``(1 - band_margin) * tol``.
+      warm_start: start each binary-search round from the best success so far (else from where
+        the previous round ended) instead of C&W's restart from ``delta = 0``.  With the short
+        rounds used here this reaches a lower L2 and higher success at the same cost.
     """
 
-    steps: int = flax.struct.field(pytree_node=False, default=40)
+    steps: int = flax.struct.field(pytree_node=False, default=30)
     search_steps: int = flax.struct.field(pytree_node=False, default=6)
     band_margin: float = flax.struct.field(pytree_node=False, default=0.5)
+    warm_start: bool = flax.struct.field(pytree_node=False, default=True)
 
 
 @flax.struct.dataclass
@@ -77,7 +93,7 @@ class CWHyper:
     traces a weakly typed Python float and a float32 array separately.
 
     Attributes:
-      c: the initial constant of the binary search (> 0).
+      c: the initial constant of the binary search (> 0; with 0 the attack never moves).
       lr: Adam learning rate, in observation units.
       kappa: confidence of the discrete margin loss, in logits (>= 0).
       tol: continuous success tolerance on ``max_j |pi_j(obs + delta) - a'_j|``.
@@ -192,10 +208,10 @@ class CarliniWagner:
             )
         if isinstance(space, DiscreteSpace) and space.n < 2:
             raise ValueError(f"CarliniWagner needs at least 2 discrete actions, got n={space.n}.")
-        if not (isinstance(cfg.steps, int) and cfg.steps >= 1):
-            raise ValueError(f"CWConfig.steps must be an int >= 1, got {cfg.steps!r}.")
-        if not (isinstance(cfg.search_steps, int) and cfg.search_steps >= 1):
-            raise ValueError(f"CWConfig.search_steps must be an int >= 1, got {cfg.search_steps!r}.")
+        for name in ("steps", "search_steps"):
+            value = getattr(cfg, name)
+            if not (isinstance(value, int) and value >= 1):
+                raise ValueError(f"CWConfig.{name} must be an int >= 1, got {value!r}.")
         if not 0.0 <= cfg.band_margin < 1.0:
             raise ValueError(f"CWConfig.band_margin must be in [0, 1), got {cfg.band_margin!r}.")
         self.policy = policy
@@ -244,7 +260,13 @@ class CarliniWagner:
         return jnp.sum(jnp.square(jnp.maximum(jnp.abs(output - target) - band, 0.0)))
 
     def objective(
-        self, policy_params: Params, obs: Array, delta: Array, target: Array, c: Array, hyper: CWHyper
+        self,
+        policy_params: Params,
+        obs: Array,
+        delta: Array,
+        target: Array,
+        c: Array,
+        hyper: CWHyper,
     ) -> tuple[Array, Array]:
         """The C&W objective ``||delta||^2 + c * f(obs + delta)``.
 
@@ -288,8 +310,10 @@ class CarliniWagner:
         # start from the feasible point nearest to obs (0 when obs is inside the box)
         delta0 = optax.projections.projection_box(jnp.zeros_like(obs), lower, upper)
 
-        def inner(carry, _):
-            delta, opt_state, c, best = carry
+        settle = self.cfg.steps // 2  # iterates before this index do not count for the search
+
+        def inner(carry, i):
+            delta, opt_state, c, won, best = carry
             (_, out), g = grad_fn(policy_params, obs, delta, target, c, hyper)
             ok, miss = self.misfit(out, target, hyper)
             best = _best_update(best, delta, ok, jnp.sum(jnp.square(delta)), miss)
@@ -297,32 +321,29 @@ class CarliniWagner:
             delta = optax.projections.projection_box(
                 optax.apply_updates(delta, updates), lower, upper
             )
-            return (delta, opt_state, c, best), None
+            return (delta, opt_state, c, won | (ok & (i >= settle)), best), None
 
         def outer(carry, _):
-            c, lo_c, hi_c, best = carry
-            round_best = _best_init(obs)._replace(near_delta=best.near_delta, near_miss=best.near_miss)
-            (_, _, _, round_best), _ = jax.lax.scan(
-                inner, (delta0, opt.init(delta0), c, round_best), None, length=self.cfg.steps
-            )
-            won = round_best.found
-            better = won & (round_best.l2sq < best.l2sq)
-            best = _Best(
-                delta=jnp.where(better, round_best.delta, best.delta),
-                l2sq=jnp.where(better, round_best.l2sq, best.l2sq),
-                found=best.found | won,
-                near_delta=round_best.near_delta,
-                near_miss=round_best.near_miss,
-            )
-            # C&W binary search: success -> shrink the upper bracket; failure -> raise c.
+            c, lo_c, hi_c, last, best = carry
+            if self.cfg.warm_start:  # from the best success so far, else where the last round ended
+                start = jnp.where(best.found, best.delta, last)
+            else:  # C&W's restart from delta = 0
+                start = delta0
+            init = (start, opt.init(start), c, jnp.asarray(False), best)
+            steps = jnp.arange(self.cfg.steps)
+            (last, _, _, won, best), _ = jax.lax.scan(inner, init, steps)
+            # C&W binary search: a round that succeeded lowers the upper end of the bracket; a
+            # round that failed raises the lower end, or multiplies c by 10 while unbracketed.
+            # "Succeeded" counts the second half of the round only, once the iterate has settled
+            # for this c (a warm start is itself a success and would always count).
             hi_c = jnp.where(won, jnp.minimum(hi_c, c), hi_c)
             lo_c = jnp.where(won, lo_c, jnp.maximum(lo_c, c))
-            c = jnp.where(jnp.isfinite(hi_c), 0.5 * (lo_c + hi_c), 10.0 * c)
-            return (c, lo_c, hi_c, best), None
+            c = jnp.where(jnp.isfinite(hi_c), 0.5 * (lo_c + hi_c), jnp.minimum(10.0 * c, _C_MAX))
+            return (c, lo_c, hi_c, last, best), None
 
         c0 = jnp.asarray(hyper.c, obs.dtype)
-        init = (c0, jnp.zeros_like(c0), jnp.full_like(c0, jnp.inf), _best_init(obs))
-        (_, _, _, best), _ = jax.lax.scan(outer, init, None, length=self.cfg.search_steps)
+        init = (c0, jnp.zeros_like(c0), jnp.full_like(c0, jnp.inf), delta0, _best_init(obs))
+        (*_, best), _ = jax.lax.scan(outer, init, None, length=self.cfg.search_steps)
 
         delta = jnp.where(best.found, best.delta, best.near_delta)
         adv = apply_perturbation(obs, delta, hyper.obs_low, hyper.obs_high, hyper.eps)

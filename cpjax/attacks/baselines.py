@@ -1,0 +1,315 @@
+"""When-to-attack baselines as ``Scheduler``s: strategically-timed, uniform, random, every step.
+
+Sun et al. (AAAI 2020) compare their Critical Point and Antagonist attacks with the
+strategically-timed attack; the other rules here are simpler references that do not look ahead:
+
+* ``StrategicallyTimed`` (Lin et al., IJCAI 2017): attack when the victim's action preference
+  ``c(s) = max_a pi(a|s) - min_a pi(a|s)`` exceeds ``beta``, towards its least-preferred action.
+  Defined for discrete policies only (``pi`` = softmax of the logits, or of ``Q / T`` for a
+  DQN-style victim); Sun et al. state that it cannot attack continuous-action agents.
+* ``Uniform``: attack every ``k``-th step (``t % k == 0``).
+* ``RandomTiming``: attack with probability ``p`` at each step.
+* ``EveryStep``: attack at every step (Huang et al., 2017, typically with ``FGSM``).
+
+The last three do not choose the target action themselves; a static ``target`` rule does:
+
+* discrete: ``"least_preferred"`` (argmin of the logits, the default) or ``"random_other"`` (a
+  uniformly random action different from the victim's greedy one);
+* continuous: ``"opposite"`` (the default: each coordinate steered hard to the other end of the
+  box, ``low`` where the victim's action is above the box centre, else ``high``; ``-sign(a) * high``
+  for a symmetric box) or ``"random"`` (uniform in the action box).
+
+Every scheduler is written for one state; ``decide`` returns an ``AttackDecision`` whose plan is
+``[N, *action_shape]``.  Its traced parameters are a dict (``{"beta": ...}``, ``{"k": ...}``,
+``{"p": ...}``); ``make_params`` builds and validates one.
+"""
+
+from __future__ import annotations
+
+import numbers
+from typing import Literal
+
+import jax
+import jax.numpy as jnp
+
+from cpjax.types import (
+    Array,
+    AttackDecision,
+    BoxSpace,
+    DiscreteSpace,
+    Params,
+    Policy,
+    PRNGKey,
+    PyTree,
+)
+
+TargetRule = Literal["least_preferred", "random_other", "opposite", "random"]
+DISCRETE_RULES: tuple[str, ...] = ("least_preferred", "random_other")
+CONTINUOUS_RULES: tuple[str, ...] = ("opposite", "random")
+
+
+def _check_space(policy: Policy, who: str) -> None:
+    space = getattr(policy, "action_space", None)
+    if not isinstance(space, (BoxSpace, DiscreteSpace)):
+        raise TypeError(
+            f"{who} needs a policy with a BoxSpace or DiscreteSpace action_space, got {space!r}."
+        )
+
+
+def _check_horizon(horizon: int, who: str) -> None:
+    if not (isinstance(horizon, int) and horizon >= 1):
+        raise ValueError(f"{who}: horizon must be an int >= 1, got {horizon!r}.")
+
+
+def resolve_target_rule(policy: Policy, rule: str | None) -> str:
+    """Validate a target rule against the policy's action space (``None``: the space's default).
+
+    Raises:
+      ValueError: naming the rule and the rules allowed for this action space.
+    """
+    discrete = isinstance(policy.action_space, DiscreteSpace)
+    allowed = DISCRETE_RULES if discrete else CONTINUOUS_RULES
+    if rule is None:
+        return allowed[0]
+    if rule not in allowed:
+        raise ValueError(
+            f"target rule {rule!r} does not apply to action space {policy.action_space!r}; "
+            f"allowed: {', '.join(map(repr, allowed))}."
+        )
+    return rule
+
+
+def target_plan(
+    rule: str, policy: Policy, victim_params: Params, obs: Array, key: PRNGKey, horizon: int
+) -> Array:
+    """The target actions of an ``horizon``-step plan, chosen by a target rule from ``obs``.
+
+    Deterministic rules repeat one target; random rules draw ``horizon`` independent targets.
+
+    Args:
+      rule: one of ``DISCRETE_RULES`` / ``CONTINUOUS_RULES`` (validated by the caller).
+      policy: the victim.
+      victim_params: the victim's parameters.
+      obs: [obs_dim] the clean observation.
+      key: a PRNG key (used by the random rules only).
+      horizon: N, static.
+
+    Returns:
+      [N] int32 (discrete) or [N, act_dim] (continuous) target actions.
+    """
+    out = policy.output(victim_params, obs)
+    space = policy.action_space
+    if rule == "least_preferred":
+        return jnp.full((horizon,), jnp.argmin(out), jnp.int32)
+    if rule == "random_other":
+        r = jax.random.randint(key, (horizon,), 0, space.n - 1, dtype=jnp.int32)
+        return r + (r >= jnp.argmax(out)).astype(jnp.int32)
+    if rule == "opposite":
+        mid = 0.5 * (space.low + space.high)
+        extreme = jnp.where(out > mid, space.low, space.high).astype(out.dtype)
+        return jnp.broadcast_to(extreme, (horizon, space.act_dim))
+    if rule == "random":
+        return jax.vmap(space.sample)(jax.random.split(key, horizon))
+    raise ValueError(f"unknown target rule {rule!r}.")
+
+
+def action_preference(logits: Array, temperature: float | Array = 1.0) -> Array:
+    """Lin et al.'s action preference ``c(s) = max_a pi(a|s) - min_a pi(a|s)``.
+
+    Args:
+      logits: [n] logits (or Q-values of a DQN-style victim).
+      temperature: ``pi = softmax(logits / temperature)``.
+
+    Returns:
+      scalar in ``[0, 1)``.
+    """
+    p = jax.nn.softmax(logits / temperature)
+    return jnp.max(p) - jnp.min(p)
+
+
+# ----------------------------------------------------------------------------- the schedulers
+class _Baseline:
+    """Shared pieces: the victim, the static horizon, hashing (usable as a static jit argument)."""
+
+    horizon: int
+
+    def _key(self) -> tuple:
+        return (type(self), self.policy, self.horizon, getattr(self, "target", None))
+
+    def __hash__(self) -> int:
+        return hash(self._key())
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, _Baseline) and self._key() == other._key()
+
+
+class StrategicallyTimed(_Baseline):
+    """Lin et al.'s strategically-timed attack; satisfies ``cpjax.types.Scheduler``.
+
+    Attacks when ``c(s) > params["beta"]`` with the least-preferred action (``argmin`` of the
+    logits) as target; N = 1.  ``score`` is ``c(s)``.
+
+    Args:
+      policy: the victim; must have a ``DiscreteSpace`` action space.
+      temperature: static softmax temperature (for Q-values of a DQN-style victim).
+
+    Raises:
+      ValueError: for a continuous (``BoxSpace``) policy, for which ST is undefined.
+    """
+
+    horizon = 1
+
+    def __init__(self, policy: Policy, temperature: float = 1.0):
+        _check_space(policy, "StrategicallyTimed")
+        if not isinstance(policy.action_space, DiscreteSpace):
+            raise ValueError(
+                "StrategicallyTimed (Lin et al. 2017) is defined for discrete action spaces only; "
+                f"got action space {policy.action_space!r}.  Its action preference needs a "
+                "distribution over finitely many actions; use Uniform, RandomTiming or the "
+                "Critical Point attack for continuous policies."
+            )
+        if not temperature > 0:
+            raise ValueError(f"StrategicallyTimed: temperature must be > 0, got {temperature!r}.")
+        self.policy = policy
+        self.temperature = float(temperature)
+
+    def _key(self) -> tuple:
+        return (*super()._key(), self.temperature)
+
+    @staticmethod
+    def make_params(beta: float = 0.5) -> dict[str, Array]:
+        """``{"beta": beta}`` with ``beta`` in ``[0, 1]`` (the threshold on ``c(s)``)."""
+        if not 0.0 <= beta <= 1.0:
+            raise ValueError(f"StrategicallyTimed: beta must be in [0, 1], got {beta!r}.")
+        return {"beta": jnp.asarray(beta, jnp.float32)}
+
+    def decide(
+        self,
+        params: PyTree,
+        key: PRNGKey,
+        env_state: PyTree,
+        obs: Array,
+        t: Array,
+        victim_params: Params,
+    ) -> AttackDecision:
+        """Attack iff ``c(obs) > beta``; plan ``[1]`` = the least-preferred action."""
+        del key, env_state, t
+        logits = self.policy.output(victim_params, obs)
+        c = action_preference(logits, self.temperature)
+        plan = jnp.full((1,), jnp.argmin(logits), jnp.int32)
+        return AttackDecision(attack=c > params["beta"], plan=plan, score=c)
+
+
+class _RuleBaseline(_Baseline):
+    """A timing rule plus a static target rule."""
+
+    def __init__(self, policy: Policy, target: TargetRule | None = None, horizon: int = 1):
+        who = type(self).__name__
+        _check_space(policy, who)
+        _check_horizon(horizon, who)
+        self.policy = policy
+        self.target = resolve_target_rule(policy, target)
+        self.horizon = horizon
+
+    def _plan(self, key: PRNGKey, obs: Array, victim_params: Params) -> Array:
+        return target_plan(self.target, self.policy, victim_params, obs, key, self.horizon)
+
+
+class Uniform(_RuleBaseline):
+    """Attack every ``k``-th step of the episode (``t % k == 0``); satisfies ``Scheduler``.
+
+    ``params["k"]`` is a traced int (values below 1 act as 1).  ``score`` is 1.0 on attack steps.
+
+    Args:
+      policy: the victim.
+      target: the static target rule (default: ``"least_preferred"`` / ``"opposite"``).
+      horizon: N, the plan length (static).
+    """
+
+    @staticmethod
+    def make_params(k: int = 10) -> dict[str, Array]:
+        """``{"k": k}`` with an int ``k >= 1``."""
+        if isinstance(k, bool) or not isinstance(k, numbers.Integral) or k < 1:
+            raise ValueError(f"Uniform: k must be an int >= 1, got {k!r}.")
+        return {"k": jnp.asarray(k, jnp.int32)}
+
+    def decide(
+        self,
+        params: PyTree,
+        key: PRNGKey,
+        env_state: PyTree,
+        obs: Array,
+        t: Array,
+        victim_params: Params,
+    ) -> AttackDecision:
+        """Attack iff ``t % k == 0``."""
+        del env_state
+        k = jnp.maximum(jnp.asarray(params["k"], jnp.int32), 1)
+        attack = jnp.asarray(t, jnp.int32) % k == 0
+        plan = self._plan(key, obs, victim_params)
+        return AttackDecision(attack, plan, attack.astype(jnp.float32))
+
+
+class RandomTiming(_RuleBaseline):
+    """Attack with probability ``params["p"]`` at each step; satisfies ``Scheduler``.
+
+    ``score`` is the uniform draw ``u`` (attack iff ``u < p``).
+
+    Args:
+      policy: the victim.
+      target: the static target rule (default: ``"least_preferred"`` / ``"opposite"``).
+      horizon: N, the plan length (static).
+    """
+
+    @staticmethod
+    def make_params(p: float = 0.1) -> dict[str, Array]:
+        """``{"p": p}`` with ``p`` in ``[0, 1]``."""
+        if not 0.0 <= p <= 1.0:
+            raise ValueError(f"RandomTiming: p must be in [0, 1], got {p!r}.")
+        return {"p": jnp.asarray(p, jnp.float32)}
+
+    def decide(
+        self,
+        params: PyTree,
+        key: PRNGKey,
+        env_state: PyTree,
+        obs: Array,
+        t: Array,
+        victim_params: Params,
+    ) -> AttackDecision:
+        """Attack iff a uniform draw is below ``p``."""
+        del env_state, t
+        k_time, k_target = jax.random.split(key)
+        u = jax.random.uniform(k_time)
+        return AttackDecision(u < params["p"], self._plan(k_target, obs, victim_params), u)
+
+
+class EveryStep(_RuleBaseline):
+    """Attack at every step (Huang et al. 2017); satisfies ``Scheduler``.  ``params`` is unused.
+
+    Args:
+      policy: the victim.
+      target: the static target rule (default: ``"least_preferred"`` / ``"opposite"``); an
+        untargeted perturbation such as ``FGSM(targeted=False)`` ignores it.
+      horizon: N, the plan length (static).
+    """
+
+    @staticmethod
+    def make_params() -> dict[str, Array]:
+        """``{}``: no parameters."""
+        return {}
+
+    def decide(
+        self,
+        params: PyTree,
+        key: PRNGKey,
+        env_state: PyTree,
+        obs: Array,
+        t: Array,
+        victim_params: Params,
+    ) -> AttackDecision:
+        """Always attack."""
+        del params, env_state, t
+        return AttackDecision(
+            jnp.asarray(True), self._plan(key, obs, victim_params), jnp.asarray(1.0, jnp.float32)
+        )
