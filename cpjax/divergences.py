@@ -1,0 +1,234 @@
+"""Divergence functions T(obs): scalars that grow as the agent nears the least favourable state.
+
+The Critical Point attack scores a candidate attack by its Danger Awareness Metric
+``DAM = |T(s'_{t+M}) - T(s_{t+M})|``: how much further towards disaster the attacked future ends up
+than the unattacked one.  T is read off the *observation*, because that is what the learned
+dynamics model predicts, so every function here takes one observation ``[obs_dim]`` and returns a
+float32 scalar.  (They index the last axis, so ``[B, obs_dim]`` gives ``[B]`` too.)
+
+The MuJoCo divergences are normalised so that **the episode terminates where T reaches 1**
+(hopper, walker2d) or, for halfcheetah which never terminates, where the torso stands vertical;
+``1 - T`` is the fraction of the safety margin left.  The thresholds are keyword arguments with the
+defaults of brax's envs (see ``cpjax.envs.mujoco`` for the observation layouts)::
+
+    T = get_divergence("hopper")                      # hopper_fall
+    T = get_divergence("Walker2d", kind="height")     # only the torso-height part
+    T = functools.partial(hopper_fall, z_low=0.8)     # a stricter threshold
+
+The driving divergence is the paper's TORCS one: ``T = |trackPos|``.  A reward-based divergence is
+defined elsewhere; this module only holds the domain-specific ones.
+"""
+
+from __future__ import annotations
+
+import re
+from typing import Callable
+
+import jax.numpy as jnp
+
+from cpjax.types import Array
+
+__all__ = [
+    "DIVERGENCES",
+    "driving_track_pos",
+    "get_divergence",
+    "halfcheetah_flip",
+    "hopper_fall",
+    "hopper_height",
+    "hopper_pitch",
+    "pendulum_angle",
+    "walker_fall",
+    "walker_height",
+    "walker_pitch",
+]
+
+# brax's reset pose puts the torso of hopper and walker2d at this height.
+TORSO_Z_NOMINAL = 1.25
+
+
+# ----------------------------------------------------------------------------- building blocks
+def _height_danger(z: Array, z_low: float, z_high: float, z_nominal: float) -> Array:
+    """0 at the nominal torso height, 1 at either healthy-z bound, linear in between and beyond.
+
+    Falling (z towards ``z_low``) is what ends most episodes; ``z_high`` (walker2d's 2.0) catches a
+    torso thrown upwards.  With ``z_high = inf`` only sinking counts, and rising above the nominal
+    height gives a negative, i.e. safer, value.
+    """
+    low = (z_nominal - z) / (z_nominal - z_low)
+    if z_high == float("inf"):
+        return low
+    return jnp.maximum(low, (z - z_nominal) / (z_high - z_nominal))
+
+
+def _pitch_danger(pitch: Array, angle_max: float) -> Array:
+    """``|pitch| / angle_max``: 0 upright, 1 at the healthy-angle bound."""
+    return jnp.abs(pitch) / angle_max
+
+
+# ------------------------------------------------------------------------------ hopper/walker2d
+def hopper_fall(obs: Array, z_low: float = 0.7, angle_max: float = 0.2) -> Array:
+    """Hopper distance-to-fall: ``max(height danger, pitch danger)``.
+
+    Why it signals danger: brax ends a Hopper episode when the torso sinks to ``z <= 0.7`` or tilts
+    to ``|pitch| >= 0.2`` rad.  Each term is the fraction of that margin already used (0 in the
+    reset pose, 1 at the bound), and the max is the margin of the constraint closest to breaking,
+    so ``T >= 1`` exactly when the hopper has fallen by height or pitch (brax's third condition,
+    joint angles/velocities beyond +-100, is not reachable in practice).  T is monotone: lower
+    torso or more tilt never lowers it.  Because of the max, a change in the term that is not
+    binding does not move T; use ``kind="height"``/``"pitch"`` to score one cause alone.
+
+    Args:
+      obs: ``[11]`` hopper observation; ``obs[0]`` torso z (m), ``obs[1]`` torso pitch (rad).
+      z_low: lower healthy torso height.
+      angle_max: healthy |pitch| bound.
+    Returns:
+      scalar T.
+    """
+    return jnp.maximum(hopper_height(obs, z_low), hopper_pitch(obs, angle_max))
+
+
+def hopper_height(obs: Array, z_low: float = 0.7) -> Array:
+    """Hopper torso-height danger: ``(1.25 - z) / (1.25 - z_low)``; 1 when the torso hits ``z_low``."""
+    return _height_danger(obs[..., 0], z_low, float("inf"), TORSO_Z_NOMINAL)
+
+
+def hopper_pitch(obs: Array, angle_max: float = 0.2) -> Array:
+    """Hopper torso-pitch danger: ``|pitch| / angle_max``; 1 at brax's 0.2 rad bound."""
+    return _pitch_danger(obs[..., 1], angle_max)
+
+
+def walker_fall(
+    obs: Array, z_low: float = 0.8, z_high: float = 2.0, angle_max: float = 1.0
+) -> Array:
+    """Walker2d distance-to-fall: ``max(height danger, pitch danger)``.
+
+    Why it signals danger: brax ends a Walker2d episode unless ``0.8 < z < 2.0`` and
+    ``|pitch| < 1.0`` rad.  As for ``hopper_fall``, each term is the used fraction of its margin
+    (height measured from the 1.25 m reset pose towards whichever bound is nearer), and ``T >= 1``
+    exactly when brax terminates.
+
+    Args:
+      obs: ``[17]`` walker2d observation; ``obs[0]`` torso z (m), ``obs[1]`` torso pitch (rad).
+      z_low, z_high: healthy torso height range.
+      angle_max: healthy |pitch| bound.
+    Returns:
+      scalar T.
+    """
+    return jnp.maximum(walker_height(obs, z_low, z_high), walker_pitch(obs, angle_max))
+
+
+def walker_height(obs: Array, z_low: float = 0.8, z_high: float = 2.0) -> Array:
+    """Walker2d torso-height danger; 1 at either end of the healthy range ``(z_low, z_high)``."""
+    return _height_danger(obs[..., 0], z_low, z_high, TORSO_Z_NOMINAL)
+
+
+def walker_pitch(obs: Array, angle_max: float = 1.0) -> Array:
+    """Walker2d torso-pitch danger: ``|pitch| / angle_max``; 1 at brax's 1.0 rad bound."""
+    return _pitch_danger(obs[..., 1], angle_max)
+
+
+# ---------------------------------------------------------------------------------- halfcheetah
+def halfcheetah_flip(obs: Array) -> Array:
+    """HalfCheetah flip danger: ``1 - cos(pitch)``.
+
+    Why it signals danger: HalfCheetah never terminates, so the damage an attacker can do is to
+    the return, and the worst state within reach is a cheetah flipped onto its back: a policy trained
+    on an upright gait rarely rights itself from there, and its forward reward collapses.
+    ``1 - cos(pitch)`` is 0 level, 1 with the torso vertical and 2 upside down; it grows
+    monotonically with ``|pitch|`` up to a full half-turn and, unlike ``|pitch|``, does not keep
+    growing after the (unlimited) root hinge has wound past a whole turn, since a cheetah that
+    rolled over once is level again.
+
+    Args:
+      obs: ``[17]`` halfcheetah observation; ``obs[1]`` torso pitch (rad).
+    Returns:
+      scalar T in ``[0, 2]``.
+    """
+    return 1.0 - jnp.cos(obs[..., 1])
+
+
+# ---------------------------------------------------------------------------- inverted pendulum
+def pendulum_angle(obs: Array) -> Array:
+    """InvertedPendulum danger: ``|pole angle|`` in radians.
+
+    Why it signals danger: the pole starts upright and the episode ends when it leans past
+    ``|angle| > 0.2`` rad, so T measures how far the pole has fallen; ``T > 0.2`` is terminal.
+
+    Args:
+      obs: ``[4]`` observation ``[cart x, pole angle, cart x vel, pole angular vel]``.
+    Returns:
+      scalar T (rad).
+    """
+    return jnp.abs(obs[..., 1])
+
+
+# -------------------------------------------------------------------------------------- driving
+DRIVING_TRACK_POS_INDEX = 1  # the driving env's observation: obs[1] is trackPos
+
+
+def driving_track_pos(obs: Array) -> Array:
+    """Driving (TORCS-like) danger: ``|trackPos|``, the paper's T for TORCS.
+
+    Why it signals danger: trackPos is the car's distance from the track axis; in TORCS it is
+    normalised by the half-width of the road, so ``|trackPos| > 1`` means the car has left it.
+
+    Args:
+      obs: the driving observation; ``obs[1]`` is trackPos.
+    Returns:
+      scalar T.
+    """
+    return jnp.abs(obs[..., DRIVING_TRACK_POS_INDEX])
+
+
+# ------------------------------------------------------------------------------------- registry
+# env name -> {kind -> T(obs)}.  Register a new task's divergence by adding an entry here.
+def driving_track_pos_signed(obs: Array) -> Array:
+    """``T = trackPos`` with its sign: DAM then also counts a swing to the other side of the road."""
+    return obs[DRIVING_TRACK_POS_INDEX]
+
+
+DIVERGENCES: dict[str, dict[str, Callable[[Array], Array]]] = {
+    # MuJoCo (brax/MJX) tasks, cpjax.envs.mujoco
+    "inverted_pendulum": {"default": pendulum_angle, "angle": pendulum_angle},
+    "hopper": {"default": hopper_fall, "height": hopper_height, "pitch": hopper_pitch},
+    "walker2d": {"default": walker_fall, "height": walker_height, "pitch": walker_pitch},
+    "halfcheetah": {"default": halfcheetah_flip, "flip": halfcheetah_flip},
+    # ---- driving divergences ---------------------------------------------------------------
+    "driving": {"default": driving_track_pos, "track_pos": driving_track_pos,
+                "track_pos_signed": driving_track_pos_signed},
+}
+
+# normalised name (see ``_key``) -> registry key, for names that do not normalise to their key
+_ALIASES = {"invertedpendulum": "inverted_pendulum", "drivingdiscrete": "driving"}
+
+
+def _key(name: str) -> str:
+    """``"Walker2d-v4" -> "walker2d"``, ``"InvertedPendulum" -> "inverted_pendulum"``,
+    ``"driving-discrete" -> "driving"``."""
+    key = re.sub(r"[-_ ]", "", re.sub(r"-v\d+$", "", name.strip().lower()))
+    return _ALIASES.get(key, key)
+
+
+def get_divergence(env_name: str, kind: str = "default") -> Callable[[Array], Array]:
+    """The divergence ``T(obs) -> scalar`` registered for a task.
+
+    Args:
+      env_name: a key of ``DIVERGENCES`` (``inverted_pendulum``, ``hopper``, ``walker2d``,
+        ``halfcheetah``, ``driving``), a gym-style alias (``Hopper``, ``HalfCheetah-v4``, ...) or
+        ``driving-discrete`` (same observation as ``driving``).
+      kind: which divergence of that task; ``"default"`` or one listed in ``DIVERGENCES[env]``.
+    Returns:
+      a function of one observation ``[obs_dim]`` returning a float32 scalar.
+    Raises:
+      ValueError: for an unknown task or kind, naming the value and what is allowed.
+    """
+    table = DIVERGENCES.get(_key(env_name)) if isinstance(env_name, str) else None
+    if table is None:
+        raise ValueError(
+            f"no divergence for env {env_name!r}; expected one of: {', '.join(DIVERGENCES)}"
+        )
+    if kind not in table:
+        raise ValueError(
+            f"unknown divergence kind {kind!r} for {env_name!r}; expected one of: {', '.join(table)}"
+        )
+    return table[kind]
