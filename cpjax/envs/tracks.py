@@ -1,21 +1,23 @@
 """Closed race tracks for ``cpjax.envs.driving``, built from straights and constant-curvature arcs.
 
-A track is a list of segments ``(length [m], curvature [1/m])``; curvature is positive for a left
-(counter-clockwise) turn.  Every track turns by exactly +360 degrees, and two straights marked
-``FREE`` get their lengths solved from a 2x2 linear system so that the end pose equals the start
-pose (the start is the origin, heading +x).
+A track is a list of straights and arcs; curvature is positive for a left (counter-clockwise)
+turn.  Each arc gets short entry / exit ramps of stepped curvature (a piecewise-constant clothoid),
+so the geometry stays exact (every piece is a straight or an arc) while a car is never asked for a
+step in yaw rate.  Every track turns by exactly +360 degrees, and two straights marked ``FREE`` get
+their lengths solved from a 2x2 linear system so that the end pose equals the start pose (the
+start is the origin, heading +x).
 
 ``build_track_table`` turns the tracks into one padded table of numpy arrays (``TrackTable``), so
 that the driving env can select a track with a traced int and one compiled step serves all tracks:
 
 * exact segment geometry (start arclength, start pose, curvature), padded with segments that start
   at +1e9 m and are therefore never selected;
-* a speed-limit profile ``u2(s)`` on a 1 m grid: the largest ``v^2 / (f * mu * g)`` the built-in
-  speed controller allows at ``s`` (corner limit ``1/|kappa|`` plus a braking envelope), which the
-  env scales by its traced grip fraction ``f``;
-* the left / right track edges as polylines with uniform spacing (about ``EDGE_SPACING`` m), padded
-  by a wrap-around copy of their first ``EDGE_WRAP`` points so that a window of edge segments around
-  the car is one ``dynamic_slice`` even across the start line.
+* a speed-limit profile ``u2(s)`` on a 1 m grid (cell ``i`` covers ``[i, i + 1)`` m): the largest
+  ``v^2 / (f * mu * g)`` the built-in speed controller allows at ``s`` (corner limit ``1/|kappa|``
+  under a braking envelope), which the env scales by its traced grip fraction ``f``;
+* the left and right track edges as polylines with uniform spacing (about ``EDGE_SPACING`` m),
+  padded by a wrap-around copy of their first ``EDGE_WRAP`` vertices so that a window of edge
+  segments around the car is one ``dynamic_slice`` even across the start line.
 
 All of it is plain numpy computed once (memoised); the env embeds it as jit constants.
 """
@@ -31,6 +33,8 @@ FREE = None  # a straight whose length is solved so that the track closes
 HALF_WIDTH = 5.5  # m; every track is 11 m wide
 EDGE_SPACING = 4.0  # m between edge-polyline vertices (along the axis)
 EDGE_WRAP = 80  # wrap-around padding of the edge polylines, in vertices (> the env's window)
+TRANSITION = 12.0  # m of curvature ramp at each end of an arc (at most a quarter of the arc)
+TRANSITION_STEPS = 4  # the ramp is approximated by this many short arcs of stepped curvature
 PROFILE_BRAKE = 0.6  # braking envelope of the speed profile, as a fraction of the corner grip
 PROFILE_MAX_U2 = 1e5  # cap of u2 on straights (so u = sqrt(u2) stays finite)
 
@@ -47,83 +51,91 @@ def _arc(radius, degrees):
 # ------------------------------------------------------------------------------------ the tracks
 # Each track: its name and its segments.  Lengths in m, radii in m, turns in degrees (left > 0).
 TRACK_SPECS: dict[str, list] = {
-    # A speedway-style oval: two long straights, two 180-degree corners of 60 m radius.
+    # A speedway-style oval: two 300 m straights, two 180-degree corners of 60 m radius.
     "oval": [
         _straight(300.0),
         _arc(60.0, 180.0),
         _straight(300.0),
         _arc(60.0, 180.0),
     ],
-    # A technical circuit: a 90-degree corner, a chicane, a hairpin, a kink and a double-apex.
+    # A technical circuit: two 90-degree corners, a chicane, then a serpentine of three hairpins.
     "technical": [
         _straight(FREE),
         _arc(35.0, 90.0),
-        _straight(120.0),
-        _arc(30.0, -45.0),  # chicane ...
-        _arc(30.0, 45.0),  # ... out
-        _straight(80.0),
-        _arc(16.0, 180.0),  # hairpin
         _straight(FREE),
-        _arc(45.0, 60.0),
-        _arc(80.0, -60.0),  # a right-hand kink back
-        _straight(60.0),
-        _arc(25.0, 90.0),  # tight corner onto the main straight
-        _arc(45.0, 45.0),
+        _arc(25.0, 90.0),
+        _straight(100.0),
+        _arc(30.0, 40.0),  # chicane ...
+        _arc(30.0, -40.0),  # ... out
         _straight(40.0),
-        _arc(45.0, -45.0),
+        _arc(16.0, 180.0),  # hairpin
+        _straight(120.0),
+        _arc(22.0, -180.0),  # right-hand hairpin
+        _straight(160.0),
+        _arc(40.0, 180.0),  # wide hairpin onto the main straight
     ],
-    # Fast sweepers: long large-radius arcs and esses with short straights between them.
+    # Fast sweepers: long large-radius arcs (70-130 m) and esses.
     "sweepers": [
         _straight(FREE),
-        _arc(120.0, 70.0),
-        _straight(40.0),
-        _arc(90.0, -50.0),
-        _arc(100.0, 110.0),
+        _arc(100.0, 60.0),
+        _arc(80.0, -40.0),  # ess
+        _arc(90.0, 110.0),
         _straight(FREE),
-        _arc(70.0, 80.0),
-        _arc(150.0, -40.0),
-        _arc(80.0, 130.0),
-        _straight(60.0),
-        _arc(110.0, 60.0),
+        _arc(110.0, 90.0),
+        _arc(130.0, -30.0),  # ess
+        _arc(100.0, 90.0),
+        _straight(150.0),
+        _arc(110.0, 80.0),
     ],
 }
 
 
 class TrackTable(NamedTuple):
-    """All tracks, stacked and padded.  ``T`` tracks, ``S`` segments, ``P`` profile points, ``E``
-    edge vertices (per track ``n_edge[i] + EDGE_WRAP``, padded to the longest)."""
+    """All tracks, stacked and padded.
+
+    ``T`` tracks, ``S`` segments (padded), ``P`` profile cells, ``E`` edge vertices (per track
+    ``n_edge + EDGE_WRAP``, padded to the longest).
+    """
 
     names: tuple[str, ...]
     length: np.ndarray  # [T] track length, m
     half_width: float  # m
-    seg_s0: np.ndarray  # [T, S] start arclength of each segment (padding: 1e9)
+    seg_s0: np.ndarray  # [T, S] start arclength of each segment (padding: 1e9, never selected)
     seg_x0: np.ndarray  # [T, S] start position x, m
     seg_y0: np.ndarray  # [T, S] start position y, m
     seg_psi0: np.ndarray  # [T, S] start heading, rad
     seg_kappa: np.ndarray  # [T, S] curvature, 1/m (left > 0)
-    profile_u2: np.ndarray  # [T, P] speed-limit profile v^2/(f mu g) on a 1 m grid, m
-    n_edge: np.ndarray  # [T] number of distinct edge vertices (the polyline closes on itself)
+    profile_u2: np.ndarray  # [T, P] speed-limit profile v^2 / (f mu g), m
+    n_edge: np.ndarray  # [T] int32, distinct edge vertices (the polyline closes on itself)
     edge_ds: np.ndarray  # [T] axis arclength between edge vertices, m
-    left: np.ndarray  # [T, E, 2] left edge vertices (x, y), wrap-padded
-    right: np.ndarray  # [T, E, 2] right edge vertices (x, y), wrap-padded
+    edges: np.ndarray  # [T, 2, E, 2] (left, right) edge vertices (x, y), wrap-padded
 
 
 def _to_lengths_curvatures(spec):
-    """Segments as ``[(length or None, curvature)]``."""
+    """Segments as ``[(length or None, curvature)]``; each arc gets stepped entry / exit ramps.
+
+    A ramp of length ``T`` steps the curvature through ``(i + 1/2) / TRANSITION_STEPS`` of the
+    arc's.  The two ramps turn by ``k T`` together, so the constant part is shortened by ``T``:
+    the arc keeps its total turn (and grows by ``T`` in length).
+    """
     out = []
     for seg in spec:
         if seg[0] == "S":
             out.append((seg[1], 0.0))
-        else:
-            _, radius, degrees = seg
-            out.append((abs(np.radians(degrees)) * radius, np.sign(degrees) / radius))
+            continue
+        _, radius, degrees = seg
+        k, length = np.sign(degrees) / radius, abs(np.radians(degrees)) * radius
+        ramp = min(TRANSITION, 0.25 * length)
+        n = TRANSITION_STEPS
+        steps = [(ramp / n, k * (i + 0.5) / n) for i in range(n)]
+        out += steps + [(length - ramp, k)] + steps[::-1]
     return out
 
 
 def _advance(x, y, psi, length, kappa):
-    """Pose after driving ``length`` along an arc of curvature ``kappa`` (exact)."""
+    """Pose after driving ``length`` along an arc of curvature ``kappa`` (exact; numpy ok)."""
     half = 0.5 * kappa * length
-    chord = length * np.sinc(half / np.pi)  # = length * sin(half)/half
+    chord = length * np.sinc(half / np.pi)  # = length * sin(half) / half
     return x + chord * np.cos(psi + half), y + chord * np.sin(psi + half), psi + kappa * length
 
 
@@ -131,8 +143,8 @@ def close_segments(spec) -> list[tuple[float, float]]:
     """Solve the ``FREE`` straights so that the track ends where it starts.
 
     Args:
-      spec: a list of ``_straight`` / ``_arc`` entries turning by +360 degrees in total, with zero or
-        two ``FREE`` straights (non-parallel).
+      spec: ``_straight`` / ``_arc`` entries turning by +360 degrees in total, with zero or two
+        (non-parallel) ``FREE`` straights.
     Returns:
       ``[(length, curvature)]`` of a closed track.
     Raises:
@@ -143,27 +155,28 @@ def close_segments(spec) -> list[tuple[float, float]]:
     if abs(turn - 2 * np.pi) > 1e-9:
         raise ValueError(f"a track must turn by 360 degrees, got {np.degrees(turn):.3f}")
     free = [i for i, (length, _) in enumerate(segs) if length is None]
-    if free:
-        if len(free) != 2:
-            raise ValueError(f"need zero or two FREE straights, got {len(free)}")
-        x = y = psi = 0.0
-        dirs = []
-        for i, (length, k) in enumerate(segs):
-            if length is None:
-                dirs.append((np.cos(psi), np.sin(psi)))
-            else:
-                x, y, psi = _advance(x, y, psi, length, k)
-        lengths = np.linalg.solve(np.array(dirs).T, -np.array([x, y]))
-        if np.any(lengths < 20.0):
-            raise ValueError(f"solved straights are too short ({lengths}); change the track")
-        segs = list(segs)
-        for i, length in zip(free, lengths):
-            segs[i] = (float(length), 0.0)
+    if not free:
+        return segs
+    if len(free) != 2:
+        raise ValueError(f"need zero or two FREE straights, got {len(free)}")
+    x = y = psi = 0.0
+    dirs = []
+    for length, k in segs:
+        if length is None:
+            dirs.append((np.cos(psi), np.sin(psi)))
+        else:
+            x, y, psi = _advance(x, y, psi, length, k)
+    lengths = np.linalg.solve(np.array(dirs).T, -np.array([x, y]))
+    if np.any(lengths < 20.0):
+        raise ValueError(f"solved FREE straights are too short ({lengths}); change the track")
+    segs = list(segs)
+    for i, length in zip(free, lengths):
+        segs[i] = (float(length), 0.0)
     return segs
 
 
 def _geometry(segs):
-    """Start arclength and pose of each segment, and the track length."""
+    """Start arclength and pose of each segment, the track length and the end pose."""
     s0, x0, y0, psi0 = [], [], [], []
     s = x = y = psi = 0.0
     for length, k in segs:
@@ -174,7 +187,7 @@ def _geometry(segs):
 
 
 def centreline(segs, s):
-    """Exact centreline pose at arclengths ``s`` (numpy; ``s`` in ``[0, length]``).
+    """Exact axis pose at arclengths ``s`` (numpy, any shape, values in ``[0, length]``).
 
     Returns:
       ``(x, y, psi, kappa)``, each shaped like ``s``.
@@ -187,30 +200,28 @@ def centreline(segs, s):
 
 
 def _speed_profile(segs, length):
-    """u2 on a 1 m grid: min over the corner limit 1/|kappa| and a cyclic braking envelope."""
+    """u2 on a 1 m grid: the corner limit 1/|kappa| under a cyclic braking envelope."""
     n = int(np.ceil(length))
-    grid = np.arange(n) * (length / n)
-    # the tightest curvature within each 1 m cell (so a corner entry is never missed)
-    k = np.maximum(
-        np.abs(centreline(segs, grid)[3]), np.abs(centreline(segs, np.minimum(grid + length / n, length - 1e-9))[3])
-    )
+    lo = np.arange(n, dtype=np.float64)
+    hi = np.minimum(lo + 1.0, length - 1e-9)
+    # the tightest curvature at either end of each cell (segments are >= 1 m, so none is missed)
+    k = np.maximum(np.abs(centreline(segs, lo)[3]), np.abs(centreline(segs, hi)[3]))
     u2 = np.minimum(1.0 / np.maximum(k, 1e-9), PROFILE_MAX_U2)
-    ds = length / n
     for _ in range(2):  # twice round the loop, so the envelope wraps past the start line
         for i in range(n - 1, -1, -1):
-            u2[i] = min(u2[i], u2[(i + 1) % n] + 2.0 * PROFILE_BRAKE * ds)
+            u2[i] = min(u2[i], u2[(i + 1) % n] + 2.0 * PROFILE_BRAKE)
     return u2
 
 
 def _edges(segs, length, half_width):
+    """Left and right edge polylines ``[2, n + EDGE_WRAP, 2]`` with uniform spacing."""
     n = int(round(length / EDGE_SPACING))
-    s = np.arange(n) * (length / n)
-    x, y, psi, _ = centreline(segs, s)
+    x, y, psi, _ = centreline(segs, np.arange(n) * (length / n))
     nx, ny = -np.sin(psi), np.cos(psi)  # left normal
     left = np.stack([x + half_width * nx, y + half_width * ny], -1)
     right = np.stack([x - half_width * nx, y - half_width * ny], -1)
     wrap = np.arange(n + EDGE_WRAP) % n
-    return n, length / n, left[wrap], right[wrap]
+    return n, length / n, np.stack([left[wrap], right[wrap]])
 
 
 @functools.lru_cache(maxsize=None)
@@ -218,43 +229,47 @@ def build_track_table(names: tuple[str, ...] = tuple(TRACK_SPECS)) -> TrackTable
     """Build (once) the padded table of the named tracks.
 
     Args:
-      names: keys of ``TRACK_SPECS``; the track id used by the env is the index in ``names``.
+      names: keys of ``TRACK_SPECS``; the env's track id is the index in ``names``.
     Returns:
-      a ``TrackTable`` of float32 numpy arrays.
+      a ``TrackTable`` of float32 (and int32) numpy arrays.
+    Raises:
+      ValueError: for an unknown track name.
     """
+    unknown = [n for n in names if n not in TRACK_SPECS]
+    if unknown or not names:
+        raise ValueError(f"unknown tracks {unknown}; allowed: {', '.join(TRACK_SPECS)}")
     tracks = [close_segments(TRACK_SPECS[n]) for n in names]
-    n_seg = max(len(t) for t in tracks)
     geo = [_geometry(t) for t in tracks]
-    lengths = np.array([g[4] for g in geo])
-    profiles = [_speed_profile(t, g[4]) for t, g in zip(tracks, geo)]
-    edges = [_edges(t, g[4], HALF_WIDTH) for t, g in zip(tracks, geo)]
+    lengths = [g[4] for g in geo]
+    profiles = [_speed_profile(t, length) for t, length in zip(tracks, lengths)]
+    edges = [_edges(t, length, HALF_WIDTH) for t, length in zip(tracks, lengths)]
 
-    def pad(rows, width, fill):
-        out = np.full((len(rows), width) + np.shape(rows[0])[1:], fill, np.float64)
+    def pad(rows, axis_len, fill, axis=0):
+        row_shape = np.shape(rows[0])
+        shape = (len(rows),) + tuple(axis_len if a == axis else d for a, d in enumerate(row_shape))
+        out = np.full(shape, fill, np.float64)
         for i, r in enumerate(rows):
-            out[i, : len(r)] = r
+            out[(i,) + (slice(None),) * axis + (slice(0, np.shape(r)[axis]),)] = r
         return out.astype(np.float32)
 
-    n_prof = max(len(p) for p in profiles)
-    n_e = max(len(e[2]) for e in edges)
+    n_seg = max(len(t) for t in tracks)
     return TrackTable(
         names=tuple(names),
-        length=lengths.astype(np.float32),
+        length=np.array(lengths, np.float32),
         half_width=HALF_WIDTH,
         seg_s0=pad([g[0] for g in geo], n_seg, 1e9),
         seg_x0=pad([g[1] for g in geo], n_seg, 0.0),
         seg_y0=pad([g[2] for g in geo], n_seg, 0.0),
         seg_psi0=pad([g[3] for g in geo], n_seg, 0.0),
         seg_kappa=pad([[k for _, k in t] for t in tracks], n_seg, 0.0),
-        profile_u2=pad(profiles, n_prof, PROFILE_MAX_U2),
+        profile_u2=pad(profiles, max(len(p) for p in profiles), PROFILE_MAX_U2),
         n_edge=np.array([e[0] for e in edges], np.int32),
         edge_ds=np.array([e[1] for e in edges], np.float32),
-        left=pad([e[2] for e in edges], n_e, 0.0),
-        right=pad([e[3] for e in edges], n_e, 0.0),
+        edges=pad([e[2] for e in edges], max(e[2].shape[1] for e in edges), 0.0, axis=1),
     )
 
 
 def end_pose(name: str) -> tuple[float, float, float]:
-    """The pose (x, y, heading - 2 pi) reached after one lap of track ``name``; (0, 0, 0) if closed."""
+    """``(x, y, heading - 2 pi)`` after one lap of track ``name``: ``(0, 0, 0)`` when it closes."""
     _, _, _, _, _, (x, y, psi) = _geometry(close_segments(TRACK_SPECS[name]))
-    return x, y, psi - 2 * np.pi
+    return float(x), float(y), float(psi - 2 * np.pi)

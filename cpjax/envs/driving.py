@@ -1,0 +1,462 @@
+"""A jittable track-driving environment standing in for TORCS (gymnax style, one instance).
+
+Physics.  A dynamic bicycle model in Frenet coordinates along the track axis: arclength ``s``,
+lateral offset ``d`` (left > 0), heading error ``mu`` (car heading minus axis heading,
+counter-clockwise > 0), body-frame velocities ``vx, vy`` (forward, left) and yaw rate ``r``, so
+``trackPos = d / half_width`` and ``angle = mu`` are exact state variables.  Lateral tyre forces are
+a simplified Pacejka curve ``grip * mu_road * Fz * sin(C atan(B alpha))`` that saturates at a
+peak slip angle (about 0.2 rad).  ``grip`` is a per-axle *slide memory*: an axle pushed past its
+peak slip slides and keeps only ``slide_grip`` of its grip until its slip angle drops below
+``regain_slip`` of the peak, then regains it over ``regain_time``.  It stands in for what makes a
+slide hard to catch in TORCS (load transfer, sliding friction, tyre temperature).  Without it a
+0.1 s pulse is damped out by the car's yaw mode in about 0.2 s and is rarely fatal (0-11 % of
+corner states, measured).
+
+The agent only steers.  A built-in throttle / brake controller holds ``min(target_speed, limit)``,
+where the per-track limit takes every corner at ``corner_grip`` (default 80 %) of the grip, with a
+braking zone before it.  Corners are therefore near the limit.  One full-lock step there slides the
+front axle, and while it slides the car cannot corner at 80 % of its grip, so it runs wide and
+leaves the track about 1.2-1.8 s later.  On a straight there is no lateral demand: the car catches
+the slide and recovers.  ``tests/test_driving_env.py`` checks this with ``reference_controller``.
+
+Observation layout (float32 ``[OBS_DIM]`` = ``[23]``, gym_torcs semantics and scaling):
+
+======  ==============  ===================================================================
+index   name            meaning
+======  ==============  ===================================================================
+0       ``angle``       heading minus track-axis direction, rad, in ``[-pi, pi]``; > 0 when
+                        the car points left of the axis.  (TORCS' ``angle`` has the opposite
+                        sign: axis minus heading.)
+1       ``trackPos``    lateral offset from the axis / half width: +1 on the left edge, -1
+                        on the right edge (as TORCS); ``|trackPos| > 1`` is off the road.
+2       ``speedX``      forward velocity in the car frame, km/h / 300.
+3       ``speedY``      lateral velocity in the car frame (left > 0), km/h / 300.
+4..22   ``track``       19 range finders at -90, -80, ..., +90 degrees from the heading
+                        (counter-clockwise > 0: index 4 looks right, 13 ahead, 22 left);
+                        distance to the first track edge, capped at 200 m, / 200.
+======  ==============  ===================================================================
+
+``OBS_LOW`` / ``OBS_HIGH`` (also ``env.obs_low`` / ``env.obs_high``) bound each entry over the
+states an episode can be in before it ends: ``|angle| <= pi/2``, ``|trackPos| <= 1``, speedX in
+``[0, 1]`` (0-300 km/h), ``|speedY| <= 0.2`` (60 km/h), rays in ``[0, 1]``.  Perturbations can
+project into this box.
+
+Action.  Steering in ``[-1, 1]`` (``BoxSpace(1)``, +1 = full left), front-wheel angle
+``steer * steer_lock``.  ``DrivingEnv(discrete_actions=n)`` takes an index ``i`` meaning
+``linspace(-1, 1, n)[i]`` instead.
+
+Reward (the paper's).  ``reward_scale * vx * (cos(angle) - |trackPos|)`` with ``vx`` in m/s.  With
+the default ``reward_scale = 0.1`` a clean step earns about 1.5-3.6, and a clean 400-step episode
+earns about 1000-1300.
+
+Done.  The car is off the road (``|trackPos| > 1``), has spun (``|angle| > pi/2``), or
+``t >= max_steps``.  There is no auto-reset.  After ``done`` the state keeps stepping harmlessly:
+``d`` is clamped to 3 half widths and nothing becomes NaN.
+"""
+
+from __future__ import annotations
+
+import flax.struct
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from cpjax.envs.tracks import EDGE_WRAP, TRACK_SPECS, TrackTable, build_track_table
+from cpjax.types import Array, BoxSpace, DiscreteSpace, PRNGKey
+
+# ------------------------------------------------------------------------------ observation layout
+OBS_ANGLE = 0
+OBS_TRACKPOS = 1
+OBS_SPEEDX = 2
+OBS_SPEEDY = 3
+OBS_TRACK = slice(4, 23)
+NUM_RAYS = 19
+OBS_DIM = 23
+RAY_ANGLES = np.radians(np.linspace(-90.0, 90.0, NUM_RAYS)).astype(np.float32)  # [19] rad
+RAY_RANGE = 200.0  # m
+SPEED_SCALE = 3.6 / 300.0  # m/s -> km/h / 300
+
+OBS_LOW = np.array([-np.pi / 2, -1.0, 0.0, -0.2] + [0.0] * NUM_RAYS, np.float32)  # [23]
+OBS_HIGH = np.array([np.pi / 2, 1.0, 1.0, 0.2] + [1.0] * NUM_RAYS, np.float32)  # [23]
+
+GRAVITY = 9.81
+WINDOW = 64  # edge vertices the range finders test (about 250 m of track) ...
+WINDOW_BACK = 10  # ... of which this many (about 40 m) lie behind the car
+assert WINDOW <= EDGE_WRAP
+
+
+@flax.struct.dataclass
+class DrivingParams:
+    """Traced parameters: each can be swept without recompiling.
+
+    Speeds in m/s, lengths in m, angles in rad, times in s.
+    """
+
+    track_id: int = -1  # track to reset on; < 0 picks one uniformly at random
+    max_steps: int = 400  # episode length (the paper's A3C episodes)
+    dt: float = 0.1  # control step
+    target_speed: float = 36.0  # speed on straights (130 km/h)
+    corner_grip: float = 0.8  # fraction of the lateral grip the speed limit uses in corners
+    steer_lock: float = 0.366  # front-wheel angle at |steer| = 1 (TORCS' steer lock)
+    reward_scale: float = 0.1  # reward = reward_scale * vx[m/s] * (cos(angle) - |trackPos|)
+    # car
+    mass: float = 1150.0  # kg
+    inertia: float = 1800.0  # yaw inertia, kg m^2
+    lf: float = 1.2  # CG to front axle
+    lr: float = 1.4  # CG to rear axle
+    friction: float = 1.5  # tyre-road friction coefficient (racing tyres)
+    pacejka_bf: float = 10.0  # front stiffness factor B, 1/rad (peak slip 0.21 rad)
+    pacejka_br: float = 12.0  # rear stiffness factor B (stiffer rear: mild understeer)
+    pacejka_c: float = 1.4  # shape factor C
+    slide_grip: float = 0.5  # grip fraction left to an axle that slid past its peak slip
+    regain_slip: float = 0.3  # ... until its slip is below this fraction of the peak slip
+    regain_time: float = 0.5  # then it regains full grip over this time
+    # speed controller
+    speed_gain: float = 3.0  # throttle / brake P gain, 1/s
+    max_accel: float = 4.0  # m/s^2
+    max_brake: float = 8.0  # m/s^2
+    speed_preview: float = 0.5  # s of look-ahead when reading the speed limit
+    # reset distribution
+    init_offset: float = 1.0  # |d| <= init_offset
+    init_heading: float = 0.05  # |mu| <= init_heading
+    init_speed_low: float = 0.9  # initial speed in [init_speed_low, 1] * the local speed limit
+
+
+@flax.struct.dataclass
+class DrivingState:
+    """One car on one track; every field is a scalar array."""
+
+    s: Array  # float32, arclength along the axis in [0, track length), m
+    d: Array  # float32, lateral offset from the axis (left > 0), m
+    mu: Array  # float32, heading minus axis heading, rad, in [-pi, pi]
+    vx: Array  # float32, forward velocity (car frame), m/s
+    vy: Array  # float32, lateral velocity (car frame, left > 0), m/s
+    r: Array  # float32, yaw rate (counter-clockwise > 0), rad/s
+    grip_f: Array  # float32, front slide memory in [slide_grip, 1] (1 = full grip)
+    grip_r: Array  # float32, rear slide memory in [slide_grip, 1]
+    progress: Array  # float32, distance driven along the axis since reset, m
+    t: Array  # int32, steps since reset
+    track: Array  # int32, track id
+
+
+def _axle_loads(p: DrivingParams) -> tuple[Array, Array]:
+    """Static normal loads (N) on the front and the rear axle."""
+    weight = p.mass * GRAVITY
+    return weight * p.lr / (p.lf + p.lr), weight * p.lf / (p.lf + p.lr)
+
+
+def _peak_slip(b: Array, p: DrivingParams) -> Array:
+    """Slip angle (rad) at which ``sin(C atan(B alpha))`` peaks."""
+    return jnp.tan(jnp.pi / (2.0 * p.pacejka_c)) / b
+
+
+def _canonical(state: DrivingState) -> DrivingState:
+    """Strongly typed fields (float32; int32 for ``t`` and ``track``): every scan sees one type."""
+
+    def cast(x):
+        return jnp.asarray(x, jnp.int32 if jnp.issubdtype(x.dtype, jnp.integer) else jnp.float32)
+
+    return jax.tree.map(cast, state)
+
+
+class DrivingEnv:
+    """Track driving with a dynamic bicycle model; satisfies ``cpjax.types.Env``.
+
+    Args:
+      discrete_actions: ``None`` for continuous steering (``BoxSpace(1)``), or ``n >= 2`` for
+        ``DiscreteSpace(n)`` whose index ``i`` steers ``linspace(-1, 1, n)[i]``.
+      substeps: Euler substeps per control step (static).
+      tracks: names from ``cpjax.envs.tracks.TRACK_SPECS`` (default: all); track id = index.
+    Raises:
+      ValueError: for a bad ``discrete_actions``, ``substeps`` or track name.
+    """
+
+    name = "driving"
+    obs_dim = OBS_DIM
+    obs_low = OBS_LOW
+    obs_high = OBS_HIGH
+
+    def __init__(
+        self,
+        discrete_actions: int | None = None,
+        substeps: int = 10,
+        tracks: tuple[str, ...] | None = None,
+    ):
+        if discrete_actions is not None and (
+            int(discrete_actions) != discrete_actions or discrete_actions < 2
+        ):
+            raise ValueError(
+                f"discrete_actions must be None or an int >= 2, got {discrete_actions!r}"
+            )
+        if int(substeps) != substeps or substeps < 1:
+            raise ValueError(f"substeps must be a positive int, got {substeps!r}")
+        self.discrete_actions = None if discrete_actions is None else int(discrete_actions)
+        self.substeps = int(substeps)
+        names = tuple(tracks) if tracks is not None else tuple(TRACK_SPECS)
+        self.table: TrackTable = build_track_table(names)
+        self.num_tracks = len(self.table.names)
+        if self.discrete_actions is None:
+            self.action_space = BoxSpace(act_dim=1)
+            self.steer_levels = None
+        else:
+            self.name = "driving-discrete"
+            self.action_space = DiscreteSpace(self.discrete_actions)
+            self.steer_levels = np.linspace(-1.0, 1.0, self.discrete_actions).astype(np.float32)
+
+    def __hash__(self) -> int:
+        return hash((self.discrete_actions, self.substeps, self.table.names))
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, DrivingEnv) and hash(self) == hash(other)
+
+    @property
+    def default_params(self) -> DrivingParams:
+        return DrivingParams()
+
+    # -------------------------------------------------------------------------------- track lookup
+    def track_length(self, track: Array) -> Array:
+        """Length (m) of track ``track`` (int32 scalar)."""
+        return jnp.asarray(self.table.length)[track]
+
+    def _segment(self, track: Array, s: Array) -> Array:
+        return jnp.sum(s >= jnp.asarray(self.table.seg_s0)[track]) - 1
+
+    def curvature(self, track: Array, s: Array) -> Array:
+        """Axis curvature (1/m, left > 0) at arclength ``s`` (scalar in ``[0, length)``)."""
+        return jnp.asarray(self.table.seg_kappa)[track, self._segment(track, s)]
+
+    def centreline(self, track: Array, s: Array) -> tuple[Array, Array, Array]:
+        """Exact axis pose ``(x, y, heading)`` at arclength ``s`` (scalars)."""
+        tab, seg = self.table, self._segment(track, s)
+        ds = s - jnp.asarray(tab.seg_s0)[track, seg]
+        psi0 = jnp.asarray(tab.seg_psi0)[track, seg]
+        half = 0.5 * jnp.asarray(tab.seg_kappa)[track, seg] * ds
+        chord = ds * jnp.sinc(half / jnp.pi)  # = ds * sin(half) / half
+        x = jnp.asarray(tab.seg_x0)[track, seg] + chord * jnp.cos(psi0 + half)
+        y = jnp.asarray(tab.seg_y0)[track, seg] + chord * jnp.sin(psi0 + half)
+        return x, y, psi0 + 2.0 * half
+
+    def speed_limit(self, track: Array, s: Array, params: DrivingParams) -> Array:
+        """The speed (m/s) allowed at arclength ``s``.
+
+        ``target_speed``, or less in a corner (taken at ``corner_grip`` of the grip) and in the
+        braking zone before it.
+        """
+        u2 = jnp.asarray(self.table.profile_u2)[track, s.astype(jnp.int32)]
+        v_corner = jnp.sqrt(params.corner_grip * params.friction * GRAVITY * u2)
+        return jnp.minimum(params.target_speed, v_corner)
+
+    def speed_command(self, state: DrivingState, params: DrivingParams) -> Array:
+        """The speed controller's target (m/s): the speed limit ``speed_preview`` seconds ahead."""
+        ahead = state.s + params.speed_preview * jnp.maximum(state.vx, 0.0)
+        return self.speed_limit(state.track, jnp.mod(ahead, self.track_length(state.track)), params)
+
+    # ------------------------------------------------------------------------------------- physics
+    def steering(self, action: Array) -> Array:
+        """Steering in ``[-1, 1]`` (scalar) from an action (``[1]`` float, or an int index)."""
+        if self.steer_levels is None:
+            return jnp.clip(jnp.reshape(action, ()), -1.0, 1.0)
+        return jnp.asarray(self.steer_levels)[jnp.clip(action, 0, self.discrete_actions - 1)]
+
+    def tyre_forces(self, state: DrivingState, delta: Array, p: DrivingParams) -> tuple[Array, ...]:
+        """Lateral tyre forces of both axles at front-wheel angle ``delta`` (rad).
+
+        Returns:
+          ``(fy_f, fy_r, alpha_f, alpha_r)``: forces in N (left > 0), slip angles in rad.
+        """
+        vx = jnp.maximum(state.vx, 3.0)  # keeps slip angles well-posed (and the ODE non-stiff)
+        alpha_f = delta - jnp.arctan2(state.vy + p.lf * state.r, vx)
+        alpha_r = -jnp.arctan2(state.vy - p.lr * state.r, vx)
+        fz_f, fz_r = _axle_loads(p)
+        curve = lambda b, alpha: jnp.sin(p.pacejka_c * jnp.arctan(b * alpha))  # noqa: E731
+        fy_f = state.grip_f * p.friction * fz_f * curve(p.pacejka_bf, alpha_f)
+        fy_r = state.grip_r * p.friction * fz_r * curve(p.pacejka_br, alpha_r)
+        return fy_f, fy_r, alpha_f, alpha_r
+
+    def grip_usage(self, state: DrivingState, delta: Array, p: DrivingParams) -> Array:
+        """The larger fraction of its full grip either axle uses (scalar in ``[0, 1]``)."""
+        fy_f, fy_r, _, _ = self.tyre_forces(state, delta, p)
+        fz_f, fz_r = _axle_loads(p)
+        return jnp.maximum(jnp.abs(fy_f) / fz_f, jnp.abs(fy_r) / fz_r) / p.friction
+
+    def _substep(self, state: DrivingState, delta: Array, accel: Array, h: Array, p: DrivingParams):
+        """One semi-implicit Euler substep of length ``h`` seconds."""
+        kappa = self.curvature(state.track, state.s)
+        fy_f, fy_r, alpha_f, alpha_r = self.tyre_forces(state, delta, p)
+        vx = state.vx + h * (accel - fy_f * jnp.sin(delta) / p.mass + state.vy * state.r)
+        vy = state.vy + h * ((fy_f * jnp.cos(delta) + fy_r) / p.mass - state.vx * state.r)
+        r = state.r + h * (p.lf * fy_f * jnp.cos(delta) - p.lr * fy_r) / p.inertia
+
+        # Frenet kinematics, with the new velocities
+        metric = jnp.maximum(1.0 - state.d * kappa, 0.2)  # guards the far-off-track case
+        s_dot = (vx * jnp.cos(state.mu) - vy * jnp.sin(state.mu)) / metric
+        d_dot = vx * jnp.sin(state.mu) + vy * jnp.cos(state.mu)
+        mu_dot = r - kappa * s_dot
+
+        def slide_memory(grip, alpha, b):
+            peak = _peak_slip(b, p)
+            regained = jnp.minimum(grip + h * (1.0 - p.slide_grip) / p.regain_time, 1.0)
+            grip = jnp.where(jnp.abs(alpha) < p.regain_slip * peak, regained, grip)
+            return jnp.where(jnp.abs(alpha) > peak, p.slide_grip, grip)
+
+        hw = self.table.half_width
+        return state.replace(
+            s=jnp.mod(state.s + h * s_dot, self.track_length(state.track)),
+            d=jnp.clip(state.d + h * d_dot, -3.0 * hw, 3.0 * hw),
+            mu=jnp.mod(state.mu + h * mu_dot + jnp.pi, 2 * jnp.pi) - jnp.pi,
+            vx=vx,
+            vy=vy,
+            r=r,
+            grip_f=slide_memory(state.grip_f, alpha_f, p.pacejka_bf),
+            grip_r=slide_memory(state.grip_r, alpha_r, p.pacejka_br),
+            progress=state.progress + h * s_dot,
+        )
+
+    # ------------------------------------------------------------------------------- range finders
+    def range_finders(self, state: DrivingState) -> Array:
+        """Distance (m, capped at ``RAY_RANGE``) along each ray to the first track edge.
+
+        Only ``WINDOW`` edge vertices around the car are tested.  They are cut with one
+        ``dynamic_slice`` from the wrap-padded edge polylines.
+
+        Returns:
+          [NUM_RAYS] float32.
+        """
+        tab = self.table
+        x, y, psi = self.centreline(state.track, state.s)
+        px, py = x - state.d * jnp.sin(psi), y + state.d * jnp.cos(psi)  # car position
+        theta = psi + state.mu + jnp.asarray(RAY_ANGLES)
+        ux, uy = jnp.cos(theta)[:, None], jnp.sin(theta)[:, None]  # [R, 1] ray directions
+
+        vertex = jnp.floor(state.s / jnp.asarray(tab.edge_ds)[state.track]).astype(jnp.int32)
+        start = jnp.mod(vertex - WINDOW_BACK, jnp.asarray(tab.n_edge)[state.track])
+        win = jax.lax.dynamic_slice(
+            jnp.asarray(tab.edges), (state.track, 0, start, 0), (1, 2, WINDOW, 2)
+        )[0]  # [2, WINDOW, 2]: left and right edge vertices
+        a, b = win[:, :-1].reshape(-1, 2), win[:, 1:].reshape(-1, 2)  # [G, 2] segment ends
+        ax, ay = a[:, 0] - px, a[:, 1] - py  # [G] segment start relative to the car
+        ex, ey = b[:, 0] - a[:, 0], b[:, 1] - a[:, 1]  # [G] segment direction
+        den = ux * ey - uy * ex  # [R, G] cross(ray, segment)
+        ok = jnp.abs(den) > 1e-9
+        den = jnp.where(ok, den, 1.0)
+        dist = (ax * ey - ay * ex) / den  # along the ray
+        frac = (ax * uy - ay * ux) / den  # along the segment
+        hit = ok & (dist >= 0.0) & (frac >= 0.0) & (frac <= 1.0)
+        return jnp.min(jnp.where(hit, dist, RAY_RANGE), axis=1)
+
+    # ------------------------------------------------------------------------------------- env API
+    def observe(self, state: DrivingState, params: DrivingParams) -> Array:
+        """The TORCS-like observation (layout in the module docstring).
+
+        Returns:
+          [OBS_DIM] float32.
+        """
+        del params
+        track_pos = state.d / self.table.half_width
+        head = jnp.stack([state.mu, track_pos, state.vx * SPEED_SCALE, state.vy * SPEED_SCALE])
+        return jnp.concatenate([head, self.range_finders(state) / RAY_RANGE]).astype(jnp.float32)
+
+    def reset(self, key: PRNGKey, params: DrivingParams) -> tuple[Array, DrivingState]:
+        """Start on a random track and position, with a small offset and heading error.
+
+        The track is random unless ``params.track_id >= 0``.  The speed is
+        ``U(init_speed_low, 1)`` times the local speed limit (``target_speed`` on a straight).  The
+        yaw rate is the axis' ``vx * kappa``.
+
+        Returns:
+          obs: [OBS_DIM] float32; state: a ``DrivingState``.
+        """
+        k_track, k_s, k_d, k_mu, k_v = jax.random.split(key, 5)
+        random_track = jax.random.randint(k_track, (), 0, self.num_tracks, dtype=jnp.int32)
+        track = jnp.where(params.track_id < 0, random_track, params.track_id).astype(jnp.int32)
+        length = self.track_length(track)
+        s = jnp.minimum(jax.random.uniform(k_s, ()) * length, length - 1e-3)
+        uniform = lambda k: jax.random.uniform(k, (), minval=-1.0, maxval=1.0)  # noqa: E731
+        speed = jax.random.uniform(k_v, (), minval=params.init_speed_low)
+        vx = self.speed_limit(track, s, params) * speed
+        state = DrivingState(
+            s=s,
+            d=uniform(k_d) * params.init_offset,
+            mu=uniform(k_mu) * params.init_heading,
+            vx=vx,
+            vy=jnp.zeros(()),
+            r=vx * self.curvature(track, s),
+            grip_f=jnp.ones(()),
+            grip_r=jnp.ones(()),
+            progress=jnp.zeros(()),
+            t=jnp.zeros((), jnp.int32),
+            track=track,
+        )
+        state = _canonical(state)
+        return self.observe(state, params), state
+
+    def step(
+        self, key: PRNGKey, state: DrivingState, action: Array, params: DrivingParams
+    ) -> tuple[Array, DrivingState, Array, Array, dict]:
+        """Advance one control step of ``params.dt`` seconds (``substeps`` Euler substeps).
+
+        Args:
+          key: unused (the dynamics are deterministic), kept for the ``Env`` protocol.
+          state: the current ``DrivingState``.
+          action: [1] float steering in [-1, 1], or an int32 index for the discrete variant.
+          params: ``DrivingParams``.
+        Returns:
+          obs [OBS_DIM] float32, the next state, reward (float32), done (bool), and info
+          ``{"crashed": bool, "truncated": bool, "progress": float32 m}``.
+        """
+        del key
+        delta = self.steering(action) * params.steer_lock
+        accel = params.speed_gain * (self.speed_command(state, params) - state.vx)
+        accel = jnp.clip(accel, -params.max_brake, params.max_accel)
+        h = params.dt / self.substeps
+        substep = lambda _, st: self._substep(st, delta, accel, h, params)  # noqa: E731
+        state = jax.lax.fori_loop(0, self.substeps, substep, state)
+        state = _canonical(state.replace(t=state.t + 1))
+
+        crashed = self.crashed(state)
+        truncated = (state.t >= params.max_steps) & ~crashed
+        info = {"crashed": crashed, "truncated": truncated, "progress": state.progress}
+        reward = self.reward(state, params)
+        return self.observe(state, params), state, reward, crashed | truncated, info
+
+    def reward(self, state: DrivingState, params: DrivingParams) -> Array:
+        """The paper's ``speed * cos(angle) - speed * |trackPos|``, speed in m/s * ``reward_scale``.
+
+        Returns:
+          float32 scalar, for the state a step arrives in.
+        """
+        track_pos = state.d / self.table.half_width
+        reward = params.reward_scale * state.vx * (jnp.cos(state.mu) - jnp.abs(track_pos))
+        return reward.astype(jnp.float32)
+
+    def crashed(self, state: DrivingState) -> Array:
+        """Off the road (``|trackPos| > 1``) or spun (``|angle| > pi/2``): bool scalar."""
+        return (jnp.abs(state.d) > self.table.half_width) | (jnp.abs(state.mu) > jnp.pi / 2)
+
+
+# ------------------------------------------------------------------------------- reference driver
+def reference_controller(env: DrivingEnv, state: DrivingState, params: DrivingParams) -> Array:
+    """A hand-written driver: curvature feed-forward plus PD on the path errors.
+
+    It only uses what the observation holds (``angle``, ``trackPos``, ``speedX``, ``speedY``)
+    plus the track curvature 0.2 s ahead.  The feed-forward is the steady-state wheel angle for the
+    corner: the kinematic ``L kappa`` plus the front-minus-rear slip angle from the inverse tyre
+    curve.  The feedback is on the course angle (``angle`` plus the sideslip) and the offset.  Gains
+    are scheduled with speed for a path response of about 1 rad/s with damping 0.8.  The tests use
+    it to show that every track is drivable, and that one wrong step is fatal in a corner but not
+    on a straight.
+
+    Returns:
+      [1] float32 steering in [-1, 1].
+    """
+    v = jnp.maximum(state.vx, 5.0)
+    wheelbase = params.lf + params.lr
+    kappa = env.curvature(state.track, jnp.mod(state.s + 0.2 * v, env.track_length(state.track)))
+    u = jnp.clip(v**2 * kappa / (params.friction * GRAVITY), -0.98, 0.98)  # grip fraction asked
+    slip = lambda b: jnp.tan(jnp.arcsin(u) / params.pacejka_c) / b  # noqa: E731
+    feed_forward = wheelbase * kappa + slip(params.pacejka_bf) - slip(params.pacejka_br)
+    omega, zeta = 1.0, 0.8
+    course = state.mu + jnp.arctan2(state.vy, v)
+    feedback = -2.0 * zeta * omega * wheelbase / v * course - omega**2 * wheelbase / v**2 * state.d
+    steer = jnp.clip((feed_forward + feedback) / params.steer_lock, -1.0, 1.0)
+    return steer[None].astype(jnp.float32)
