@@ -56,6 +56,7 @@ class TrainVictimConfig:
     run_dir: str = field(default="runs", metadata={"help": "where the resumable training state goes"})
     resume: bool = field(default=False, metadata={"help": "resume the training state from run_dir"})
     eval_seeds: int = field(default=20, metadata={"help": "evaluation episodes"})
+    progress: bool = field(default=True, metadata={"help": "show a progress bar"})
 
     def __post_init__(self):
         if self.env not in ENV_NAMES:
@@ -98,7 +99,8 @@ def main(argv: list[str] | None = None) -> dict:
     tcfg = C(**preset)
     t0 = time.time()
     ckpt = f"{cfg.run_dir}/{cfg.env}_{cfg.algo}_s{cfg.seed}"
-    trainer, state, history = train(tcfg, env, checkpoint_path=ckpt, checkpoint_every=10, resume=cfg.resume)
+    trainer, state, history = train(tcfg, env, checkpoint_path=ckpt, checkpoint_every=10, resume=cfg.resume,
+                                    progress=cfg.progress)
     wall = time.time() - t0
     policy, params = export_policy(trainer, state)
     ev = natural_return(env, env.default_params, policy, params, cfg.eval_seeds)

@@ -13,7 +13,7 @@ slide hard to catch in TORCS (load transfer, sliding friction, tyre temperature)
 corner states, measured).
 
 The agent only steers.  A built-in throttle / brake controller holds ``min(target_speed, limit)``,
-where the per-track limit takes every corner at ``corner_grip`` (default 80 %) of the grip, with a
+where the per-track limit takes every corner at ``corner_grip`` (default 70 %) of the grip, with a
 braking zone before it.  Corners are therefore near the limit.  One full-lock step there slides the
 front axle, and while it slides the car cannot corner at 80 % of its grip, so it runs wide and
 leaves the track about 1.2-1.8 s later.  On a straight there is no lateral demand: the car catches
@@ -96,7 +96,7 @@ class DrivingParams:
     max_steps: int = 400  # episode length (the paper's A3C episodes)
     dt: float = 0.1  # control step
     target_speed: float = 36.0  # speed on straights (130 km/h)
-    corner_grip: float = 0.8  # fraction of the lateral grip the speed limit uses in corners
+    corner_grip: float = 0.7  # fraction of the lateral grip the speed limit uses in corners
     steer_lock: float = 0.366  # front-wheel angle at |steer| = 1 (TORCS' steer lock)
     reward_scale: float = 0.1  # reward = reward_scale * vx[m/s] * (cos(angle) - |trackPos|)
     # car

@@ -182,15 +182,13 @@ def evaluate_model(
 
     The H-step error feeds the model its own predictions for H steps along the real action sequence
     and compares with the real observation H steps later, over windows that contain no episode end.
-    Errors are reported raw (MSE in observation units) and normalised (MSE / variance of the
-    observation, per feature, averaged: 1.0 means "no better than predicting the mean").
+    Reported per horizon: ``mse_{h}`` (mean over features, observation units), ``persist_mse_{h}``
+    (the same for the trivial prediction "nothing changes", s_{t+h} = s_t) and their ratio
+    ``rel_{h}`` (< 1: the model beats persistence), plus the 1-step MSE per feature.
 
     Args:
       data: ``Transitions`` ``[T, B, ...]``.
-    Returns:
-      a dict of floats: ``mse_{h}``, ``nmse_{h}`` for each horizon, and per-feature 1-step MSE.
     """
-    obs_var = jnp.maximum(jnp.var(data.obs.reshape(-1, data.obs.shape[-1]), 0), 1e-8)
     out = {}
     t_len = data.obs.shape[0]
     for h in horizons:
@@ -204,14 +202,17 @@ def evaluate_model(
             true = data.next_obs[s + h - 1, b]
             dones = jax.lax.dynamic_slice_in_dim(data.done[:, b], s, h, 0)
             valid = ~jnp.any(dones[:-1])  # the last step may end the episode: next_obs is real
-            return (pred - true) ** 2, valid
+            return (pred - true) ** 2, (data.obs[s, b] - true) ** 2, valid
 
         bs = jnp.arange(data.obs.shape[1])
-        err, valid = jax.jit(jax.vmap(jax.vmap(window, (None, 0)), (0, None)))(starts, bs)
+        err, persist, valid = jax.jit(jax.vmap(jax.vmap(window, (None, 0)), (0, None)))(starts, bs)
         w = valid[..., None].astype(jnp.float32)
-        per_feat = jnp.sum(err * w, (0, 1)) / jnp.maximum(jnp.sum(w), 1.0)
+        n = jnp.maximum(jnp.sum(w), 1.0)
+        per_feat = jnp.sum(err * w, (0, 1)) / n
+        per_feat_p = jnp.sum(persist * w, (0, 1)) / n
         out[f"mse_{h}"] = float(jnp.mean(per_feat))
-        out[f"nmse_{h}"] = float(jnp.mean(per_feat / obs_var))
+        out[f"persist_mse_{h}"] = float(jnp.mean(per_feat_p))
+        out[f"rel_{h}"] = out[f"mse_{h}"] / max(out[f"persist_mse_{h}"], 1e-12)
         if h == 1:
             out["mse_1_per_feature"] = [float(x) for x in per_feat]
     return out

@@ -1,0 +1,195 @@
+"""Pieces shared by the PPO and DDPG trainers: checkpoint plumbing, the thin Python loop."""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from cpjax import checkpoint
+from cpjax.types import PyTree
+
+__all__ = [
+    "checkpoint_exists",
+    "config_dict",
+    "last_episode_stats",
+    "save_train_state",
+    "load_train_state",
+    "run_loop",
+    "scalars",
+    "masked_mean",
+    "bind_last",
+]
+
+
+def bind_last(fn: Callable, last: Any) -> Callable:
+    """``fn`` with ``last`` appended as its final *positional* argument.
+
+    Unlike ``functools.partial(fn, x=...)`` this hits the same jit cache entry as calling ``fn``
+    positionally.
+    """
+
+    def bound(*args):
+        return fn(*args, last)
+
+    bound.__wrapped__ = fn
+    return bound
+
+
+def masked_mean(x: Any, mask: Any) -> Any:
+    """Mean of ``x`` where ``mask`` (same shape); NaN where the mask is empty."""
+    mask = jnp.asarray(mask, jnp.float32)
+    n = mask.sum()
+    return jnp.where(n > 0, (x * mask).sum() / jnp.maximum(n, 1.0), jnp.nan)
+
+
+def config_dict(config: Any) -> dict:
+    """A frozen config dataclass as a JSON-able dict (tuples become lists)."""
+
+    def plain(x):
+        if isinstance(x, dict):
+            return {str(k): plain(v) for k, v in x.items()}
+        if isinstance(x, (list, tuple)):
+            return [plain(v) for v in x]
+        return x
+
+    return plain(dataclasses.asdict(config))
+
+
+def checkpoint_exists(path: str | Path) -> bool:
+    """Whether ``NAME.msgpack`` and ``NAME.json`` of a checkpoint exist (``path`` as in ``save``)."""
+    p = Path(path)
+    if p.suffix in (".msgpack", ".json"):
+        p = p.with_suffix("")
+    return p.with_suffix(".msgpack").exists() and p.with_suffix(".json").exists()
+
+
+def _is_key(x: Any) -> bool:
+    return isinstance(x, jax.Array) and jnp.issubdtype(x.dtype, jax.dtypes.prng_key)
+
+
+def _keys_to_data(tree: PyTree) -> PyTree:
+    """Typed PRNG keys -> their raw uint32 data (msgpack cannot store key arrays)."""
+    return jax.tree_util.tree_map(lambda x: jax.random.key_data(x) if _is_key(x) else x, tree)
+
+
+def save_train_state(
+    path: str | Path, state: PyTree, *, algo: str, env_name: str, config: Any, extra: dict | None
+) -> None:
+    manifest = {
+        "algo": algo,
+        "env": env_name,
+        "seed": config.seed,
+        "config": config_dict(config),
+        **(extra or {}),
+    }
+    checkpoint.save(path, _keys_to_data(state), manifest)
+
+
+def load_train_state(
+    path: str | Path,
+    template_fn: Callable[[], PyTree],
+    *,
+    algo: str,
+    env_name: str,
+    config: Any,
+    may_differ: tuple[str, ...] = ("total_steps",),
+) -> tuple[PyTree, dict]:
+    """Load a train state saved by :func:`save_train_state`, checking algo, env and config.
+
+    ``template_fn()`` builds a state of the expected structure; it is only called once the
+    manifest matches.
+
+    Raises:
+      cpjax.checkpoint.CheckpointError: naming the first config field that differs (fields in
+        ``may_differ``, e.g. ``total_steps`` to train longer, are allowed to).
+    """
+    manifest = checkpoint.load_manifest(path)
+    saved, now = manifest.get("config", {}), config_dict(config)
+    if manifest.get("algo") == algo and manifest.get("env") == env_name:
+        for k, v in now.items():
+            if k not in may_differ and saved.get(k) != v:
+                raise checkpoint.CheckpointError(
+                    f"checkpoint {path} was trained with {k}={saved.get(k)!r}, "
+                    f"this config has {k}={v!r}"
+                )
+    template = template_fn()
+    tree, manifest = checkpoint.load(
+        path, _keys_to_data(template), expect={"algo": algo, "env": env_name}
+    )
+
+    def restore(t, x):
+        if _is_key(t):
+            return jax.random.wrap_key_data(jnp.asarray(x), impl=jax.random.key_impl(t))
+        return jnp.asarray(x, dtype=jnp.asarray(t).dtype)
+
+    return jax.tree_util.tree_map(restore, template, tree), manifest
+
+
+def last_episode_stats(env_state: Any) -> dict:
+    """Mean last-completed-episode return/length over the envs that finished one (NaN if none).
+
+    Args:
+      env_state: a batched ``cpjax.envs.wrappers.EpisodeStatsState`` (leaves ``[B]``).
+    """
+    has = env_state.episodes > 0
+    return {
+        "last_return": masked_mean(env_state.last_return, has),
+        "last_length": masked_mean(env_state.last_length, has),
+    }
+
+
+def scalars(metrics: dict) -> dict[str, float]:
+    """Last entry of every (stacked) metric as a Python float."""
+    out = {}
+    for k, v in jax.device_get(metrics).items():
+        v = np.asarray(v)
+        out[k] = float(v.reshape(-1)[-1]) if v.size else float("nan")
+    return out
+
+
+def run_loop(
+    update: Callable[[PyTree], tuple[PyTree, dict]],
+    state: PyTree,
+    *,
+    iteration: Callable[[PyTree], int],
+    num_iters: int,
+    iters_per_call: int,
+    steps_per_iter: int,
+    progress: bool,
+    desc: str,
+    on_call: Callable[[PyTree, dict], None] | None = None,
+) -> tuple[PyTree, list[dict]]:
+    """Call the jitted ``update`` until ``iteration(state) >= num_iters``, with a tqdm bar.
+
+    Returns:
+      ``(state, history)``; ``history`` holds one dict of floats per call (the metrics of the
+      call's last iteration, plus ``iteration``, ``env_steps``, ``wall_s``).
+    """
+    from tqdm.auto import tqdm
+
+    start_it = iteration(state)
+    n_calls = max(0, -(-(num_iters - start_it) // iters_per_call))
+    history: list[dict] = []
+    t0 = time.perf_counter()
+    with tqdm(total=n_calls, desc=desc, disable=not progress, dynamic_ncols=True) as bar:
+        for _ in range(n_calls):
+            state, metrics = update(state)
+            row = scalars(metrics)
+            it = iteration(state)
+            row.update(iteration=it, env_steps=it * steps_per_iter, wall_s=time.perf_counter() - t0)
+            history.append(row)
+            if on_call is not None:
+                on_call(state, row)
+            bar.set_postfix(
+                ret=f"{row.get('last_return', float('nan')):.3g}",
+                sps=f"{(it - start_it) * steps_per_iter / max(row['wall_s'], 1e-9):.0f}",
+            )
+            bar.update(1)
+    return state, history

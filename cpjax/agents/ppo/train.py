@@ -1,0 +1,508 @@
+"""PPO, purejaxrl style: one jitted update = rollout + GAE + epochs x minibatches, all in scans.
+
+Usage::
+
+    cfg = PPOConfig(num_envs=16, total_steps=100_000)
+    trainer = make_train(cfg, env)                       # env: any unbatched cpjax Env
+    state = trainer.init(jax.random.key(cfg.seed))
+    state, metrics = trainer.update(state)               # cfg.iters_per_call iterations, jitted
+    print(trainer.evaluate(state, jax.random.key(1)))
+    policy, params = export_policy(trainer, state)       # NetworkPolicy on raw observations
+
+or simply ``trainer, state, history = train(cfg, env)`` (a thin loop with a tqdm bar, optional
+checkpoints and resume).  Everything is a function of the seed: same seed, same parameters.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import flax.linen as nn
+import flax.struct
+import jax
+import jax.numpy as jnp
+import optax
+
+from cpjax.agents.common import (
+    bind_last,
+    checkpoint_exists,
+    last_episode_stats,
+    load_train_state,
+    masked_mean,
+    run_loop,
+    save_train_state,
+)
+from cpjax.agents.distributions import DiagGaussian
+from cpjax.agents.networks import NetworkPolicy
+from cpjax.agents.normalization import (
+    RunningMeanStd,
+    init_running_stats,
+    normalize,
+    update_running_stats,
+)
+from cpjax.agents.ppo.losses import Batch, gae, ppo_loss
+from cpjax.agents.ppo.networks import (
+    PPONetworks,
+    VictimActor,
+    make_ppo_networks,
+    victim_variables,
+)
+from cpjax.envs.wrappers import AutoReset, EpisodeStats, VecEnv
+from cpjax.types import BoxSpace, Env, Params, PRNGKey, PyTree
+
+__all__ = [
+    "PPOConfig",
+    "PPOState",
+    "PPOTrainer",
+    "make_train",
+    "train",
+    "export_policy",
+    "save_checkpoint",
+    "load_checkpoint",
+]
+
+
+@dataclasses.dataclass(frozen=True)
+class PPOConfig:
+    """PPO hyper-parameters; defaults run on a laptop CPU in a minute on small envs."""
+
+    num_envs: int = 16  # B parallel envs
+    rollout_len: int = 64  # T steps per env per iteration
+    epochs: int = 4
+    minibatches: int = 4  # per epoch; B*T must be divisible by it
+    lr: float = 3e-4
+    anneal_lr: bool = False  # linear decay to 0 over total_steps
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    clip: float = 0.2
+    clip_value: bool = True
+    ent_coef: float = 0.0
+    vf_coef: float = 0.5
+    max_grad_norm: float = 0.5
+    total_steps: int = 100_000  # env steps (all envs together)
+    actor_hidden: tuple[int, ...] = (64, 64)
+    critic_hidden: tuple[int, ...] = (64, 64)
+    activation: str = "tanh"
+    normalize_obs: bool = False
+    normalize_advantage: bool = True
+    reward_scale: float = 1.0
+    iters_per_call: int = 1  # iterations scanned inside one jitted update call
+    eval_envs: int = 16
+    eval_steps: int = 1000  # max steps of an evaluation episode
+    seed: int = 0
+
+    def __post_init__(self):
+        for name in ("num_envs", "rollout_len", "epochs", "minibatches", "iters_per_call",
+                     "eval_envs", "eval_steps"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"PPOConfig.{name} must be >= 1, got {getattr(self, name)}")
+        if (self.num_envs * self.rollout_len) % self.minibatches:
+            raise ValueError(
+                f"PPOConfig: num_envs*rollout_len = {self.num_envs * self.rollout_len} is not "
+                f"divisible by minibatches = {self.minibatches}"
+            )
+        if self.activation not in ("tanh", "relu", "silu"):
+            raise ValueError(f"PPOConfig.activation must be tanh/relu/silu, got {self.activation!r}")
+        object.__setattr__(self, "actor_hidden", tuple(self.actor_hidden))
+        object.__setattr__(self, "critic_hidden", tuple(self.critic_hidden))
+
+    @property
+    def steps_per_iter(self) -> int:
+        return self.num_envs * self.rollout_len
+
+    @property
+    def num_iters(self) -> int:
+        return max(1, self.total_steps // self.steps_per_iter)
+
+
+@flax.struct.dataclass
+class PPOState:
+    """Everything PPO carries between iterations (checkpointed as a whole)."""
+
+    params: Params  # {"actor": ..., "critic": ...}
+    opt_state: Any
+    obs_stats: RunningMeanStd  # unused (identity) unless config.normalize_obs
+    env_state: Any  # batched EpisodeStats(AutoReset(env)) state, leaves [B, ...]
+    obs: jax.Array  # [B, obs_dim] raw observations the next rollout starts from
+    key: jax.Array  # PRNG key (typed or raw, as given to init)
+    iteration: jax.Array  # int32 iterations done
+
+
+class PPOTrainer(NamedTuple):
+    """What :func:`make_train` returns.
+
+    ``init``/``update``/``evaluate`` are jitted and bound to ``env_params``; the unbound pure
+    functions (``env_params`` an explicit, traced argument, so a sweep over env parameters does
+    not retrace) are in ``fns``.  The jitted functions are shared by every trainer with equal
+    ``(config, env, head)``, so building a second trainer does not recompile.
+    """
+
+    config: PPOConfig
+    env: Env  # the unwrapped env the user passed
+    env_params: PyTree
+    networks: PPONetworks
+    init: Callable[[PRNGKey], PPOState]
+    update_step: Callable[[PPOState], tuple[PPOState, dict]]  # one iteration, not jitted
+    update: Callable[[PPOState], tuple[PPOState, dict]]  # iters_per_call iterations, jitted
+    evaluate: Callable[[PPOState, PRNGKey], dict]  # jitted deterministic evaluation
+    fns: "PPOFunctions"
+
+
+class PPOFunctions(NamedTuple):
+    """The pure functions behind a trainer, with ``env_params`` explicit."""
+
+    networks: PPONetworks
+    init: Callable[[PRNGKey, PyTree], PPOState]  # jitted
+    update_step: Callable[[PPOState, PyTree], tuple[PPOState, dict]]  # one iteration, not jitted
+    update: Callable[[PPOState, PyTree], tuple[PPOState, dict]]  # jitted
+    evaluate: Callable[[PPOState, PRNGKey, PyTree], dict]  # jitted
+
+
+def make_train(
+    config: PPOConfig,
+    env: Env,
+    env_params: PyTree | None = None,
+    head: nn.Module | None = None,
+) -> PPOTrainer:
+    """Build PPO's pure functions for ``env``.
+
+    Args:
+      config: hyper-parameters.
+      env: an unbatched ``cpjax.types.Env``; it is wrapped in ``EpisodeStats(AutoReset(.))``
+        and vmapped over ``config.num_envs``.  Episodes must end on their own (a time limit in the
+        env, or wrap it in ``cpjax.envs.wrappers.TimeLimit``).
+      env_params: the env's params (default ``env.default_params``).
+      head: the policy's distribution head (default from the action space).  Any module
+        returning a ``cpjax.agents.distributions`` distribution works, including ``JointHead``.
+    Returns:
+      a :class:`PPOTrainer`.
+    """
+    env_params = env.default_params if env_params is None else env_params
+    # the seed (init takes a key) and, without lr annealing, total_steps do not enter the compiled
+    # functions: drop them from the cache key so seeds and run lengths share one compilation
+    static = dataclasses.replace(
+        config, seed=0, total_steps=config.total_steps if config.anneal_lr else 0
+    )
+    try:
+        fns = _cached_functions(static, env, head)
+    except TypeError:  # an unhashable env or head: build uncached
+        fns = _functions(static, env, head)
+    return PPOTrainer(
+        config=config,
+        env=env,
+        env_params=env_params,
+        networks=fns.networks,
+        init=bind_last(fns.init, env_params),
+        update_step=bind_last(fns.update_step, env_params),
+        update=bind_last(fns.update, env_params),
+        evaluate=bind_last(fns.evaluate, env_params),
+        fns=fns,
+    )
+
+
+def _functions(cfg: PPOConfig, env: Env, head: nn.Module | None) -> PPOFunctions:
+    venv = VecEnv(EpisodeStats(AutoReset(env)), cfg.num_envs)
+    eval_venv = VecEnv(AutoReset(env), cfg.eval_envs)
+    nets = make_ppo_networks(
+        env.action_space, cfg.actor_hidden, cfg.critic_hidden, cfg.activation, head
+    )
+    n_updates = cfg.num_iters * cfg.epochs * cfg.minibatches
+    lr = optax.linear_schedule(cfg.lr, 0.0, n_updates) if cfg.anneal_lr else cfg.lr
+    tx = optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), optax.adam(lr, eps=1e-5))
+
+    def norm(stats: RunningMeanStd, obs: jax.Array) -> jax.Array:
+        return normalize(stats, obs) if cfg.normalize_obs else obs
+
+    @jax.jit
+    def init(key: PRNGKey, env_params: PyTree) -> PPOState:
+        k_actor, k_critic, k_env, k_state = jax.random.split(key, 4)
+        dummy = jnp.zeros((env.obs_dim,))
+        params = {
+            "actor": nets.actor.init(k_actor, dummy),
+            "critic": nets.critic.init(k_critic, dummy),
+        }
+        obs, env_state = venv.reset(k_env, env_params)
+        return PPOState(
+            params=params,
+            opt_state=tx.init(params),
+            obs_stats=init_running_stats(env.obs_dim),
+            env_state=env_state,
+            obs=obs,
+            key=k_state,
+            iteration=jnp.zeros((), jnp.int32),
+        )
+
+    def rollout(state: PPOState, key: PRNGKey, env_params: PyTree):
+        """``rollout_len`` steps of the B envs under the sampling policy; leaves ``[T, B, ...]``."""
+
+        def one(carry, k):
+            env_state, obs = carry
+            k_act, k_env = jax.random.split(k)
+            obs_n = norm(state.obs_stats, obs)
+            dist = nets.actor.apply(state.params["actor"], obs_n)
+            raw = dist.sample(k_act)
+            value = nets.critic.apply(state.params["critic"], obs_n)
+            next_obs, env_state, reward, done, info = venv.step(
+                k_env, env_state, dist.postprocess(raw), env_params
+            )
+            tr = {
+                "obs": obs,
+                "action": raw,
+                "log_prob": dist.log_prob(raw),
+                "value": value,
+                "reward": reward,
+                "done": done,
+                "terminated": info["terminated"],
+                "final_obs": info["final_obs"],
+                "episode_return": info["episode_return"],
+                "episode_length": info["episode_length"],
+            }
+            return (env_state, next_obs), tr
+
+        keys = jax.random.split(key, cfg.rollout_len)
+        (env_state, obs), traj = jax.lax.scan(one, (state.env_state, state.obs), keys)
+        return env_state, obs, traj
+
+    def sgd(params, opt_state, batch: Batch, key: PRNGKey):
+        """``epochs`` passes of ``minibatches`` Adam steps over ``batch`` (leaves ``[N, ...]``)."""
+        n = cfg.steps_per_iter
+        mb = n // cfg.minibatches
+
+        def minibatch_step(carry, mb_batch):
+            params, opt_state = carry
+            grads, metrics = jax.grad(
+                lambda p: ppo_loss(
+                    nets, p, mb_batch, cfg.clip, cfg.vf_coef, cfg.ent_coef,
+                    cfg.clip_value, cfg.normalize_advantage,
+                ),
+                has_aux=True,
+            )(params)
+            updates, opt_state = tx.update(grads, opt_state, params)
+            return (optax.apply_updates(params, updates), opt_state), metrics
+
+        def epoch(carry, k):
+            perm = jax.random.permutation(k, n)
+            shuffled = jax.tree_util.tree_map(
+                lambda x: jnp.reshape(x[perm], (cfg.minibatches, mb) + x.shape[1:]), batch
+            )
+            return jax.lax.scan(minibatch_step, carry, shuffled)
+
+        (params, opt_state), metrics = jax.lax.scan(
+            epoch, (params, opt_state), jax.random.split(key, cfg.epochs)
+        )
+        return params, opt_state, jax.tree_util.tree_map(jnp.mean, metrics)
+
+    def update_step(state: PPOState, env_params: PyTree) -> tuple[PPOState, dict]:
+        key, k_roll, k_sgd = jax.random.split(state.key, 3)
+        env_state, obs, traj = rollout(state, k_roll, env_params)
+
+        next_value = nets.critic.apply(
+            state.params["critic"], norm(state.obs_stats, traj["final_obs"])
+        )
+        adv, target = gae(
+            traj["reward"] * cfg.reward_scale, traj["value"], next_value,
+            traj["terminated"], traj["done"], cfg.gamma, cfg.gae_lambda,
+        )
+        flat = lambda x: jnp.reshape(x, (cfg.steps_per_iter,) + x.shape[2:])  # noqa: E731
+        batch = Batch(
+            obs=flat(norm(state.obs_stats, traj["obs"])),
+            action=jax.tree_util.tree_map(flat, traj["action"]),
+            log_prob=flat(traj["log_prob"]),
+            value=flat(traj["value"]),
+            advantage=flat(adv),
+            target=flat(target),
+        )
+        params, opt_state, metrics = sgd(state.params, state.opt_state, batch, k_sgd)
+
+        obs_stats = state.obs_stats
+        if cfg.normalize_obs:
+            obs_stats = update_running_stats(obs_stats, traj["obs"])
+        done = traj["done"].astype(jnp.float32)
+        n_done = done.sum()
+        metrics = {
+            **metrics,
+            "episode_return": masked_mean(traj["episode_return"], done),
+            "episode_length": masked_mean(traj["episode_length"], done),
+            "episodes": n_done,
+            **last_episode_stats(env_state),
+            "value_mean": traj["value"].mean(),
+        }
+        new = PPOState(
+            params=params,
+            opt_state=opt_state,
+            obs_stats=obs_stats,
+            env_state=env_state,
+            obs=obs,
+            key=key,
+            iteration=state.iteration + 1,
+        )
+        return new, metrics
+
+    @jax.jit
+    def update(state: PPOState, env_params: PyTree) -> tuple[PPOState, dict]:
+        return jax.lax.scan(
+            lambda s, _: update_step(s, env_params), state, None, length=cfg.iters_per_call
+        )
+
+    @jax.jit
+    def evaluate(state: PPOState, key: PRNGKey, env_params: PyTree) -> dict:
+        """One episode (at most ``eval_steps``) in each of ``eval_envs`` envs, deterministic policy.
+
+        Returns:
+          ``return_mean``, ``return_std``, ``return_min``, ``length_mean``, ``completed`` (fraction of
+          episodes that ended within ``eval_steps``).
+        """
+        k_reset, k_run = jax.random.split(key)
+        obs, env_state = eval_venv.reset(k_reset, env_params)
+
+        def one(carry, k):
+            env_state, obs, alive, ret, length = carry
+            dist = nets.actor.apply(state.params["actor"], norm(state.obs_stats, obs))
+            obs, env_state, reward, done, _ = eval_venv.step(
+                k, env_state, dist.postprocess(dist.mode()), env_params
+            )
+            ret = ret + jnp.where(alive, reward, 0.0)
+            length = length + alive.astype(jnp.int32)
+            return (env_state, obs, alive & ~done, ret, length), None
+
+        b = cfg.eval_envs
+        init_carry = (env_state, obs, jnp.ones(b, bool), jnp.zeros(b), jnp.zeros(b, jnp.int32))
+        (_, _, alive, ret, length), _ = jax.lax.scan(
+            one, init_carry, jax.random.split(k_run, cfg.eval_steps)
+        )
+        return {
+            "return_mean": ret.mean(),
+            "return_std": ret.std(),
+            "return_min": ret.min(),
+            "length_mean": length.mean(),
+            "completed": 1.0 - alive.mean(),
+        }
+
+    return PPOFunctions(nets, init, update_step, update, evaluate)
+
+
+_cached_functions = functools.lru_cache(maxsize=32)(_functions)
+
+
+# --------------------------------------------------------------------------------------- export
+def export_policy(trainer: PPOTrainer, state: PPOState) -> tuple[NetworkPolicy, Params]:
+    """The trained actor as a deterministic ``NetworkPolicy`` on *raw* observations.
+
+    The module is ``VictimActor``: it normalises inside (when ``normalize_obs``), so
+    ``policy.output(params, raw_obs)`` is logits (discrete) or ``tanh``-squashed mean (continuous),
+    differentiable in ``raw_obs``; ``policy.act`` equals the mode the evaluation uses.
+
+    Raises:
+      TypeError: the head is not representable (a joint head, a non-tanh Gaussian, or a Gaussian
+        box that differs from the env's action space).
+    """
+    cfg, space = trainer.config, trainer.env.action_space
+    module = VictimActor(actor=trainer.networks.actor, normalize=cfg.normalize_obs)
+    stats = state.obs_stats
+    params = victim_variables(
+        state.params["actor"],
+        stats.mean if cfg.normalize_obs else None,
+        stats.std if cfg.normalize_obs else None,
+    )
+    dummy = jnp.zeros((trainer.env.obs_dim,))
+    jax.eval_shape(module.apply, params, dummy)  # TypeError for a head NetworkPolicy can't hold
+    dist = jax.eval_shape(lambda p: trainer.networks.actor.apply(p, dummy), state.params["actor"])
+    if isinstance(space, BoxSpace) != isinstance(dist, DiagGaussian):
+        raise TypeError(f"cannot export a {type(dist).__name__} head for action space {space}")
+    if isinstance(space, BoxSpace) and (dist.low, dist.high) != (space.low, space.high):
+        raise TypeError(
+            f"cannot export: the head's box [{dist.low}, {dist.high}] differs from the action "
+            f"space [{space.low}, {space.high}]"
+        )
+    return NetworkPolicy(module, space), params
+
+
+# ---------------------------------------------------------------------------------- checkpoints
+def save_checkpoint(
+    path: str | Path, trainer: PPOTrainer, state: PPOState, extra: dict | None = None
+) -> None:
+    """Save the full train state (``NAME.msgpack`` + ``NAME.json`` manifest)."""
+    it = int(state.iteration)
+    save_train_state(
+        path,
+        state,
+        algo="ppo",
+        env_name=trainer.env.name,
+        config=trainer.config,
+        extra={"iteration": it, "env_steps": it * trainer.config.steps_per_iter, **(extra or {})},
+    )
+
+
+def load_checkpoint(path: str | Path, trainer: PPOTrainer) -> PPOState:
+    """Load a state saved by :func:`save_checkpoint`; training resumes at its iteration.
+
+    Raises:
+      cpjax.checkpoint.CheckpointError: different algo/env/config, or mismatched arrays.
+    """
+    state, _ = load_train_state(
+        path,
+        lambda: trainer.init(jax.random.key(0)),
+        algo="ppo",
+        env_name=trainer.env.name,
+        config=trainer.config,
+    )
+    return state
+
+
+# ----------------------------------------------------------------------------------- the loop
+def train(
+    config: PPOConfig,
+    env: Env,
+    env_params: PyTree | None = None,
+    *,
+    head: nn.Module | None = None,
+    progress: bool = True,
+    checkpoint_path: str | Path | None = None,
+    checkpoint_every: int = 0,
+    resume: bool = False,
+    on_call: Callable[[PPOState, dict], None] | None = None,
+) -> tuple[PPOTrainer, PPOState, list[dict]]:
+    """Train PPO for ``config.total_steps`` env steps with a thin Python loop.
+
+    Args:
+      config, env, env_params, head: as in :func:`make_train`.
+      progress: show a tqdm bar.
+      checkpoint_path: where to save the train state (at the end, and every ``checkpoint_every``
+        calls if > 0).
+      resume: continue from ``checkpoint_path`` if it exists.
+      on_call: ``on_call(state, row)`` after each jitted call (logging, early stop via exception).
+    Returns:
+      ``(trainer, state, history)``; ``history`` holds one dict of floats per jitted call.
+    """
+    trainer = make_train(config, env, env_params, head)
+    if resume and checkpoint_path is not None and checkpoint_exists(checkpoint_path):
+        state = load_checkpoint(checkpoint_path, trainer)
+    else:
+        state = trainer.init(jax.random.key(config.seed))
+    calls = [0]
+
+    def hook(s, row):
+        calls[0] += 1
+        if checkpoint_path is not None and checkpoint_every > 0 and calls[0] % checkpoint_every == 0:
+            save_checkpoint(checkpoint_path, trainer, s)
+        if on_call is not None:
+            on_call(s, row)
+
+    state, history = run_loop(
+        trainer.update,
+        state,
+        iteration=lambda s: int(s.iteration),
+        num_iters=config.num_iters,
+        iters_per_call=config.iters_per_call,
+        steps_per_iter=config.steps_per_iter,
+        progress=progress,
+        desc=f"ppo {env.name}",
+        on_call=hook,
+    )
+    if checkpoint_path is not None:
+        save_checkpoint(checkpoint_path, trainer, state)
+    return trainer, state, history
