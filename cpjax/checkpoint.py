@@ -59,8 +59,7 @@ def save(path: str | os.PathLike, tree: Any, manifest: dict) -> None:
       manifest: JSON-serialisable metadata.
     """
     blob, meta = _paths(path)
-    state = flax.serialization.to_state_dict(jax.device_get(tree))
-    atomic_write_bytes(blob, flax.serialization.msgpack_serialize(state))
+    atomic_write_bytes(blob, flax.serialization.msgpack_serialize(_to_state(jax.device_get(tree))))
     atomic_write_text(meta, json.dumps(_jsonable(manifest), indent=2, sort_keys=True) + "\n")
 
 
@@ -95,7 +94,7 @@ def load(path: str | os.PathLike, template: Any, expect: dict | None = None) -> 
         raise CheckpointError(f"checkpoint {blob} does not exist")
     raw = flax.serialization.msgpack_restore(blob.read_bytes())
     try:
-        tree = flax.serialization.from_state_dict(template, raw)
+        tree = _from_state(template, raw)
     except (ValueError, KeyError, TypeError) as e:
         raise CheckpointError(f"checkpoint {blob} does not match the expected structure: {e}") from e
     t_leaves = jax.tree_util.tree_leaves(template)
@@ -106,6 +105,37 @@ def load(path: str | os.PathLike, template: Any, expect: dict | None = None) -> 
                 f"checkpoint {blob} holds an array of shape {np.shape(b)} where {np.shape(a)} is expected"
             )
     return tree, manifest
+
+
+_FLAT = "__flat_keypaths__"
+
+
+def _to_state(tree: Any) -> Any:
+    """A msgpack-able form of any pytree.
+
+    Trees flax knows (dicts, flax/struct dataclasses, lists) keep flax's nested state dict; others
+    (e.g. brax's ``State`` inside a train state) are stored as ``{key path: array}``.
+    """
+    try:
+        state = flax.serialization.to_state_dict(tree)
+        flax.serialization.msgpack_serialize(state)
+        return state
+    except TypeError:
+        flat = jax.tree_util.tree_flatten_with_path(tree)[0]
+        return {_FLAT: {jax.tree_util.keystr(k): np.asarray(v) for k, v in flat}}
+
+
+def _from_state(template: Any, raw: Any) -> Any:
+    if isinstance(raw, dict) and _FLAT in raw:
+        flat, treedef = jax.tree_util.tree_flatten_with_path(template)
+        stored = raw[_FLAT]
+        names = [jax.tree_util.keystr(k) for k, _ in flat]
+        missing = [n for n in names if n not in stored]
+        extra = sorted(set(stored) - set(names))
+        if missing or extra:
+            raise ValueError(f"missing entries {missing[:5]}, unexpected entries {extra[:5]}")
+        return jax.tree_util.tree_unflatten(treedef, [stored[n] for n in names])
+    return flax.serialization.from_state_dict(template, raw)
 
 
 def _jsonable(x: Any) -> Any:

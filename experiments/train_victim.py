@@ -25,7 +25,7 @@ from cpjax.evaluation import natural_return
 # Per-env hyper-parameters found to work (CPU, minutes); override any with --set key=value.
 PRESETS: dict[tuple[str, str], dict] = {
     ("driving", "ddpg"): dict(num_envs=16, total_steps=300_000, batch_size=256, learning_starts=5_000,
-                              noise_std=0.2, actor_hidden=(64, 64), critic_hidden=(256, 256),
+                              noise_std=0.1, actor_lr=1e-4, actor_hidden=(64, 64), critic_hidden=(256, 256),
                               steps_per_call=500, updates_per_step=1, eval_steps=400, reward_scale=0.1),
     ("driving", "td3"): dict(num_envs=16, total_steps=300_000, batch_size=256, learning_starts=5_000,
                              noise_std=0.2, actor_hidden=(64, 64), critic_hidden=(256, 256), td3=True,
@@ -38,9 +38,10 @@ PRESETS: dict[tuple[str, str], dict] = {
                              minibatches=8, lr=3e-4, actor_hidden=(64, 64), critic_hidden=(64, 64),
                              iters_per_call=10, eval_steps=400, reward_scale=0.1),
 }
-MUJOCO_PPO = dict(num_envs=256, rollout_len=64, total_steps=10_000_000, epochs=4, minibatches=16, lr=3e-4,
-                  actor_hidden=(64, 64), critic_hidden=(128, 128), normalize_obs=True, iters_per_call=5,
-                  eval_steps=1000, reward_scale=1.0, anneal_lr=True)
+# MuJoCo (Brax/MJX) PPO, sized for one GPU; on a CPU pass smaller --set num_envs=... values.
+MUJOCO_PPO = dict(num_envs=2048, rollout_len=32, total_steps=30_000_000, epochs=4, minibatches=32, lr=3e-4,
+                  actor_hidden=(64, 64), critic_hidden=(256, 256), normalize_obs=True, iters_per_call=5,
+                  eval_steps=1000, eval_envs=64, reward_scale=0.1, anneal_lr=True, ent_coef=0.0)
 
 
 @dataclass(frozen=True)
@@ -57,6 +58,8 @@ class TrainVictimConfig:
     resume: bool = field(default=False, metadata={"help": "resume the training state from run_dir"})
     eval_seeds: int = field(default=20, metadata={"help": "evaluation episodes"})
     progress: bool = field(default=True, metadata={"help": "show a progress bar"})
+    max_minutes: float = field(default=0.0, metadata={"help": "stop training after this wall time (0: none)"})
+    log_every: int = field(default=0, metadata={"help": "print a progress line every N calls (0: never)"})
 
     def __post_init__(self):
         if self.env not in ENV_NAMES:
@@ -99,8 +102,16 @@ def main(argv: list[str] | None = None) -> dict:
     tcfg = C(**preset)
     t0 = time.time()
     ckpt = f"{cfg.run_dir}/{cfg.env}_{cfg.algo}_s{cfg.seed}"
+    calls = [0]
+
+    def on_call(state, row) -> bool:
+        calls[0] += 1
+        if cfg.log_every and calls[0] % cfg.log_every == 0:
+            print(json.dumps({k: round(v, 4) for k, v in row.items() if isinstance(v, float)}), flush=True)
+        return bool(cfg.max_minutes) and time.time() - t0 > 60 * cfg.max_minutes
+
     trainer, state, history = train(tcfg, env, checkpoint_path=ckpt, checkpoint_every=10, resume=cfg.resume,
-                                    progress=cfg.progress)
+                                    progress=cfg.progress, on_call=on_call)
     wall = time.time() - t0
     policy, params = export_policy(trainer, state)
     ev = natural_return(env, env.default_params, policy, params, cfg.eval_seeds)

@@ -170,7 +170,8 @@ def run_loop(
 
     Returns:
       ``(state, history)``; ``history`` holds one dict of floats per call (the metrics of the
-      call's last iteration, plus ``iteration``, ``env_steps``, ``wall_s``).
+      call's last iteration, plus ``iteration``, ``env_steps``, ``wall_s``).  ``on_call(state, row)``
+      may return True to stop early.
     """
     from tqdm.auto import tqdm
 
@@ -185,11 +186,12 @@ def run_loop(
             it = iteration(state)
             row.update(iteration=it, env_steps=it * steps_per_iter, wall_s=time.perf_counter() - t0)
             history.append(row)
-            if on_call is not None:
-                on_call(state, row)
+            stop = on_call(state, row) if on_call is not None else False
             bar.set_postfix(
                 ret=f"{row.get('last_return', float('nan')):.3g}",
                 sps=f"{(it - start_it) * steps_per_iter / max(row['wall_s'], 1e-9):.0f}",
             )
             bar.update(1)
+            if stop:  # on_call returned True: stop early (e.g. a wall-clock budget)
+                break
     return state, history
