@@ -29,7 +29,7 @@ from cpjax.attacks.critical_point import CPParams, validate_delta
 from cpjax.attacks.episode import AttackParams, EpisodeConfig, EpisodeMetrics, make_episode_fn
 from cpjax.checkpoint import atomic_write_bytes, atomic_write_text
 
-DEFAULT_DELTAS = (0.02, 0.05, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0, 1.2)
+DEFAULT_DELTAS = (0.01, 0.02, 0.03, 0.04, 0.05, 0.06, 0.08, 0.1, 0.15, 0.2, 0.3)
 
 
 @dataclass(frozen=True)
@@ -79,7 +79,7 @@ class SweepConfig:
     def effective(self) -> "SweepConfig":
         if not self.quick:
             return self
-        d = self.deltas if self.deltas != DEFAULT_DELTAS else (0.1, 0.3, 0.5, 0.8)
+        d = self.deltas if self.deltas != DEFAULT_DELTAS else (0.02, 0.04, 0.06, 0.1)
         return dataclasses.replace(self, seeds=min(self.seeds, 3), deltas=d, quick=False)
 
     def key(self) -> str:
@@ -182,6 +182,7 @@ def run_sweep(cfg: SweepConfig) -> dict:
             "reference_return_mean": float(np.mean([r["return"] for r in reference])) if reference else None,
             "best": best_delta(summary) if summary else None,
             "device": jax.devices()[0].device_kind, "wall_s_this_run": time.time() - t0,
+            "compiles_this_run": run._cache_size(),  # 1: the whole Δ grid shares one compilation
         }
         atomic_write_text(path, json.dumps(result, indent=1) + "\n")
         buf = io.StringIO()
