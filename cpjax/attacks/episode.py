@@ -125,7 +125,12 @@ def make_episode_fn(
     n = scheduler.horizon
     space = policy.action_space
 
+    # a scheduler that observes its remaining budget (the antagonist) declares it and gets the count
+    wants_count = bool(getattr(scheduler, "wants_attack_count", False))
+
     def decide(params, key, c: _Carry, vp):
+        if wants_count:
+            return scheduler.decide(params.scheduler, key, c.env_state, c.obs, c.t, vp, attacked=c.m.attacked)
         return scheduler.decide(params.scheduler, key, c.env_state, c.obs, c.t, vp)
 
     def perturb(vp, params, obs, target):

@@ -1,0 +1,187 @@
+"""Antagonists for N = 1..5 attack steps: attacked return vs N (the paper's Fig. 4 for one env).
+
+    python experiments/antagonist_budgets.py --env inverted_pendulum
+    python experiments/antagonist_budgets.py --env driving --budgets 1 2 3 --total-steps 500000 --resume
+
+For every N, ``experiments/train_antagonist.py``'s ``run`` trains (or resumes) an antagonist, saves it
+to cpjax/checkpoints/<env>/antagonist_n<N> and evaluates it over ``--eval-seeds`` seeds with the
+target imposed (force) and with C&W in the loop.  Written after every N (atomically):
+results/antagonist/<env>/results.json (+ results.csv, one row per N and evaluation, and
+attacked_return_vs_n.png: mean attacked return with a 95% CI against N, the unattacked return as a
+reference line).  Every N's training state is resumable; ``--resume`` also skips the N already in
+results.json for the same configuration.  The budget is a traced parameter of the attack env, so all
+N share one compiled PPO update and one compiled evaluation.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import hashlib
+import importlib.util
+import io
+import json
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import jax
+import numpy as np
+
+from cpjax.checkpoint import atomic_write_bytes, atomic_write_text
+from cpjax.cli import parse
+
+_spec = importlib.util.spec_from_file_location("train_antagonist", Path(__file__).with_name("train_antagonist.py"))
+train_antagonist = importlib.util.module_from_spec(_spec)
+sys.modules["train_antagonist"] = train_antagonist
+_spec.loader.exec_module(train_antagonist)
+
+# Sun et al. (AAAI 2020), "Results of Antagonist Attack" / Fig. 4: the number of attack steps the
+# antagonist needs "to reduce the rewards significantly" on each MuJoCo task.
+PAPER_STEPS = {"inverted_pendulum": 2, "hopper": 1, "halfcheetah": 5, "walker2d": 3}
+
+
+@dataclass(frozen=True)
+class BudgetsConfig:
+    """Train and evaluate antagonists for several budgets N on one env."""
+
+    env: str = field(default="driving", metadata={"help": "environment name"})
+    budgets: tuple[int, ...] = field(default=(1, 2, 3, 4, 5), metadata={"help": "the N to train"})
+    mode: Literal["force", "perturb"] = field(default="force", metadata={"help": "training mode"})
+    total_steps: int = field(default=0, metadata={"help": "env steps per N (0: the preset's)"})
+    victim: str = field(default="", metadata={"help": "victim checkpoint (default: the shipped one)"})
+    seed: int = field(default=0, metadata={"help": "training seed"})
+    set: tuple[str, ...] = field(default=(), metadata={"help": "PPO config overrides key=value"})
+    eval_seeds: int = field(default=20, metadata={"help": "evaluation episodes per N"})
+    eval_steps: int = field(default=0, metadata={"help": "evaluation episode length (0: the env's)"})
+    cw_steps: int = field(default=60, metadata={"help": "C&W Adam steps per round (evaluation)"})
+    cw_search: int = field(default=4, metadata={"help": "C&W binary-search rounds (evaluation)"})
+    out: str = field(default="results/antagonist", metadata={"help": "results folder (an <env> subfolder is made)"})
+    checkpoints: str = field(default="", metadata={"help": "antagonist checkpoint folder (default: cpjax/checkpoints/<env>)"})
+    run_dir: str = field(default="runs", metadata={"help": "resumable training states"})
+    resume: bool = field(default=False, metadata={"help": "resume training states and skip finished N"})
+    progress: bool = field(default=True, metadata={"help": "progress bars"})
+
+    def __post_init__(self):
+        if not self.budgets or min(self.budgets) < 1:
+            raise ValueError(f"--budgets must be a non-empty list of ints >= 1, got {self.budgets}")
+        object.__setattr__(self, "budgets", tuple(sorted(set(self.budgets))))
+
+    def key(self) -> str:
+        """Hash of what changes the results (not budgets, resume, progress or output folders)."""
+        d = {k: v for k, v in dataclasses.asdict(self).items()
+             if k not in ("budgets", "resume", "progress", "out", "run_dir", "checkpoints")}
+        return hashlib.sha1(json.dumps(d, sort_keys=True).encode()).hexdigest()[:12]
+
+
+def train_config(cfg: BudgetsConfig, n: int):
+    C = train_antagonist.TrainAntagonistConfig
+    ckpt_dir = cfg.checkpoints or str(Path(train_antagonist.zoo.CHECKPOINTS) / cfg.env)
+    return C(env=cfg.env, budget=n, mode=cfg.mode, total_steps=cfg.total_steps, victim=cfg.victim, seed=cfg.seed,
+             set=cfg.set, out=str(Path(ckpt_dir) / f"antagonist_n{n}"), run_dir=cfg.run_dir, resume=cfg.resume,
+             eval_seeds=cfg.eval_seeds, eval_steps=cfg.eval_steps, cw_steps=cfg.cw_steps, cw_search=cfg.cw_search,
+             progress=cfg.progress)
+
+
+def rows_of(per_n: dict) -> list[dict]:
+    rows = []
+    for n, r in sorted(per_n.items(), key=lambda kv: int(kv[0])):
+        for kind in ("force", "cw"):
+            e = r["evaluation"][kind]
+            rows.append({
+                "budget": int(n), "evaluation": kind, "return_mean": e["return_mean"], "return_ci95": e["return_ci95"],
+                "attacked_mean": e["attacked_mean"], "crashed": e["crashed"], "episodes": e["episodes"],
+                "perturb_success_rate": e["perturb_success_rate"], "l2_mean": e["l2_mean"],
+                "natural_return_mean": r["evaluation"]["natural"]["return_mean"],
+                "env_steps": r["env_steps"], "train_wall_s": r["train_wall_s_this_run"],
+            })
+    return rows
+
+
+def plot(result: dict, path: Path) -> None:
+    """Mean attacked return (95% CI) vs N, force and C&W, with the unattacked return."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = result["rows"]
+    if not rows:
+        return
+    fig, ax = plt.subplots(figsize=(6.5, 4.2))
+    for kind, label, m in (("force", "attacked return (a' imposed)", "o"), ("cw", "attacked return (C&W)", "s")):
+        rs = [r for r in rows if r["evaluation"] == kind]
+        ax.errorbar([r["budget"] for r in rs], [r["return_mean"] for r in rs], yerr=[r["return_ci95"] for r in rs],
+                    marker=m, capsize=3, label=label)
+    if result.get("natural") is not None:
+        nat = result["natural"]
+        ax.axhline(nat["return_mean"], color="gray", ls="--", label="unattacked return")
+        ax.axhspan(nat["return_mean"] - nat["return_ci95"], nat["return_mean"] + nat["return_ci95"], color="gray", alpha=0.15)
+    paper = result.get("paper_steps")
+    if paper is not None:
+        ax.axvline(paper, color="C3", ls=":", label=f"paper: {paper} step(s) suffice")
+    ax.set_xlabel("attack budget N (steps per episode)")
+    ax.set_ylabel(f"victim return (mean, 95% CI, {result['config']['eval_seeds']} seeds)")
+    ax.set_xticks(sorted({r["budget"] for r in rows}))
+    ax.set_title(f"Antagonist attack on {result['env']} (trained in {result['config']['mode']} mode)")
+    ax.legend(fontsize=8, loc="best")
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=120)
+    plt.close(fig)
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def main(argv: list[str] | None = None) -> dict:
+    cfg = parse(BudgetsConfig, argv)
+    out = Path(cfg.out) / cfg.env
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "results.json"
+    prev = json.loads(path.read_text()) if (cfg.resume and path.exists()) else None
+    if prev is not None and prev.get("config_key") != cfg.key():
+        prev = None  # another configuration: start afresh
+    per_n: dict[str, dict] = dict(prev["per_budget"]) if prev else {}
+    setup = train_antagonist.load_setup(train_config(cfg, cfg.budgets[0]))
+    command = "python experiments/antagonist_budgets.py " + " ".join(argv if argv is not None else sys.argv[1:])
+
+    def save() -> dict:
+        natural = next(iter(per_n.values()))["evaluation"]["natural"] if per_n else None
+        result = {
+            "env": cfg.env, "config": dataclasses.asdict(cfg), "config_key": cfg.key(), "command": command.strip(),
+            "victim": setup[3], "victim_algo": setup[4].get("algo"), "device": jax.devices()[0].device_kind,
+            "natural": natural, "rows": rows_of(per_n), "per_budget": per_n,
+            "paper_steps": PAPER_STEPS.get(cfg.env),
+            "paper_note": "Sun et al. AAAI 2020, 'Results of Antagonist Attack' (Fig. 4): attack steps the antagonist "
+                          "needs to reduce the rewards significantly: InvertedPendulum 2, Hopper 1, HalfCheetah 5, "
+                          "Walker2d 3 (antagonists trained for 8M frames).",
+            "paper_steps_all": PAPER_STEPS,
+        }
+        atomic_write_text(path, json.dumps(result, indent=1) + "\n")
+        buf = io.StringIO()
+        if result["rows"]:
+            w = csv.DictWriter(buf, fieldnames=list(result["rows"][0].keys()))
+            w.writeheader()
+            w.writerows(result["rows"])
+        atomic_write_text(out / "results.csv", buf.getvalue())
+        return result
+
+    for n in cfg.budgets:
+        if str(n) in per_n:
+            continue
+        tcfg = train_config(cfg, n)
+        s = train_antagonist.run(tcfg, setup=setup, command=f"{command.strip()}  [budget {n}]")
+        per_n[str(n)] = {k: v for k, v in s.items()}
+        save()
+        print(json.dumps({"budget": n, "natural": s["natural_return"], "force": s["force_return"], "cw": s["cw_return"],
+                          "cw_attacked": s["cw_attacked_mean"]}))
+    result = save()
+    plot(result, out / "attacked_return_vs_n.png")
+    print(json.dumps({"out": str(out), "natural": (result["natural"] or {}).get("return_mean"),
+                      "rows": [{k: r[k] for k in ("budget", "evaluation", "return_mean", "return_ci95", "attacked_mean")}
+                               for r in result["rows"]]}, indent=1))
+    return result
+
+
+if __name__ == "__main__":
+    main()
