@@ -29,7 +29,7 @@ from cpjax.attacks.critical_point import CPParams, validate_delta
 from cpjax.attacks.episode import AttackParams, EpisodeConfig, EpisodeMetrics, make_episode_fn
 from cpjax.checkpoint import atomic_write_bytes, atomic_write_text
 
-DEFAULT_DELTAS = (0.01, 0.02, 0.03, 0.04, 0.05, 0.06, 0.08, 0.1, 0.15, 0.2, 0.3)
+DEFAULT_DELTAS = (0.02, 0.04, 0.05, 0.06, 0.065, 0.07, 0.075, 0.08, 0.085, 0.09, 0.1, 0.15)
 
 
 @dataclass(frozen=True)
@@ -46,7 +46,7 @@ class SweepConfig:
     seeds: int = field(default=20, metadata={"help": "episodes (seeds 0..seeds-1) per Δ"})
     quick: bool = field(default=False, metadata={"help": "a few seeds and a short grid, for a smoke run"})
     max_steps: int = field(default=400, metadata={"help": "episode length"})
-    budget: int = field(default=1000, metadata={"help": "max attacked steps per episode"})
+    budget: int = field(default=2, metadata={"help": "max attacked steps per episode"})
     select: Literal["argmax", "first"] = field(default="argmax", metadata={"help": "CP selection rule"})
     action_set: Literal["steering", "grid", "vertices", "samples"] = field(
         default="steering", metadata={"help": "per-step candidate actions (steering: 201 targets in [-1, 1])"}
@@ -79,7 +79,7 @@ class SweepConfig:
     def effective(self) -> "SweepConfig":
         if not self.quick:
             return self
-        d = self.deltas if self.deltas != DEFAULT_DELTAS else (0.02, 0.04, 0.06, 0.1)
+        d = self.deltas if self.deltas != DEFAULT_DELTAS else (0.05, 0.07, 0.08, 0.1)
         return dataclasses.replace(self, seeds=min(self.seeds, 3), deltas=d, quick=False)
 
     def key(self) -> str:
