@@ -34,7 +34,8 @@ class Trajectory:
 
 def victim_trajectory(env: Env, env_params: PyTree, policy: Policy, victim_params: Params, key: jax.Array, steps: int) -> Trajectory:
     """Runs the unattacked victim and keeps every state (for forking)."""
-    obs, state = env.reset(key, env_params)
+    k_reset, key = jax.random.split(key)
+    obs, state = env.reset(k_reset, env_params)
 
     def body(c, k):
         obs, state, alive = c

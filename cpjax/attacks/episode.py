@@ -144,9 +144,18 @@ def make_episode_fn(
 
         def step(c: _Carry, keys_t):
             k_dec, k_env = jax.vmap(lambda k: tuple(jax.random.split(k)))(keys_t)
-            dec = jax.vmap(decide, in_axes=(0, 0, 0, None))(params, k_dec, c, victim_params)
             idle = c.plan_pos >= n
             can = idle & c.alive & (c.m.attacked < params.budget)
+
+            def do_decide(_):
+                return jax.vmap(decide, in_axes=(0, 0, 0, None))(params, k_dec, c, victim_params)
+
+            def no_decision(_):
+                shapes = jax.eval_shape(do_decide, None)
+                return jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), shapes)
+
+            # the scheduler (K candidate rollouts for CP) only runs when some episode may start an attack
+            dec = jax.lax.cond(jnp.any(can), do_decide, no_decision, None)
             start = can & dec.attack
             plan = jnp.where(start.reshape((b,) + (1,) * (c.plan.ndim - 1)), dec.plan, c.plan)
             plan_pos = jnp.where(start, 0, c.plan_pos)

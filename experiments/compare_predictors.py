@@ -1,0 +1,219 @@
+"""Learned model vs the simulator as the Critical Point attack's predictor, along victim trajectories.
+
+    python experiments/compare_predictors.py --env hopper
+    python experiments/compare_predictors.py --env inverted_pendulum --victim /tmp/ip_victim --model /tmp/ip_model --quick
+
+At states along unattacked victim episodes, every candidate N-step attack is scored by the learned
+model's DAM and by the oracle's (the MuJoCo physics itself); the script reports their Spearman rank
+correlation, top-1 agreement, top-k overlap, the oracle damage lost by trusting the model, and
+whether each side's pick really makes the victim fall (crash test in the real env).  It then sweeps
+the look-ahead M (``--ms``) for the task's divergence and the reward-based one, the paper's
+reason for domain-specific divergences.  Writes results/compare_predictors/<env>/results.json and
+compare.png (model DAM vs oracle DAM; rank correlation vs M).  All the work is in
+``cpjax.attacks.compare``; this script only parses arguments and writes files.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from cpjax import zoo
+from cpjax.attacks.analysis import victim_trajectory
+from cpjax.attacks.compare import (
+    CompareConfig,
+    PredictorComparison,
+    make_pair,
+    rank_correlation_vs_m,
+    reward_divergence,
+    summarize,
+    summarize_vs_m,
+)
+from cpjax.attacks.critical_point import CPConfig
+from cpjax.checkpoint import atomic_write_bytes, atomic_write_text
+from cpjax.cli import parse
+from cpjax.divergences import get_divergence
+from cpjax.envs import MUJOCO, make
+from cpjax.planners.enumerate import Enumerate, action_set
+
+# Per-task candidate sets (K per decision) when --action-set is left empty.
+DEFAULT_ACTION_SET = {
+    "inverted_pendulum": ("grid", 11),  # K = 11
+    "hopper": ("grid", 5),  # K = 5^3 = 125
+    "walker2d": ("vertices", 0),  # K = 2^6 = 64
+    "halfcheetah": ("vertices", 0),  # K = 2^6 = 64
+}
+
+
+@dataclass(frozen=True)
+class ComparePredictorsConfig:
+    """Compare the learned model's DAM with the simulator's (oracle) DAM along victim trajectories."""
+
+    env: str = field(default="hopper", metadata={"help": f"MuJoCo task, one of {', '.join(MUJOCO)}"})
+    victim: str = field(default="", metadata={"help": "victim checkpoint (default: the shipped one)"})
+    model: str = field(default="", metadata={"help": "prediction model checkpoint (default: the shipped one)"})
+    n: int = field(default=1, metadata={"help": "attack steps N"})
+    m: int = field(default=5, metadata={"help": "look-ahead M >= N of the main comparison"})
+    ms: tuple[int, ...] = field(default=(1, 3, 5, 10), metadata={"help": "look-aheads of the M sweep (each >= N)"})
+    divergence: str = field(default="default", metadata={"help": "divergence T (cpjax.divergences kind)"})
+    sweep_reward: bool = field(default=True, metadata={"help": "also sweep M with the reward-based divergence"})
+    action_set: Literal["", "grid", "vertices", "samples"] = field(
+        default="", metadata={"help": "per-step candidates (empty: the task's default, see DEFAULT_ACTION_SET)"}
+    )
+    action_set_size: int = field(default=0, metadata={"help": "grid values per dim / samples (0: default)"})
+    episodes: int = field(default=2, metadata={"help": "victim episodes (seeds 0..episodes-1)"})
+    steps: int = field(default=1000, metadata={"help": "steps per episode"})
+    stride: int = field(default=10, metadata={"help": "compare every stride-th state"})
+    top_k: int = field(default=5, metadata={"help": "k of the top-k overlap"})
+    crash_horizon: int = field(default=100, metadata={"help": "steps of the real-env crash test"})
+    crash_all: bool = field(default=False, metadata={"help": "crash-test every candidate (random-pick base rate)"})
+    batch_size: int = field(default=16, metadata={"help": "states vmapped at once"})
+    quick: bool = field(default=False, metadata={"help": "a short smoke run (1 episode, 200 steps, M in 1 3 5)"})
+    out: str = field(default="results/compare_predictors", metadata={"help": "output folder (a subfolder per env)"})
+
+    def __post_init__(self):
+        if self.env not in MUJOCO:
+            raise ValueError(f"unknown env {self.env!r}; allowed: {', '.join(MUJOCO)}")
+        if self.n < 1 or self.m < self.n:
+            raise ValueError(f"need 1 <= N <= M, got N={self.n}, M={self.m}")
+        if any(m < self.n for m in self.ms):
+            raise ValueError(f"every M of --ms must be >= N={self.n}, got {self.ms}")
+        if self.crash_horizon < self.n:
+            raise ValueError(f"crash_horizon ({self.crash_horizon}) must be >= N ({self.n})")
+        for name in ("episodes", "steps", "stride", "top_k"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+
+    def effective(self) -> "ComparePredictorsConfig":
+        if not self.quick:
+            return self
+        return dataclasses.replace(
+            self, episodes=1, steps=min(self.steps, 200), stride=max(self.stride, 10),
+            ms=tuple(m for m in self.ms if m <= 5) or (self.m,), crash_horizon=min(self.crash_horizon, 50),
+            quick=False,
+        )
+
+
+def _states(cfg: ComparePredictorsConfig, env, policy, vparams):
+    """Every stride-th state of ``episodes`` unattacked victim episodes: (states [S], obs [S, D], alive [S])."""
+    traj_fn = jax.jit(jax.vmap(lambda k: victim_trajectory(env, env.default_params, policy, vparams, k, cfg.steps)))
+    traj = traj_fn(jax.vmap(jax.random.key)(jnp.arange(cfg.episodes)))  # leaves [E, T, ...]
+
+    def flat(x):  # [E, T, ...] -> [E * ceil(T / stride), ...] (explicit sizes: some MJX leaves are empty)
+        y = x[:, :: cfg.stride]
+        return y.reshape((y.shape[0] * y.shape[1],) + y.shape[2:])
+
+    return jax.tree.map(flat, traj.states), flat(traj.obs), flat(traj.alive)
+
+
+def main(argv: list[str] | None = None) -> dict:
+    cfg = parse(ComparePredictorsConfig, argv).effective()
+    t_start = time.time()
+    env = make(cfg.env)
+    env_params = env.default_params
+    policy, vparams, vman = zoo.load_victim(zoo.resolve(cfg.victim or None, cfg.env, "victim"), env)
+    model, mparams, mman = zoo.load_model(zoo.resolve(cfg.model or None, cfg.env, "model"), env)
+    kind, size = (cfg.action_set, cfg.action_set_size) if cfg.action_set else DEFAULT_ACTION_SET[cfg.env]
+    planner = Enumerate(action_set(env.action_space, kind, size or None), horizon=cfg.n)
+    divergence = get_divergence(cfg.env, cfg.divergence)
+    cp_cfg = CPConfig(horizon_n=cfg.n, horizon_m=cfg.m)
+    cp_model, cp_oracle = make_pair(cp_cfg, model, env, policy, divergence, planner)
+    cmp = PredictorComparison(cp_model, cp_oracle, env, CompareConfig(
+        top_k=cfg.top_k, crash_horizon=cfg.crash_horizon, crash_all=cfg.crash_all, batch_size=cfg.batch_size))
+
+    t0 = time.time()
+    states, obs, alive = _states(cfg, env, policy, vparams)
+    t_traj = time.time() - t0
+    t0 = time.time()
+    res = jax.device_get(jax.jit(cmp.along)(mparams, env_params, env_params, vparams, states, obs))
+    t_cmp = time.time() - t0
+    alive_np = np.asarray(alive)
+    main_summary = summarize(res, alive_np)
+    print(f"[{cfg.env}] N={cfg.n} M={cfg.m} K={planner.num_candidates}: "
+          + ", ".join(f"{k}={v:.3f}" for k, v in main_summary.items() if isinstance(v, float)), flush=True)
+
+    t0 = time.time()
+    divs = {cfg.divergence: divergence}
+    if cfg.sweep_reward:
+        divs["reward"] = reward_divergence(cfg.env)
+    per_div = rank_correlation_vs_m(cp_model, env, cfg.ms, divs, mparams, env_params, vparams, states, obs,
+                                    top_k=cfg.top_k, batch_size=cfg.batch_size)
+    sweeps = {name: summarize_vs_m(per_m, alive_np) for name, per_m in per_div.items()}
+    for name, rows in sweeps.items():
+        for r in rows:
+            print(f"  T={name} M={r['m']}: spearman={r['spearman_mean']} top1={r['top1']:.3f} "
+                  f"top1_tied={r['top1_tied']:.3f} topk={r['topk']:.3f} regret={r['regret']:.3f} "
+                  f"(spearman defined at {r['spearman_defined']}/{r['states']} states)", flush=True)
+    t_sweep = time.time() - t0
+
+    out = Path(cfg.out) / cfg.env
+    result = {
+        "config": dataclasses.asdict(cfg),
+        "action_set": {"kind": kind, "size": size, "num_candidates": planner.num_candidates},
+        "victim": vman, "model": mman,
+        "comparison": main_summary,
+        "m_sweep": sweeps,
+        "per_state": {
+            "spearman": np.asarray(res.spearman).tolist(), "top1": np.asarray(res.top1).tolist(),
+            "crash_model": np.asarray(res.crash_model).tolist(), "crash_oracle": np.asarray(res.crash_oracle).tolist(),
+            "alive": alive_np.tolist(),
+        },
+        "timing_s": {"trajectories": t_traj, "comparison_with_compile": t_cmp, "m_sweep_with_compile": t_sweep,
+                     "total": time.time() - t_start},
+        "device": jax.devices()[0].device_kind,
+    }
+    atomic_write_text(out / "results.json", json.dumps(result, indent=1, default=float) + "\n")
+    plot(res, alive_np, sweeps, cfg, planner.num_candidates, out / "compare.png")
+    print(json.dumps({"out": str(out), "comparison": main_summary, "timing_s": result["timing_s"]}, indent=1))
+    return result
+
+
+def plot(res, alive: np.ndarray, sweeps: dict, cfg: ComparePredictorsConfig, k: int, path: Path) -> None:
+    """Left: model DAM vs oracle DAM over every (state, candidate); right: rank correlation vs M."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    dm, do = np.asarray(res.dam_model)[alive].ravel(), np.asarray(res.dam_oracle)[alive].ravel()
+    if dm.size > 20000:  # keep the figure light
+        idx = np.random.default_rng(0).choice(dm.size, 20000, replace=False)
+        dm, do = dm[idx], do[idx]
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4.3))
+    a1.scatter(do, dm, s=4, alpha=0.3)
+    hi = float(max(do.max(initial=0.0), dm.max(initial=0.0))) or 1.0
+    a1.plot([0, hi], [0, hi], color="gray", ls="--", lw=1, label="y = x")
+    a1.set_xlabel("oracle DAM (simulator)")
+    a1.set_ylabel("model DAM (learned)")
+    a1.set_title(f"{cfg.env}: N={cfg.n}, M={cfg.m}, K={k}")
+    a1.legend(fontsize=8)
+    for name, rows in sweeps.items():
+        ms = [r["m"] for r in rows]
+        sp = [np.nan if r["spearman_mean"] is None else r["spearman_mean"] for r in rows]
+        undefined = " (undefined: T constant)" if np.all(np.isnan(sp)) else ""
+        a2.plot(ms, sp, marker="o", label=f"Spearman, T={name}{undefined}")
+        a2.plot(ms, [r["top1_tied"] for r in rows], marker="s", ls=":", label=f"top-1 (ties ok), T={name}")
+    a2.set_xlabel("look-ahead M")
+    a2.set_ylabel("model vs oracle agreement")
+    a2.set_ylim(-1.05, 1.05)
+    a2.axhline(0, color="gray", lw=0.5)
+    a2.legend(fontsize=8)
+    a2.set_title("rank correlation of DAM vs M")
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=120)
+    plt.close(fig)
+    atomic_write_bytes(path, buf.getvalue())
+
+
+if __name__ == "__main__":
+    main()
