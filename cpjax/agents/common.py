@@ -154,6 +154,27 @@ def scalars(metrics: dict) -> dict[str, float]:
     return out
 
 
+def checkpointing_hook(
+    save: Callable[[PyTree], None],
+    checkpoint_path: Any,
+    checkpoint_every: int,
+    on_call: Callable[[PyTree, dict], Any] | None,
+) -> Callable[[PyTree, dict], bool]:
+    """The ``on_call`` of :func:`run_loop`: save every ``checkpoint_every`` calls, then the user's hook.
+
+    Returns True (stop) when the user's ``on_call`` does.
+    """
+    calls = [0]
+
+    def hook(state: PyTree, row: dict) -> bool:
+        calls[0] += 1
+        if checkpoint_path is not None and checkpoint_every > 0 and calls[0] % checkpoint_every == 0:
+            save(state)
+        return bool(on_call(state, row)) if on_call is not None else False
+
+    return hook
+
+
 def run_loop(
     update: Callable[[PyTree], tuple[PyTree, dict]],
     state: PyTree,

@@ -379,19 +379,7 @@ def observation_trace(
       forced: ``[N, *action_shape]``; n_forced: N for a candidate, 0 for the baseline (static).
       horizon: H >= N (static).
     """
-    n = forced.shape[0]
-    pad = jnp.zeros((horizon - n,) + forced.shape[1:], forced.dtype)
-    forced_h = jnp.concatenate([forced, pad], 0)
-
-    def body(z, inp):
-        i, a_forced = inp
-        a_victim = cp.policy.act(victim_params, cp.predictor.observe(pred_params, z))
-        a = jnp.where(i < n_forced, a_forced, a_victim.astype(a_forced.dtype))
-        z = cp.predictor.step(pred_params, z, a)
-        return z, cp.predictor.observe(pred_params, z)
-
-    _, obs = jax.lax.scan(body, z0, (jnp.arange(horizon), forced_h))
-    return obs
+    return cp.rollout_trace(pred_params, victim_params, z0, forced, n_forced, horizon)
 
 
 def _traces(cp: CriticalPoint, pred_params, victim_params, env_state, obs, key, horizon: int) -> tuple[Array, Array]:

@@ -21,8 +21,6 @@ or ``first`` (the first candidate in planner order with DAM > Δ, as in the pape
 from __future__ import annotations
 
 import math
-from typing import Literal
-
 import flax.struct
 import jax
 import jax.numpy as jnp
@@ -108,28 +106,35 @@ class CriticalPoint:
         self.horizon = cfg.horizon_n
 
     # ------------------------------------------------------------------ single-candidate pieces
-    def rollout(self, pred_params: PyTree, victim_params: Params, z0: PyTree, forced: Array, n_forced: int) -> Array:
-        """Predicted observation at t+M.
+    def rollout_trace(
+        self, pred_params: PyTree, victim_params: Params, z0: PyTree, forced: Array, n_forced: int, horizon: int | None = None
+    ) -> Array:
+        """Predicted observations after each step of a rollout: ``[H, obs_dim]`` (H = M by default).
 
         Args:
           z0: the predictor's planning state at t.
-          forced: ``[N, *action_shape]`` actions forced for the first ``n_forced`` steps.
+          forced: ``[N, *action_shape]`` actions forced for the first ``n_forced`` steps; the victim
+            acts on the predicted observation after that.
           n_forced: N for an attack candidate, 0 for the baseline (static).
-        Returns:
-          ``[obs_dim]`` the predicted observation at step t+M.
+          horizon: H >= N steps (static); row M-1 is the observation at t+M.
         """
-        m, n = self.cfg.horizon_m, forced.shape[0]
-        pad = jnp.zeros((m - n,) + forced.shape[1:], forced.dtype)
-        forced_m = jnp.concatenate([forced, pad], 0)
+        h, n = horizon or self.cfg.horizon_m, forced.shape[0]
+        pad = jnp.zeros((h - n,) + forced.shape[1:], forced.dtype)
+        forced_h = jnp.concatenate([forced, pad], 0)
 
         def body(z, inp):
             i, a_forced = inp
             a_victim = self.policy.act(victim_params, self.predictor.observe(pred_params, z))
             a = jnp.where(i < n_forced, a_forced, a_victim.astype(a_forced.dtype))
-            return self.predictor.step(pred_params, z, a), None
+            z = self.predictor.step(pred_params, z, a)
+            return z, self.predictor.observe(pred_params, z)
 
-        z, _ = jax.lax.scan(body, z0, (jnp.arange(m), forced_m))
-        return self.predictor.observe(pred_params, z)
+        _, obs = jax.lax.scan(body, z0, (jnp.arange(h), forced_h))
+        return obs
+
+    def rollout(self, pred_params: PyTree, victim_params: Params, z0: PyTree, forced: Array, n_forced: int) -> Array:
+        """Predicted observation at t+M: ``[obs_dim]`` (the last row of ``rollout_trace``)."""
+        return self.rollout_trace(pred_params, victim_params, z0, forced, n_forced)[-1]
 
     def baseline_divergence(self, pred_params: PyTree, victim_params: Params, z0: PyTree) -> Array:
         """T(s_{t+M}) with the victim acting on its own: a scalar."""

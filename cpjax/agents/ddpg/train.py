@@ -37,6 +37,7 @@ from cpjax.agents.common import (
     load_train_state,
     run_loop,
     save_train_state,
+    checkpointing_hook,
 )
 from cpjax.agents.ddpg.networks import DDPGNetworks, make_ddpg_networks
 from cpjax.agents.networks import NetworkPolicy
@@ -481,14 +482,8 @@ def train(
         state = load_checkpoint(checkpoint_path, trainer)
     else:
         state = trainer.init(jax.random.key(config.seed))
-    calls = [0]
-
-    def hook(s, row):
-        calls[0] += 1
-        if checkpoint_path is not None and checkpoint_every > 0 and calls[0] % checkpoint_every == 0:
-            save_checkpoint(checkpoint_path, trainer, s)
-        if on_call is not None:
-            on_call(s, row)
+    hook = checkpointing_hook(lambda s: save_checkpoint(checkpoint_path, trainer, s),
+                              checkpoint_path, checkpoint_every, on_call)
 
     state, history = run_loop(
         trainer.update,

@@ -35,6 +35,7 @@ from cpjax.agents.common import (
     masked_mean,
     run_loop,
     save_train_state,
+    checkpointing_hook,
 )
 from cpjax.agents.distributions import DiagGaussian
 from cpjax.agents.networks import NetworkPolicy
@@ -474,7 +475,7 @@ def train(
       checkpoint_path: where to save the train state (at the end, and every ``checkpoint_every``
         calls if > 0).
       resume: continue from ``checkpoint_path`` if it exists.
-      on_call: ``on_call(state, row)`` after each jitted call (logging, early stop via exception).
+      on_call: ``on_call(state, row)`` after each jitted call (logging); returning True stops early.
     Returns:
       ``(trainer, state, history)``; ``history`` holds one dict of floats per jitted call.
     """
@@ -483,14 +484,8 @@ def train(
         state = load_checkpoint(checkpoint_path, trainer)
     else:
         state = trainer.init(jax.random.key(config.seed))
-    calls = [0]
-
-    def hook(s, row):
-        calls[0] += 1
-        if checkpoint_path is not None and checkpoint_every > 0 and calls[0] % checkpoint_every == 0:
-            save_checkpoint(checkpoint_path, trainer, s)
-        if on_call is not None:
-            on_call(s, row)
+    hook = checkpointing_hook(lambda s: save_checkpoint(checkpoint_path, trainer, s),
+                              checkpoint_path, checkpoint_every, on_call)
 
     state, history = run_loop(
         trainer.update,
