@@ -1,6 +1,6 @@
 """Sanity run: cpjax PPO on brax/MJX ``inverted_pendulum`` (CPU), written to a JSON file.
 
-    python benchmarks/ppo_inverted_pendulum.py --total-steps 200000 --out results/ppo_ip.json
+    python benchmarks/ppo_inverted_pendulum.py --total-steps 200000 --out results/benchmarks/ppo_inverted_pendulum.json
 
 Reports the final deterministic evaluation return (max 1000), the training return, env-steps/s of
 the jitted training calls (compilation excluded, and separately the first call with it) and the
@@ -69,7 +69,7 @@ class BenchConfig:
     lr: float = field(default=1e-3, metadata={"help": "Adam learning rate"})
     seed: int = field(default=0, metadata={"help": "seed"})
     target: float = field(default=1000.0, metadata={"help": "training return that counts as solved"})
-    out: str = field(default="results/ppo_inverted_pendulum.json", metadata={"help": "JSON output"})
+    out: str = field(default="results/benchmarks/ppo_inverted_pendulum.json", metadata={"help": "JSON output"})
 
 
 def main(argv: list[str] | None = None) -> dict:
