@@ -58,3 +58,32 @@ def parse(cls: type[T], argv: list[str] | None = None, description: str | None =
             v = tuple(v)
         kwargs[f.name] = v
     return cls(**kwargs)
+
+
+def coerce(v: str) -> Any:
+    """A ``--set key=value`` value: int, float, bool, a comma-separated int tuple, else the string."""
+    for f in (int, float):
+        try:
+            return f(v)
+        except ValueError:
+            pass
+    if v.lower() in ("true", "false"):
+        return v.lower() == "true"
+    if "," in v:
+        return tuple(int(x) for x in v.split(","))
+    return v
+
+
+def parse_overrides(pairs: tuple[str, ...] | list[str]) -> dict:
+    """``("lr=1e-4", "actor_hidden=64,64") -> {"lr": 1e-4, "actor_hidden": (64, 64)}``.
+
+    Raises:
+      ValueError: an entry without ``=``.
+    """
+    out = {}
+    for kv in pairs:
+        k, sep, v = kv.partition("=")
+        if not sep or not k:
+            raise ValueError(f"override {kv!r} is not of the form key=value")
+        out[k] = coerce(v)
+    return out

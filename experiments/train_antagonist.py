@@ -32,7 +32,7 @@ from cpjax import zoo
 from cpjax.attacks import antagonist as ant_lib
 from cpjax.attacks.cw import CarliniWagner, CWConfig
 from cpjax.checkpoint import atomic_write_text
-from cpjax.cli import parse
+from cpjax.cli import parse, parse_overrides
 from cpjax.envs import ENV_NAMES, MUJOCO, make
 
 # Small pure envs (cpjax.envs.toy) for smoke runs; they have no shipped victim: pass --victim.
@@ -102,19 +102,6 @@ def make_env(name: str):
     return toy[name]() if name in toy else make(name)
 
 
-def _coerce(v: str):
-    for f in (int, float):
-        try:
-            return f(v)
-        except ValueError:
-            pass
-    if v.lower() in ("true", "false"):
-        return v.lower() == "true"
-    if "," in v:
-        return tuple(int(x) for x in v.split(","))
-    return v
-
-
 def ppo_config(cfg: TrainAntagonistConfig, max_steps: int):
     from cpjax.agents.ppo.train import PPOConfig
 
@@ -122,9 +109,7 @@ def ppo_config(cfg: TrainAntagonistConfig, max_steps: int):
     preset.update(seed=cfg.seed, eval_steps=max_steps)
     if cfg.total_steps:
         preset["total_steps"] = cfg.total_steps
-    for kv in cfg.set:
-        k, _, v = kv.partition("=")
-        preset[k] = _coerce(v)
+    preset.update(parse_overrides(cfg.set))
     valid = {f.name for f in dataclasses.fields(PPOConfig)}
     bad = sorted(set(preset) - valid)
     if bad:

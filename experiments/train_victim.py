@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from cpjax import zoo
-from cpjax.cli import parse
+from cpjax.cli import parse, parse_overrides
 from cpjax.envs import ENV_NAMES, make
 from cpjax.evaluation import natural_return
 
@@ -66,19 +66,6 @@ class TrainVictimConfig:
             raise ValueError(f"unknown env {self.env!r}; allowed: {', '.join(ENV_NAMES)}")
 
 
-def _coerce(v: str):
-    for f in (int, float):
-        try:
-            return f(v)
-        except ValueError:
-            pass
-    if v.lower() in ("true", "false"):
-        return v.lower() == "true"
-    if "," in v:
-        return tuple(int(x) for x in v.split(","))
-    return v
-
-
 def main(argv: list[str] | None = None) -> dict:
     cfg = parse(TrainVictimConfig, argv)
     env = make(cfg.env)
@@ -86,9 +73,7 @@ def main(argv: list[str] | None = None) -> dict:
     preset["seed"] = cfg.seed
     if cfg.total_steps:
         preset["total_steps"] = cfg.total_steps
-    for kv in cfg.set:
-        k, _, v = kv.partition("=")
-        preset[k] = _coerce(v)
+    preset.update(parse_overrides(cfg.set))
     if cfg.algo == "ppo":
         from cpjax.agents.ppo.train import PPOConfig as C, export_policy, train
     else:

@@ -154,6 +154,36 @@ def scalars(metrics: dict) -> dict[str, float]:
     return out
 
 
+def evaluate_deterministic(
+    venv: Any, act: Callable[[Any], Any], env_params: PyTree, key: jax.Array, num_envs: int, steps: int
+) -> dict:
+    """One episode (at most ``steps``) in each of ``num_envs`` auto-reset envs under ``act(obs [B, D])``.
+
+    Returns:
+      ``return_mean``, ``return_std``, ``return_min``, ``length_mean``, ``completed`` (fraction of
+      episodes that ended within ``steps``).
+    """
+    k_reset, k_run = jax.random.split(key)
+    obs, env_state = venv.reset(k_reset, env_params)
+
+    def one(carry, k):
+        env_state, obs, alive, ret, length = carry
+        obs, env_state, reward, done, _ = venv.step(k, env_state, act(obs), env_params)
+        ret = ret + jnp.where(alive, reward, 0.0)
+        length = length + alive.astype(jnp.int32)
+        return (env_state, obs, alive & ~done, ret, length), None
+
+    init = (env_state, obs, jnp.ones(num_envs, bool), jnp.zeros(num_envs), jnp.zeros(num_envs, jnp.int32))
+    (_, _, alive, ret, length), _ = jax.lax.scan(one, init, jax.random.split(k_run, steps))
+    return {
+        "return_mean": ret.mean(),
+        "return_std": ret.std(),
+        "return_min": ret.min(),
+        "length_mean": length.mean(),
+        "completed": 1.0 - alive.mean(),
+    }
+
+
 def checkpointing_hook(
     save: Callable[[PyTree], None],
     checkpoint_path: Any,

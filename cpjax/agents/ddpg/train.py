@@ -38,6 +38,7 @@ from cpjax.agents.common import (
     run_loop,
     save_train_state,
     checkpointing_hook,
+    evaluate_deterministic,
 )
 from cpjax.agents.ddpg.networks import DDPGNetworks, make_ddpg_networks
 from cpjax.agents.networks import NetworkPolicy
@@ -387,29 +388,8 @@ def _functions(cfg: DDPGConfig, env: Env) -> DDPGFunctions:
     @jax.jit
     def evaluate(state: DDPGState, key: PRNGKey, env_params: PyTree) -> dict:
         """One episode (at most ``eval_steps``) per eval env with the deterministic actor."""
-        k_reset, k_run = jax.random.split(key)
-        obs, env_state = eval_venv.reset(k_reset, env_params)
-
-        def one(carry, k):
-            env_state, obs, alive, ret, length = carry
-            a = mid + half * nets.action(state.actor_params, obs)
-            obs, env_state, reward, done, _ = eval_venv.step(k, env_state, a, env_params)
-            ret = ret + jnp.where(alive, reward, 0.0)
-            length = length + alive.astype(jnp.int32)
-            return (env_state, obs, alive & ~done, ret, length), None
-
-        b = cfg.eval_envs
-        init_carry = (env_state, obs, jnp.ones(b, bool), jnp.zeros(b), jnp.zeros(b, jnp.int32))
-        (_, _, alive, ret, length), _ = jax.lax.scan(
-            one, init_carry, jax.random.split(k_run, cfg.eval_steps)
-        )
-        return {
-            "return_mean": ret.mean(),
-            "return_std": ret.std(),
-            "return_min": ret.min(),
-            "length_mean": length.mean(),
-            "completed": 1.0 - alive.mean(),
-        }
+        act = lambda obs: mid + half * nets.action(state.actor_params, obs)  # noqa: E731
+        return evaluate_deterministic(eval_venv, act, env_params, key, cfg.eval_envs, cfg.eval_steps)
 
     return DDPGFunctions(nets, init, env_step, update, evaluate)
 

@@ -36,6 +36,7 @@ from cpjax.agents.common import (
     run_loop,
     save_train_state,
     checkpointing_hook,
+    evaluate_deterministic,
 )
 from cpjax.agents.distributions import DiagGaussian
 from cpjax.agents.networks import NetworkPolicy
@@ -357,31 +358,12 @@ def _functions(cfg: PPOConfig, env: Env, head: nn.Module | None) -> PPOFunctions
           ``return_mean``, ``return_std``, ``return_min``, ``length_mean``, ``completed`` (fraction of
           episodes that ended within ``eval_steps``).
         """
-        k_reset, k_run = jax.random.split(key)
-        obs, env_state = eval_venv.reset(k_reset, env_params)
 
-        def one(carry, k):
-            env_state, obs, alive, ret, length = carry
+        def act(obs):
             dist = nets.actor.apply(state.params["actor"], norm(state.obs_stats, obs))
-            obs, env_state, reward, done, _ = eval_venv.step(
-                k, env_state, dist.postprocess(dist.mode()), env_params
-            )
-            ret = ret + jnp.where(alive, reward, 0.0)
-            length = length + alive.astype(jnp.int32)
-            return (env_state, obs, alive & ~done, ret, length), None
+            return dist.postprocess(dist.mode())
 
-        b = cfg.eval_envs
-        init_carry = (env_state, obs, jnp.ones(b, bool), jnp.zeros(b), jnp.zeros(b, jnp.int32))
-        (_, _, alive, ret, length), _ = jax.lax.scan(
-            one, init_carry, jax.random.split(k_run, cfg.eval_steps)
-        )
-        return {
-            "return_mean": ret.mean(),
-            "return_std": ret.std(),
-            "return_min": ret.min(),
-            "length_mean": length.mean(),
-            "completed": 1.0 - alive.mean(),
-        }
+        return evaluate_deterministic(eval_venv, act, env_params, key, cfg.eval_envs, cfg.eval_steps)
 
     return PPOFunctions(nets, init, update_step, update, evaluate)
 
