@@ -8,9 +8,12 @@ to cpjax/checkpoints/<env>/antagonist_n<N> and evaluates it over ``--eval-seeds`
 target imposed (force) and with C&W in the loop.  Written after every N (atomically):
 results/antagonist/<env>/results.json (+ results.csv, one row per N and evaluation, and
 attacked_return_vs_n.png: mean attacked return with a 95% CI against N, the unattacked return as a
-reference line).  Every N's training state is resumable; ``--resume`` also skips the N already in
-results.json for the same configuration.  The budget is a traced parameter of the attack env, so all
-N share one compiled PPO update and one compiled evaluation.
+reference line).  By default (``--together``) the N still to train are trained in one program, PPO's
+update ``vmap``-ped over the budget (``cpjax.attacks.antagonist.train_budgets``: N x num_envs envs
+in one jitted call, each N's run the one it would have alone); ``--no-together`` trains them one
+after another.  Training states are resumable; ``--resume`` also skips the N already in results.json
+for the same configuration.  The budget is a traced parameter of the attack env, so all N share one
+compiled evaluation.
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ import importlib.util
 import io
 import json
 import sys
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -29,6 +33,7 @@ from typing import Literal
 import jax
 import numpy as np
 
+from cpjax.attacks import antagonist as ant_lib
 from cpjax.checkpoint import atomic_write_text
 from cpjax.cli import parse
 from cpjax.plotting import pyplot, save_png
@@ -64,6 +69,8 @@ class BudgetsConfig:
     resume: bool = field(default=False, metadata={"help": "resume training states and skip finished N"})
     progress: bool = field(default=True, metadata={"help": "progress bars"})
     log_every: int = field(default=0, metadata={"help": "print a progress line every k jitted calls (0: never)"})
+    max_minutes: float = field(default=0.0, metadata={"help": "stop training (then evaluate what was trained) after this many minutes of wall time; 0: no limit"})
+    together: bool = field(default=True, metadata={"help": "train all remaining N in one vmapped program (off: one after another)"})
 
     def __post_init__(self):
         if not self.budgets or min(self.budgets) < 1:
@@ -73,7 +80,8 @@ class BudgetsConfig:
     def key(self) -> str:
         """Hash of what changes the results (not budgets, resume, progress or output folders)."""
         d = {k: v for k, v in dataclasses.asdict(self).items()
-             if k not in ("budgets", "resume", "progress", "log_every", "out", "run_dir", "checkpoints")}
+             if k not in ("budgets", "resume", "progress", "log_every", "out", "run_dir", "checkpoints", "together",
+                          "max_minutes")}
         return hashlib.sha1(json.dumps(d, sort_keys=True).encode()).hexdigest()[:12]
 
 
@@ -161,15 +169,42 @@ def main(argv: list[str] | None = None) -> dict:
         atomic_write_text(out / "results.csv", buf.getvalue())
         return result
 
-    for n in cfg.budgets:
-        if str(n) in per_n:
-            continue
-        tcfg = train_config(cfg, n)
-        s = train_antagonist.run(tcfg, setup=setup, command=f"{command.strip()}  [budget {n}]")
-        per_n[str(n)] = {k: v for k, v in s.items()}
+    def record(n: int, s: dict) -> None:
+        per_n[str(n)] = dict(s)
         save()
         print(json.dumps({"budget": n, "natural": s["natural_return"], "force": s["force_return"], "cw": s["cw_return"],
-                          "cw_attacked": s["cw_attacked_mean"]}))
+                          "cw_attacked": s["cw_attacked_mean"]}), flush=True)
+
+    todo = [n for n in cfg.budgets if str(n) not in per_n]
+    if cfg.together and len(todo) > 1:
+        # one PPO run per N, all inside one vmapped jitted update (cpjax.attacks.antagonist.train_budgets)
+        tcfg0 = train_config(cfg, todo[0])
+        prep = train_antagonist.prepare(tcfg0, setup)
+        name = f"antagonist_{cfg.env}_n{'-'.join(map(str, todo))}_{cfg.mode}_s{cfg.seed}"
+        log, say = train_antagonist.logger(tcfg0, name, keys=tuple(f"last_return/n{n}" for n in todo))
+        ckpt = Path(cfg.run_dir) / name
+        t0 = time.time()
+
+        def on_call(state, row) -> bool:  # True stops training at the wall-clock limit
+            log(state, row)
+            return bool(cfg.max_minutes) and time.time() - t0 > 60.0 * cfg.max_minutes
+
+        trainer, state, history = ant_lib.train_budgets(
+            prep.pcfg, prep.aenv, prep.aparams, todo, checkpoint_path=ckpt, checkpoint_every=tcfg0.checkpoint_every,
+            resume=cfg.resume, progress=cfg.progress, on_call=on_call,
+        )
+        wall = time.time() - t0
+        say(f"trained N={todo} together: {int(state.iteration[0]) * prep.pcfg.steps_per_iter} env steps each, {wall:.1f} s")
+        for i, n in enumerate(todo):
+            s = train_antagonist.finish(
+                train_config(cfg, n), prep, trainer, ant_lib.budget_slice(state, i), history, wall,
+                f"{command.strip()}  [budget {n}; N={todo} trained together]", ckpt, say, budget_key=f"/n{n}",
+            )
+            record(n, s)
+    else:
+        for n in todo:
+            s = train_antagonist.run(train_config(cfg, n), setup=setup, command=f"{command.strip()}  [budget {n}]")
+            record(n, s)
     result = save()
     plot(result, out / "attacked_return_vs_n.png")
     print(json.dumps({"out": str(out), "natural": (result["natural"] or {}).get("return_mean"),

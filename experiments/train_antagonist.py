@@ -128,14 +128,25 @@ def load_setup(cfg: TrainAntagonistConfig):
     return env, policy, vparams, str(path), vman
 
 
-def run(cfg: TrainAntagonistConfig, setup=None, command: str = "") -> dict:
-    """Train (or resume), evaluate and save one antagonist; returns the evaluation summary.
+@dataclass(frozen=True)
+class Prepared:
+    """What training and evaluating one antagonist (or one per budget) share."""
 
-    Args:
-      cfg: the configuration.
-      setup: ``load_setup(cfg)``'s result, to share one loaded victim between runs.
-      command: the command line recorded in the manifest.
-    """
+    env: object
+    policy: object
+    vparams: object
+    vpath: str
+    vman: dict
+    aenv: ant_lib.AttackEnv
+    aparams: ant_lib.AttackEnvParams
+    pcfg: object  # PPOConfig
+    eval_cw: object
+    hyper: object
+    max_steps: int
+
+
+def prepare(cfg: TrainAntagonistConfig, setup=None) -> Prepared:
+    """The attack env, its params, the PPO config and the evaluation's C&W for ``cfg``."""
     env, policy, vparams, vpath, vman = setup or load_setup(cfg)
     env_params = env.default_params
     max_steps = cfg.eval_steps or int(getattr(env_params, "max_steps", 1000))
@@ -144,66 +155,103 @@ def run(cfg: TrainAntagonistConfig, setup=None, command: str = "") -> dict:
     aenv = ant_lib.AttackEnv(env, policy, cfg.budget, cfg.mode, train_cw if cfg.mode == "perturb" else None,
                              budget_obs=cfg.budget_obs)
     aparams = aenv.make_params(vparams, perturb_hyper=hyper)
-    pcfg = ppo_config(cfg, max_steps)
+    return Prepared(env, policy, vparams, vpath, vman, aenv, aparams, ppo_config(cfg, max_steps), eval_cw, hyper,
+                    max_steps)
 
-    name = f"antagonist_{cfg.env}_n{cfg.budget}_{cfg.mode}_s{cfg.seed}"
+
+def run_name(cfg: TrainAntagonistConfig) -> str:
+    return f"antagonist_{cfg.env}_n{cfg.budget}_{cfg.mode}_s{cfg.seed}"
+
+
+def logger(cfg: TrainAntagonistConfig, name: str, keys: tuple[str, ...] = ("last_return",)):
+    """``(on_call, say)``: ``on_call`` appends every row to ``<run-dir>/<name>.log.jsonl`` and prints a
+    line every ``--log-every`` calls (the ``keys`` of the row); ``say`` prints a tagged line."""
     run_dir = Path(cfg.run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     log_path = run_dir / f"{name}.log.jsonl"
     if not cfg.resume and log_path.exists():
         log_path.unlink()
-
     calls = [0]
-
-    def log(state, row):
-        with log_path.open("a") as f:
-            f.write(json.dumps(row) + "\n")
-        calls[0] += 1
-        if cfg.log_every and calls[0] % cfg.log_every == 0:
-            say(f"env_steps {row['env_steps']:.0f}  wall {row['wall_s']:.1f} s  "
-                f"antagonist return {row.get('last_return', float('nan')):.1f}")
 
     def say(msg: str) -> None:
         print(f"[{name}] {msg}", flush=True)
 
+    def on_call(state, row):
+        with log_path.open("a") as f:
+            f.write(json.dumps(row) + "\n")
+        calls[0] += 1
+        if cfg.log_every and calls[0] % cfg.log_every == 0:
+            rets = "  ".join(f"{k} {row.get(k, float('nan')):.1f}" for k in keys)
+            say(f"env_steps {row['env_steps']:.0f}  wall {row['wall_s']:.1f} s  antagonist {rets}")
+
+    return on_call, say
+
+
+def run(cfg: TrainAntagonistConfig, setup=None, command: str = "") -> dict:
+    """Train (or resume), evaluate and save one antagonist; returns the evaluation summary.
+
+    Args:
+      cfg: the configuration.
+      setup: ``load_setup(cfg)``'s result, to share one loaded victim between runs.
+      command: the command line recorded in the manifest.
+    """
+    prep = prepare(cfg, setup)
+    name = run_name(cfg)
+    on_call, say = logger(cfg, name)
     t0 = time.time()
     trainer, state, history = ant_lib.train(
-        pcfg, aenv, aparams, checkpoint_path=run_dir / name, checkpoint_every=cfg.checkpoint_every,
-        resume=cfg.resume, progress=cfg.progress, on_call=log,
+        prep.pcfg, prep.aenv, prep.aparams, checkpoint_path=Path(cfg.run_dir) / name,
+        checkpoint_every=cfg.checkpoint_every, resume=cfg.resume, progress=cfg.progress, on_call=on_call,
     )
-    wall = time.time() - t0
-    antagonist, ap = ant_lib.export_antagonist(trainer, state)
+    return finish(cfg, prep, trainer, state, history, time.time() - t0, command, Path(cfg.run_dir) / name, say)
+
+
+def one_budget(row: dict, budget_key: str) -> dict:
+    """One budget's metrics (``<name>/n<N>`` -> ``<name>``) and the counters of a ``train_budgets`` row."""
+    out = {k[: -len(budget_key)]: v for k, v in row.items() if k.endswith(budget_key)}
+    return out | {k: row[k] for k in ("iteration", "env_steps", "wall_s") if k in row}
+
+
+def finish(cfg: TrainAntagonistConfig, prep: Prepared, trainer, state, history: list[dict], wall: float,
+           command: str, train_checkpoint: Path, say=print, budget_key: str = "") -> dict:
+    """Export, save, evaluate (unattacked, force, C&W) and save again one trained antagonist.
+
+    ``budget_key`` (``"/n<N>"``) picks one budget's metrics out of :func:`ant_lib.train_budgets`' rows.
+    """
+    antagonist, ap = ant_lib.export_antagonist(trainer, state, budget=cfg.budget)
     out = cfg.out or str(zoo.CHECKPOINTS / cfg.env / f"antagonist_n{cfg.budget}")
-    last = dict(history[-1]) if history else {}
+    history = [one_budget(r, budget_key) for r in history] if budget_key else history
+    last = history[-1] if history else {}
+    pcfg = prep.pcfg
     manifest = dict(
-        env=env.name, mode=cfg.mode, seed=cfg.seed, victim=vpath, victim_algo=vman.get("algo"),
-        victim_natural=vman.get("natural"), ppo_config=dataclasses.asdict(pcfg),
+        env=prep.env.name, mode=cfg.mode, seed=cfg.seed, victim=prep.vpath, victim_algo=prep.vman.get("algo"),
+        victim_natural=prep.vman.get("natural"), ppo_config=dataclasses.asdict(pcfg),
         env_steps=int(state.iteration) * pcfg.steps_per_iter, train_wall_s_this_run=wall,
         history_tail=history[-3:], last=last, command=command, device=jax.devices()[0].device_kind,
-        train_checkpoint=str(run_dir / name),
+        train_checkpoint=str(train_checkpoint),
     )
     # saved before the (long) evaluation so that an interrupted evaluation loses no training
     ant_lib.save_antagonist(out, antagonist, ap, evaluation=None, **manifest)
 
     def ev(what: str, **kw) -> dict:
         t = time.time()
-        m, _ = ant_lib.evaluate(antagonist, ap, env, env_params, policy, vparams, seeds=cfg.eval_seeds,
-                                max_steps=max_steps, **kw)
+        m, _ = ant_lib.evaluate(antagonist, ap, prep.env, prep.env.default_params, prep.policy, prep.vparams,
+                                seeds=cfg.eval_seeds, max_steps=prep.max_steps, **kw)
         out = ant_lib.summarize(m)
         if cfg.log_every:
-            say(f"evaluation {what}: return {out['return_mean']:.1f}, {time.time() - t:.1f} s (with compile)")
+            say(f"N={cfg.budget} evaluation {what}: return {out['return_mean']:.1f}, {time.time() - t:.1f} s (with compile)")
         return out
 
     t1 = time.time()
     natural = ev("natural", budget=0)
     force = ev("force")
-    cw = ev("cw", perturbation=eval_cw, perturb_hyper=hyper)
+    cw = ev("cw", perturbation=prep.eval_cw, perturb_hyper=prep.hyper)
     evaluation = {
         "natural": natural, "force": force, "cw": cw,
         "cw_minus_force_return": cw["return_mean"] - force["return_mean"],
         "force_drop": natural["return_mean"] - force["return_mean"],
         "cw_drop": natural["return_mean"] - cw["return_mean"],
-        "seeds": cfg.eval_seeds, "max_steps": max_steps, "eval_wall_s": time.time() - t1,
+        "seeds": cfg.eval_seeds, "max_steps": prep.max_steps, "eval_wall_s": time.time() - t1,
         "cw_config": {"steps": cfg.cw_steps, "search_steps": cfg.cw_search},
     }
     ant_lib.save_antagonist(out, antagonist, ap, evaluation=evaluation, **manifest)
@@ -215,7 +263,7 @@ def run(cfg: TrainAntagonistConfig, setup=None, command: str = "") -> dict:
         "force_attacked_mean": force["attacked_mean"], "cw_attacked_mean": cw["attacked_mean"],
         "cw_success_rate": cw["perturb_success_rate"], "evaluation": evaluation,
     }
-    atomic_write_text(run_dir / f"{name}.summary.json", json.dumps(summary, indent=1) + "\n")
+    atomic_write_text(Path(cfg.run_dir) / f"{run_name(cfg)}.summary.json", json.dumps(summary, indent=1) + "\n")
     return summary
 
 

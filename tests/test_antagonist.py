@@ -373,3 +373,29 @@ def test_decide_without_budget_obs_needs_no_counter(key_reuse):
     d = go(jax.random.key(0))
     chex.assert_shape(d.plan, (1, 1))
     assert d.attack.dtype == jnp.bool_ and 0.0 < float(d.score) < 1.0
+
+
+def test_budgets_trained_together_match_their_runs_alone(cliff, tmp_path):
+    """train_budgets vmaps PPO over N: N=1's run equals train()'s (float noise only); N=3 keeps its budget."""
+    from cpjax.attacks.antagonist import budget_slice, train_budgets
+
+    path = tmp_path / "budgets"
+    trainer, state, history = train_budgets(CFG, cliff["aenv"], cliff["params"], (1, 3), progress=False,
+                                            checkpoint_path=path)
+    assert int(state.iteration[0]) == int(cliff["state"].iteration) == CFG.num_iters
+    one = budget_slice(state, 0)
+    for a, b in zip(jax.tree_util.tree_leaves(one.params), jax.tree_util.tree_leaves(cliff["state"].params)):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), atol=1e-2)
+    np.testing.assert_allclose(history[-1]["episode_return/n1"], cliff["history"][-1]["episode_return"], rtol=1e-3)
+    m1, _ = drive(cliff, *export_antagonist(trainer, one, budget=1))
+    assert m1.crashed.all() and (m1.first_attack == CRITICAL_T).all()
+    m3, trace = drive(cliff, *export_antagonist(trainer, budget_slice(state, 1), budget=3))
+    assert (np.asarray(m3.attacked) <= 3).all() and (np.asarray(trace["attacked"]).sum(0) <= 3).all()
+    # the checkpoint resumes only for the same budgets
+    _, again, rest = train_budgets(CFG, cliff["aenv"], cliff["params"], (1, 3), progress=False,
+                                   checkpoint_path=path, resume=True)
+    assert rest == [] and trees_equal(again.params, state.params)
+    with pytest.raises(CheckpointError):
+        train_budgets(CFG, cliff["aenv"], cliff["params"], (1, 2), progress=False, checkpoint_path=path, resume=True)
+    with pytest.raises(ValueError, match="budgets"):
+        train_budgets(CFG, cliff["aenv"], cliff["params"], (0, 2))
