@@ -195,12 +195,32 @@ def main(argv: list[str] | None = None) -> dict:
         )
         wall = time.time() - t0
         say(f"trained N={todo} together: {int(state.iteration[0]) * prep.pcfg.steps_per_iter} env steps each, {wall:.1f} s")
-        for i, n in enumerate(todo):
-            s = train_antagonist.finish(
-                train_config(cfg, n), prep, trainer, ant_lib.budget_slice(state, i), history, wall,
-                f"{command.strip()}  [budget {n}; N={todo} trained together]", ckpt, say, budget_key=f"/n{n}",
-            )
-            record(n, s)
+        trained = [
+            train_antagonist.export_and_save(train_config(cfg, n), prep, trainer, ant_lib.budget_slice(state, i), history,
+                                             wall, f"{command.strip()}  [budget {n}; N={todo} trained together]", ckpt,
+                                             budget_key=f"/n{n}")
+            for i, n in enumerate(todo)
+        ]
+        # all N's evaluations in one jitted call each (the unattacked one once: it does not depend on N)
+        env, kw = prep.env, dict(seeds=cfg.eval_seeds, max_steps=prep.max_steps)
+        stacked = jax.tree_util.tree_map(lambda *xs: jax.numpy.stack(xs), *(t.params for t in trained))
+        t1 = time.time()
+        m0, _ = ant_lib.evaluate(trained[0].antagonist, trained[0].params, env, env.default_params, prep.policy,
+                                 prep.vparams, budget=0, **kw)
+        natural = ant_lib.summarize(m0)
+        say(f"evaluation natural: return {natural['return_mean']:.1f}, {time.time() - t1:.1f} s (with compile)")
+        per_kind = {}
+        for kind, pkw in (("force", {}), ("cw", dict(perturbation=prep.eval_cw, perturb_hyper=prep.hyper))):
+            t2 = time.time()
+            m = ant_lib.evaluate_budgets(trained[0].antagonist, stacked, env, env.default_params, prep.policy,
+                                         prep.vparams, **kw, **pkw)
+            per_kind[kind] = [ant_lib.summarize(jax.tree_util.tree_map(lambda x: x[i], m)) for i in range(len(todo))]
+            say(f"evaluation {kind}, N={todo} at once: returns "
+                f"{[round(e['return_mean'], 1) for e in per_kind[kind]]}, {time.time() - t2:.1f} s (with compile)")
+        eval_wall = time.time() - t1
+        for i, (n, t) in enumerate(zip(todo, trained)):
+            record(n, train_antagonist.conclude(train_config(cfg, n), prep, t, natural, per_kind["force"][i],
+                                                per_kind["cw"][i], eval_wall))
     else:
         for n in todo:
             s = train_antagonist.run(train_config(cfg, n), setup=setup, command=f"{command.strip()}  [budget {n}]")

@@ -212,52 +212,51 @@ def one_budget(row: dict, budget_key: str) -> dict:
     return out | {k: row[k] for k in ("iteration", "env_steps", "wall_s") if k in row}
 
 
-def finish(cfg: TrainAntagonistConfig, prep: Prepared, trainer, state, history: list[dict], wall: float,
-           command: str, train_checkpoint: Path, say=print, budget_key: str = "") -> dict:
-    """Export, save, evaluate (unattacked, force, C&W) and save again one trained antagonist.
+@dataclass
+class Trained:
+    """An exported antagonist, saved (without evaluation yet) at ``out`` with ``manifest``."""
 
-    ``budget_key`` (``"/n<N>"``) picks one budget's metrics out of :func:`ant_lib.train_budgets`' rows.
-    """
+    antagonist: ant_lib.Antagonist
+    params: ant_lib.AntagonistParams
+    out: str
+    manifest: dict
+
+
+def export_and_save(cfg: TrainAntagonistConfig, prep: Prepared, trainer, state, history: list[dict], wall: float,
+                    command: str, train_checkpoint: Path, budget_key: str = "") -> Trained:
+    """Export the trained antagonist and save it, before the (long) evaluation, so that an interrupted
+    evaluation loses no training.  ``budget_key`` (``"/n<N>"``) picks one budget's metrics out of
+    :func:`ant_lib.train_budgets`' rows."""
     antagonist, ap = ant_lib.export_antagonist(trainer, state, budget=cfg.budget)
     out = cfg.out or str(zoo.CHECKPOINTS / cfg.env / f"antagonist_n{cfg.budget}")
     history = [one_budget(r, budget_key) for r in history] if budget_key else history
-    last = history[-1] if history else {}
     pcfg = prep.pcfg
     manifest = dict(
         env=prep.env.name, mode=cfg.mode, seed=cfg.seed, victim=prep.vpath, victim_algo=prep.vman.get("algo"),
         victim_natural=prep.vman.get("natural"), ppo_config=dataclasses.asdict(pcfg),
         env_steps=int(state.iteration) * pcfg.steps_per_iter, train_wall_s_this_run=wall,
-        history_tail=history[-3:], last=last, command=command, device=jax.devices()[0].device_kind,
-        train_checkpoint=str(train_checkpoint),
+        history_tail=history[-3:], last=history[-1] if history else {}, command=command,
+        device=jax.devices()[0].device_kind, train_checkpoint=str(train_checkpoint),
     )
-    # saved before the (long) evaluation so that an interrupted evaluation loses no training
     ant_lib.save_antagonist(out, antagonist, ap, evaluation=None, **manifest)
+    return Trained(antagonist, ap, out, manifest)
 
-    def ev(what: str, **kw) -> dict:
-        t = time.time()
-        m, _ = ant_lib.evaluate(antagonist, ap, prep.env, prep.env.default_params, prep.policy, prep.vparams,
-                                seeds=cfg.eval_seeds, max_steps=prep.max_steps, **kw)
-        out = ant_lib.summarize(m)
-        if cfg.log_every:
-            say(f"N={cfg.budget} evaluation {what}: return {out['return_mean']:.1f}, {time.time() - t:.1f} s (with compile)")
-        return out
 
-    t1 = time.time()
-    natural = ev("natural", budget=0)
-    force = ev("force")
-    cw = ev("cw", perturbation=prep.eval_cw, perturb_hyper=prep.hyper)
+def conclude(cfg: TrainAntagonistConfig, prep: Prepared, t: Trained, natural: dict, force: dict, cw: dict,
+             eval_wall: float) -> dict:
+    """Save ``t`` again with its evaluation (``summarize``d unattacked / force / C&W episodes); the summary."""
     evaluation = {
         "natural": natural, "force": force, "cw": cw,
         "cw_minus_force_return": cw["return_mean"] - force["return_mean"],
         "force_drop": natural["return_mean"] - force["return_mean"],
         "cw_drop": natural["return_mean"] - cw["return_mean"],
-        "seeds": cfg.eval_seeds, "max_steps": prep.max_steps, "eval_wall_s": time.time() - t1,
+        "seeds": cfg.eval_seeds, "max_steps": prep.max_steps, "eval_wall_s": eval_wall,
         "cw_config": {"steps": cfg.cw_steps, "search_steps": cfg.cw_search},
     }
-    ant_lib.save_antagonist(out, antagonist, ap, evaluation=evaluation, **manifest)
+    ant_lib.save_antagonist(t.out, t.antagonist, t.params, evaluation=evaluation, **t.manifest)
     summary = {
-        "out": out, "env": cfg.env, "budget": cfg.budget, "mode": cfg.mode,
-        "env_steps": int(state.iteration) * pcfg.steps_per_iter, "train_wall_s_this_run": wall,
+        "out": t.out, "env": cfg.env, "budget": cfg.budget, "mode": cfg.mode,
+        "env_steps": t.manifest["env_steps"], "train_wall_s_this_run": t.manifest["train_wall_s_this_run"],
         "natural_return": natural["return_mean"], "force_return": force["return_mean"],
         "cw_return": cw["return_mean"], "cw_minus_force_return": evaluation["cw_minus_force_return"],
         "force_attacked_mean": force["attacked_mean"], "cw_attacked_mean": cw["attacked_mean"],
@@ -265,6 +264,27 @@ def finish(cfg: TrainAntagonistConfig, prep: Prepared, trainer, state, history: 
     }
     atomic_write_text(Path(cfg.run_dir) / f"{run_name(cfg)}.summary.json", json.dumps(summary, indent=1) + "\n")
     return summary
+
+
+def finish(cfg: TrainAntagonistConfig, prep: Prepared, trainer, state, history: list[dict], wall: float,
+           command: str, train_checkpoint: Path, say=print) -> dict:
+    """Export, save, evaluate (unattacked, force, C&W) and save again one trained antagonist."""
+    t = export_and_save(cfg, prep, trainer, state, history, wall, command, train_checkpoint)
+
+    def ev(what: str, **kw) -> dict:
+        t0 = time.time()
+        m, _ = ant_lib.evaluate(t.antagonist, t.params, prep.env, prep.env.default_params, prep.policy,
+                                prep.vparams, seeds=cfg.eval_seeds, max_steps=prep.max_steps, **kw)
+        out = ant_lib.summarize(m)
+        if cfg.log_every:
+            say(f"N={cfg.budget} evaluation {what}: return {out['return_mean']:.1f}, {time.time() - t0:.1f} s (with compile)")
+        return out
+
+    t1 = time.time()
+    natural = ev("natural", budget=0)
+    force = ev("force")
+    cw = ev("cw", perturbation=prep.eval_cw, perturb_hyper=prep.hyper)
+    return conclude(cfg, prep, t, natural, force, cw, time.time() - t1)
 
 
 def main(argv: list[str] | None = None) -> dict:

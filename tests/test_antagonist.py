@@ -14,6 +14,7 @@ from cpjax.attacks.antagonist import (
     AttackEnv,
     budget_features,
     evaluate,
+    evaluate_budgets,
     export_antagonist,
     load_antagonist,
     save_antagonist,
@@ -391,6 +392,15 @@ def test_budgets_trained_together_match_their_runs_alone(cliff, tmp_path):
     assert m1.crashed.all() and (m1.first_attack == CRITICAL_T).all()
     m3, trace = drive(cliff, *export_antagonist(trainer, budget_slice(state, 1), budget=3))
     assert (np.asarray(m3.attacked) <= 3).all() and (np.asarray(trace["attacked"]).sum(0) <= 3).all()
+    # all antagonists evaluated in one vmapped call: each row as its own evaluation
+    stacked = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *(export_antagonist(trainer, budget_slice(state, i),
+                                                                                     budget=n)[1]
+                                                                  for i, n in enumerate((1, 3))))
+    mb = evaluate_budgets(export_antagonist(trainer, one)[0], stacked, cliff["env"], cliff["env"].default_params,
+                          cliff["victim"], None, seeds=EVAL_SEEDS, max_steps=CLIFF_STEPS)
+    for row, m in ((0, m1), (1, m3)):
+        np.testing.assert_array_equal(mb.attacked[row], m.attacked)
+        np.testing.assert_allclose(mb.ret[row], m.ret, rtol=1e-6)
     # the checkpoint resumes only for the same budgets
     _, again, rest = train_budgets(CFG, cliff["aenv"], cliff["params"], (1, 3), progress=False,
                                    checkpoint_path=path, resume=True)

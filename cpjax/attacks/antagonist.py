@@ -113,6 +113,7 @@ __all__ = [
     "save_antagonist",
     "load_antagonist",
     "evaluate",
+    "evaluate_budgets",
     "summarize",
 ]
 
@@ -812,6 +813,55 @@ def evaluate(
     ap = AttackParams(scheduler=bcast(params), perturb=hyper, budget=jnp.full((seeds,), budget, jnp.int32))
     m, trace = run(keys, counted.make_params(env_params, params), victim_params, ap)
     return jax.device_get(m), (jax.device_get(trace) if record else None)
+
+
+@functools.lru_cache(maxsize=16)
+def _runner_budgets(cfg: EpisodeConfig, env: AttackCounter, policy: Policy, antagonist: Antagonist, perturbation):
+    return jax.jit(jax.vmap(make_episode_fn(cfg, env, policy, antagonist, perturbation), in_axes=(None, 0, None, 0)))
+
+
+def evaluate_budgets(
+    antagonist: Antagonist,
+    params: AntagonistParams,
+    env: Env,
+    env_params: PyTree,
+    policy: Policy,
+    victim_params: Params,
+    *,
+    seeds: int = 20,
+    max_steps: int | None = None,
+    perturbation: Perturbation | None = None,
+    perturb_hyper: PyTree = None,
+) -> EpisodeMetrics:
+    """:func:`evaluate` for K antagonists at once (one per budget), in one jitted call.
+
+    Args:
+      params: ``AntagonistParams`` with a leading ``[K]`` axis (``params.budget`` ``[K]``: each
+        antagonist is run with its own budget), e.g. stacked from :func:`train_budgets`' export.
+      the rest: as :func:`evaluate` (the same seeds ``0..seeds-1`` for every antagonist).
+    Returns:
+      ``EpisodeMetrics`` with ``[K, seeds]`` numpy leaves; row k equals ``evaluate`` of antagonist k
+      (the episode driver ``vmap``-ped over the antagonists: under it the driver's ``lax.cond``
+      around the perturbation becomes a select, so C&W runs on every step of every episode).
+    """
+    max_steps = max_steps or int(getattr(env_params, "max_steps", 1000))
+    counted = AttackCounter(env, antagonist)
+    cfg = EpisodeConfig(max_steps=max_steps, force=perturbation is None, record=False)
+    run = _runner_budgets(cfg, counted, policy, antagonist, perturbation)
+    keys = jax.vmap(jax.random.key)(jnp.arange(seeds))
+    bcast = lambda tree: jax.tree_util.tree_map(  # noqa: E731
+        lambda x: jnp.broadcast_to(jnp.asarray(x), (seeds,) + jnp.shape(x)), tree
+    )
+
+    def one(p: AntagonistParams):
+        hyper = jnp.zeros((seeds,)) if perturbation is None else bcast(perturb_hyper)
+        return counted.make_params(env_params, p), AttackParams(
+            scheduler=bcast(p), perturb=hyper, budget=jnp.full((seeds,), p.budget, jnp.int32)
+        )
+
+    counted_params, attack_params = jax.vmap(one)(params)
+    m, _ = run(keys, counted_params, victim_params, attack_params)
+    return jax.device_get(m)
 
 
 def summarize(m: EpisodeMetrics) -> dict:
