@@ -70,6 +70,8 @@ class BudgetsConfig:
     progress: bool = field(default=True, metadata={"help": "progress bars"})
     log_every: int = field(default=0, metadata={"help": "print a progress line every k jitted calls (0: never)"})
     max_minutes: float = field(default=0.0, metadata={"help": "stop training (then evaluate what was trained) after this many minutes of wall time; 0: no limit"})
+    evaluate: bool = field(default=True, metadata={"help": "evaluate after training (--no-evaluate: train and save the antagonists only; evaluate them later with --eval-only)"})
+    eval_only: bool = field(default=False, metadata={"help": "no training: evaluate the antagonists already saved in --checkpoints"})
     together: bool = field(default=True, metadata={"help": "train all remaining N in one vmapped program (off: one after another)"})
 
     def __post_init__(self):
@@ -81,7 +83,7 @@ class BudgetsConfig:
         """Hash of what changes the results (not budgets, resume, progress or output folders)."""
         d = {k: v for k, v in dataclasses.asdict(self).items()
              if k not in ("budgets", "resume", "progress", "log_every", "out", "run_dir", "checkpoints", "together",
-                          "max_minutes")}
+                          "max_minutes", "evaluate", "eval_only")}
         return hashlib.sha1(json.dumps(d, sort_keys=True).encode()).hexdigest()[:12]
 
 
@@ -136,6 +138,40 @@ def plot(result: dict, path: Path) -> None:
     save_png(fig, path)
 
 
+def load_trained(tcfg, prep) -> "train_antagonist.Trained":
+    """A saved antagonist (``tcfg.out``) as ``Trained``, for ``--eval-only``."""
+    antagonist, params, manifest = ant_lib.load_antagonist(tcfg.out, prep.env)
+    if int(params.budget) != tcfg.budget:
+        raise ValueError(f"{tcfg.out} holds an antagonist for N={int(params.budget)}, not N={tcfg.budget}")
+    manifest = {k: v for k, v in manifest.items() if k not in ("kind", "antagonist", "budget", "evaluation")}
+    return train_antagonist.Trained(antagonist, params, tcfg.out, manifest)
+
+
+def evaluate_all(cfg: BudgetsConfig, prep, trained: list, todo: list[int], say) -> list[dict]:
+    """Evaluate every trained antagonist: the unattacked victim once (it does not depend on N), then all
+    N at once with a' imposed and with C&W in the loop (``evaluate_budgets``); saves each antagonist
+    with its evaluation and returns the summaries, in the order of ``todo``."""
+    env, kw = prep.env, dict(seeds=cfg.eval_seeds, max_steps=prep.max_steps)
+    stacked = jax.tree_util.tree_map(lambda *xs: jax.numpy.stack(xs), *(t.params for t in trained))
+    t1 = time.time()
+    m0, _ = ant_lib.evaluate(trained[0].antagonist, trained[0].params, env, env.default_params, prep.policy,
+                             prep.vparams, budget=0, **kw)
+    natural = ant_lib.summarize(m0)
+    say(f"evaluation natural: return {natural['return_mean']:.1f}, {time.time() - t1:.1f} s (with compile)")
+    per_kind = {}
+    for kind, pkw in (("force", {}), ("cw", dict(perturbation=prep.eval_cw, perturb_hyper=prep.hyper))):
+        t2 = time.time()
+        m = ant_lib.evaluate_budgets(trained[0].antagonist, stacked, env, env.default_params, prep.policy,
+                                     prep.vparams, **kw, **pkw)
+        per_kind[kind] = [ant_lib.summarize(jax.tree_util.tree_map(lambda x: x[i], m)) for i in range(len(todo))]
+        say(f"evaluation {kind}, N={todo} at once: returns "
+            f"{[round(e['return_mean'], 1) for e in per_kind[kind]]}, {time.time() - t2:.1f} s (with compile)")
+    eval_wall = time.time() - t1
+    return [train_antagonist.conclude(train_config(cfg, n), prep, t, natural, per_kind["force"][i], per_kind["cw"][i],
+                                      eval_wall)
+            for i, (n, t) in enumerate(zip(todo, trained))]
+
+
 def main(argv: list[str] | None = None) -> dict:
     cfg = parse(BudgetsConfig, argv)
     out = Path(cfg.out) / cfg.env
@@ -176,7 +212,14 @@ def main(argv: list[str] | None = None) -> dict:
                           "cw_attacked": s["cw_attacked_mean"]}), flush=True)
 
     todo = [n for n in cfg.budgets if str(n) not in per_n]
-    if cfg.together and len(todo) > 1:
+    if not cfg.together and (cfg.eval_only or not cfg.evaluate):
+        raise ValueError("--eval-only and --no-evaluate go with --together (the default)")
+    trained, prep = [], None
+    if todo and cfg.eval_only:
+        prep = train_antagonist.prepare(train_config(cfg, todo[0]), setup)
+        say = lambda msg: print(f"[antagonists {cfg.env}] {msg}", flush=True)  # noqa: E731
+        trained = [load_trained(train_config(cfg, n), prep) for n in todo]
+    elif todo and cfg.together:
         # one PPO run per N, all inside one vmapped jitted update (cpjax.attacks.antagonist.train_budgets)
         tcfg0 = train_config(cfg, todo[0])
         prep = train_antagonist.prepare(tcfg0, setup)
@@ -201,30 +244,15 @@ def main(argv: list[str] | None = None) -> dict:
                                              budget_key=f"/n{n}")
             for i, n in enumerate(todo)
         ]
-        # all N's evaluations in one jitted call each (the unattacked one once: it does not depend on N)
-        env, kw = prep.env, dict(seeds=cfg.eval_seeds, max_steps=prep.max_steps)
-        stacked = jax.tree_util.tree_map(lambda *xs: jax.numpy.stack(xs), *(t.params for t in trained))
-        t1 = time.time()
-        m0, _ = ant_lib.evaluate(trained[0].antagonist, trained[0].params, env, env.default_params, prep.policy,
-                                 prep.vparams, budget=0, **kw)
-        natural = ant_lib.summarize(m0)
-        say(f"evaluation natural: return {natural['return_mean']:.1f}, {time.time() - t1:.1f} s (with compile)")
-        per_kind = {}
-        for kind, pkw in (("force", {}), ("cw", dict(perturbation=prep.eval_cw, perturb_hyper=prep.hyper))):
-            t2 = time.time()
-            m = ant_lib.evaluate_budgets(trained[0].antagonist, stacked, env, env.default_params, prep.policy,
-                                         prep.vparams, **kw, **pkw)
-            per_kind[kind] = [ant_lib.summarize(jax.tree_util.tree_map(lambda x: x[i], m)) for i in range(len(todo))]
-            say(f"evaluation {kind}, N={todo} at once: returns "
-                f"{[round(e['return_mean'], 1) for e in per_kind[kind]]}, {time.time() - t2:.1f} s (with compile)")
-        eval_wall = time.time() - t1
-        for i, (n, t) in enumerate(zip(todo, trained)):
-            record(n, train_antagonist.conclude(train_config(cfg, n), prep, t, natural, per_kind["force"][i],
-                                                per_kind["cw"][i], eval_wall))
     else:
         for n in todo:
             s = train_antagonist.run(train_config(cfg, n), setup=setup, command=f"{command.strip()}  [budget {n}]")
             record(n, s)
+    if trained and cfg.evaluate:
+        for n, s in zip(todo, evaluate_all(cfg, prep, trained, todo, say)):
+            record(n, s)
+    elif trained:
+        print(f"--no-evaluate: saved {[t.out for t in trained]}; evaluate with --eval-only", flush=True)
     result = save()
     plot(result, out / "attacked_return_vs_n.png")
     print(json.dumps({"out": str(out), "natural": (result["natural"] or {}).get("return_mean"),

@@ -6,7 +6,8 @@
 # what it trained (20 seeds: unattacked, a' imposed, C&W in the loop), writing after every N:
 # OUT_DIR/antagonist/ENV/results.{json,csv} + plot, the antagonists under OUT_DIR/checkpoints/ENV/,
 # OUT_DIR/ENV.log (a line every 2 jitted calls, evaluation timings) and the training log
-# OUT_DIR/*.log.jsonl.  The PPO states (10240 MJX states each) stay in /tmp: too big to bring back.
+# OUT_DIR/*.log.jsonl.  ANTAGONIST_ARGS adds arguments (e.g. --no-evaluate: train only, then evaluate
+# elsewhere with antagonist_budgets.py --eval-only).  The PPO states (10240 MJX states each) stay in /tmp: too big to bring back.
 set -u
 usage="usage: train_all_antagonists.sh OUT_DIR STEPS_PER_N TRAIN_MINUTES ENV [ENV ...]"
 out=${1:?$usage}
@@ -22,7 +23,7 @@ for env in "$@"; do
   (
     python3 experiments/antagonist_budgets.py --env "$env" --total-steps "$steps" --max-minutes "$mins" \
       --set num_envs=2048 rollout_len=32 minibatches=32 iters_per_call=5 --out "$out/antagonist" \
-      --checkpoints "$out/checkpoints/$env" --run-dir "/tmp/antagonist_runs_$env" --no-progress --log-every 2 \
+      --checkpoints "$out/checkpoints/$env" --run-dir "/tmp/antagonist_runs_$env" --no-progress --log-every 2 ${ANTAGONIST_ARGS:-} \
       > "$out/$env.log" 2>&1
     echo "$env exit $? after $((SECONDS - start)) s"
     cp /tmp/antagonist_runs_"$env"/*.log.jsonl "$out/" 2>/dev/null
