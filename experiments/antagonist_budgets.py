@@ -59,6 +59,7 @@ class BudgetsConfig:
     victim: str = field(default="", metadata={"help": "victim checkpoint (default: the shipped one)"})
     seed: int = field(default=0, metadata={"help": "training seed"})
     set: tuple[str, ...] = field(default=(), metadata={"help": "PPO config overrides key=value"})
+    init_attack_logit: float = field(default=0.0, metadata={"help": "initial attack logit of the Bernoulli head (0: p = 0.5; -4.6: p = 0.01)"})
     eval_seeds: int = field(default=20, metadata={"help": "evaluation episodes per N"})
     eval_steps: int = field(default=0, metadata={"help": "evaluation episode length (0: the env's)"})
     cw_steps: int = field(default=60, metadata={"help": "C&W Adam steps per round (evaluation)"})
@@ -91,7 +92,8 @@ def train_config(cfg: BudgetsConfig, n: int):
     C = train_antagonist.TrainAntagonistConfig
     ckpt_dir = cfg.checkpoints or str(Path(train_antagonist.zoo.CHECKPOINTS) / cfg.env)
     return C(env=cfg.env, budget=n, mode=cfg.mode, total_steps=cfg.total_steps, victim=cfg.victim, seed=cfg.seed,
-             set=cfg.set, out=str(Path(ckpt_dir) / f"antagonist_n{n}"), run_dir=cfg.run_dir, resume=cfg.resume,
+             set=cfg.set, init_attack_logit=cfg.init_attack_logit, out=str(Path(ckpt_dir) / f"antagonist_n{n}"),
+             run_dir=cfg.run_dir, resume=cfg.resume,
              eval_seeds=cfg.eval_seeds, eval_steps=cfg.eval_steps, cw_steps=cfg.cw_steps, cw_search=cfg.cw_search,
              progress=cfg.progress, log_every=cfg.log_every)
 
@@ -234,7 +236,7 @@ def main(argv: list[str] | None = None) -> dict:
 
         trainer, state, history = ant_lib.train_budgets(
             prep.pcfg, prep.aenv, prep.aparams, todo, checkpoint_path=ckpt, checkpoint_every=tcfg0.checkpoint_every,
-            resume=cfg.resume, progress=cfg.progress, on_call=on_call,
+            resume=cfg.resume, progress=cfg.progress, on_call=on_call, init_attack_logit=cfg.init_attack_logit,
         )
         wall = time.time() - t0
         say(f"trained N={todo} together: {int(state.iteration[0]) * prep.pcfg.steps_per_iter} env steps each, {wall:.1f} s")

@@ -68,6 +68,7 @@ class TrainAntagonistConfig:
     victim: str = field(default="", metadata={"help": "victim checkpoint (default: the shipped one for --env)"})
     seed: int = field(default=0, metadata={"help": "training seed"})
     set: tuple[str, ...] = field(default=(), metadata={"help": "PPO config overrides key=value"})
+    init_attack_logit: float = field(default=0.0, metadata={"help": "initial attack logit of the Bernoulli head (0: p = 0.5; -4.6: p = 0.01, exploratory attacks spread over the episode)"})
     budget_obs: bool = field(default=True, metadata={"help": "the antagonist observes its remaining budget"})
     out: str = field(default="", metadata={"help": "output checkpoint (default: cpjax/checkpoints/<env>/antagonist_n<N>)"})
     run_dir: str = field(default="runs", metadata={"help": "where the resumable training state and log go"})
@@ -202,6 +203,7 @@ def run(cfg: TrainAntagonistConfig, setup=None, command: str = "") -> dict:
     trainer, state, history = ant_lib.train(
         prep.pcfg, prep.aenv, prep.aparams, checkpoint_path=Path(cfg.run_dir) / name,
         checkpoint_every=cfg.checkpoint_every, resume=cfg.resume, progress=cfg.progress, on_call=on_call,
+        init_attack_logit=cfg.init_attack_logit,
     )
     return finish(cfg, prep, trainer, state, history, time.time() - t0, command, Path(cfg.run_dir) / name, say)
 

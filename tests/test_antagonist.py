@@ -409,3 +409,21 @@ def test_budgets_trained_together_match_their_runs_alone(cliff, tmp_path):
         train_budgets(CFG, cliff["aenv"], cliff["params"], (1, 2), progress=False, checkpoint_path=path, resume=True)
     with pytest.raises(ValueError, match="budgets"):
         train_budgets(CFG, cliff["aenv"], cliff["params"], (0, 2))
+
+
+def test_initial_attack_probability_follows_init_attack_logit(tmp_path):
+    """A negative initial logit makes exploratory attacks rare; the setting survives save / load."""
+    from cpjax.agents.ppo.networks import Actor
+
+    env = CliffEnv()
+    aenv = AttackEnv(env, ZeroPolicy(env.action_space), budget_n=2)
+    actor = Actor((16,), aenv.head(init_attack_logit=-4.6))
+    params = actor.init(jax.random.key(0), jnp.zeros((aenv.obs_dim,)))
+    obs = jax.random.normal(jax.random.key(1), (64, aenv.obs_dim))
+    p = jax.nn.sigmoid(jax.vmap(lambda o: actor.apply(params, o).parts[0].logit)(obs))
+    np.testing.assert_allclose(np.asarray(p), 0.01, atol=2e-3)
+    ant = Antagonist(actor, aenv.victim_space, env.obs_dim)
+    ap = ant.init(jax.random.key(2), budget=2)
+    save_antagonist(tmp_path / "a", ant, ap, env=env.name)
+    ant2, _, _ = load_antagonist(tmp_path / "a", env)
+    assert ant2 == ant and ant2.config()["init_attack_logit"] == pytest.approx(-4.6)

@@ -318,9 +318,9 @@ class AttackEnv:
         which only suits a victim without parameters: otherwise call :meth:`make_params`)."""
         return self.make_params(self.victim_params)
 
-    def head(self, init_log_std: float = 0.0) -> nn.Module:
+    def head(self, init_log_std: float = 0.0, init_attack_logit: float = 0.0) -> nn.Module:
         """PPO's head for this env's action: see :func:`antagonist_head`."""
-        return antagonist_head(self.victim_space, init_log_std)
+        return antagonist_head(self.victim_space, init_log_std, init_attack_logit)
 
     # --------------------------------------------------------------------------------- env
     def observe(self, state: AttackEnvState, params: AttackEnvParams) -> Array:
@@ -388,12 +388,15 @@ class AttackEnv:
         return self.observe(new, params), new, -reward, done, info
 
 
-def antagonist_head(victim_space: ActionSpace, init_log_std: float = 0.0) -> nn.Module:
-    """``JointHead((BernoulliHead(), target head))`` for PPO.
+def antagonist_head(victim_space: ActionSpace, init_log_std: float = 0.0, init_attack_logit: float = 0.0) -> nn.Module:
+    """``JointHead((BernoulliHead(init_attack_logit), target head))`` for PPO.
 
     The target head is a tanh-squashed ``GaussianHead`` into the victim's box, or a
     ``CategoricalHead(n)`` for a discrete victim.  Its samples are the pair ``(attack, target)``
-    that ``AttackEnv.step`` accepts.
+    that ``AttackEnv.step`` accepts.  ``init_attack_logit`` sets the initial attack probability
+    sigmoid(logit): at 0 (p = 0.5) a small budget is spent in the first steps of every episode, so
+    the antagonist only ever sees attacks there; a negative logit (e.g. -4.6, p = 0.01) spreads its
+    exploratory attacks over the whole episode.
     """
     from cpjax.agents.ppo.networks import BernoulliHead, CategoricalHead, GaussianHead, JointHead
 
@@ -404,7 +407,7 @@ def antagonist_head(victim_space: ActionSpace, init_log_std: float = 0.0) -> nn.
             victim_space.act_dim, squash="tanh", low=victim_space.low, high=victim_space.high,
             init_log_std=init_log_std,
         )
-    return JointHead((BernoulliHead(), target))
+    return JointHead((BernoulliHead(init_attack_logit), target))
 
 
 # ------------------------------------------------------------------------ the trained antagonist
@@ -479,6 +482,7 @@ class Antagonist:
             "actor_hidden": list(self.actor.hidden),
             "activation": self.actor.activation,
             "budget_obs": self.budget_obs,
+            "init_attack_logit": float(getattr(self.actor.head.heads[0], "init_logit", 0.0)),
         }
 
     @classmethod
@@ -492,7 +496,8 @@ class Antagonist:
             space = BoxSpace(act_dim=int(s["act_dim"]), low=float(s["low"]), high=float(s["high"]))
         else:
             raise checkpoint.CheckpointError(f"unknown victim action space kind {s['kind']!r}; allowed: box, discrete")
-        actor = Actor(tuple(cfg["actor_hidden"]), antagonist_head(space), cfg["activation"])
+        head = antagonist_head(space, init_attack_logit=float(cfg.get("init_attack_logit", 0.0)))
+        actor = Actor(tuple(cfg["actor_hidden"]), head, cfg["activation"])
         return cls(actor, space, cfg["victim_obs_dim"], cfg["budget_obs"])
 
     # ------------------------------------------------------------------------------ policy
@@ -625,13 +630,14 @@ def train(config, attack_env: AttackEnv, env_params: AttackEnvParams, **kwargs):
       attack_env: the :class:`AttackEnv`.
       env_params: its ``AttackEnvParams`` (victim, budget, ...).
       **kwargs: forwarded to ``ppo.train`` (``checkpoint_path``, ``checkpoint_every``, ``resume``,
-        ``progress``, ``on_call``); ``init_log_std`` goes to the head.
+        ``progress``, ``on_call``); ``init_log_std`` and ``init_attack_logit`` go to the head
+        (:func:`antagonist_head`).
     Returns:
       ``(trainer, state, history)`` as ``ppo.train``.
     """
     from cpjax.agents.ppo.train import train as ppo_train
 
-    head = attack_env.head(kwargs.pop("init_log_std", 0.0))
+    head = attack_env.head(kwargs.pop("init_log_std", 0.0), kwargs.pop("init_attack_logit", 0.0))
     return ppo_train(config, attack_env, env_params, head=head, **kwargs)
 
 
@@ -642,6 +648,7 @@ def train_budgets(
     budgets: tuple[int, ...] | list[int],
     *,
     init_log_std: float = 0.0,
+    init_attack_logit: float = 0.0,
     progress: bool = True,
     checkpoint_path: str | Path | None = None,
     checkpoint_every: int = 0,
@@ -661,7 +668,8 @@ def train_budgets(
       attack_env: the :class:`AttackEnv`.
       env_params: its ``AttackEnvParams``; its ``budget`` is replaced by each of ``budgets``.
       budgets: the N to train, each >= 1.
-      init_log_std, progress, checkpoint_path, checkpoint_every, resume, on_call: as :func:`train`
+      init_log_std, init_attack_logit, progress, checkpoint_path, checkpoint_every, resume, on_call: as
+        :func:`train` (the two ``init_`` arguments go to :func:`antagonist_head`)
         (the checkpoint holds all budgets' states; it resumes only for the same budgets).
     Returns:
       ``(trainer, state, history)``: ``state`` is a ``PPOState`` whose leaves have a leading
@@ -674,7 +682,7 @@ def train_budgets(
     budgets = tuple(int(n) for n in budgets)
     if not budgets or min(budgets) < 1 or len(set(budgets)) != len(budgets):
         raise ValueError(f"budgets must be distinct ints >= 1, got {budgets}")
-    trainer = make_train(config, attack_env, env_params, attack_env.head(init_log_std))
+    trainer = make_train(config, attack_env, env_params, attack_env.head(init_log_std, init_attack_logit))
     fns = trainer.fns
     batched = env_params.replace(budget=jnp.asarray(budgets, jnp.int32))
     axes = jax.tree_util.tree_map(lambda _: None, env_params).replace(budget=0)

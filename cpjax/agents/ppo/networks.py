@@ -72,11 +72,15 @@ class GaussianHead(nn.Module):
 
 
 class BernoulliHead(nn.Module):
-    """One logit from the features."""
+    """One logit from the features; it starts near ``init_logit`` (p = sigmoid(init_logit))."""
+
+    init_logit: float = 0.0
 
     @nn.compact
     def __call__(self, x: Array) -> Bernoulli:
-        return Bernoulli(nn.Dense(1, kernel_init=nn.initializers.orthogonal(0.01))(x)[..., 0])
+        dense = nn.Dense(1, kernel_init=nn.initializers.orthogonal(0.01),
+                         bias_init=nn.initializers.constant(self.init_logit))
+        return Bernoulli(dense(x)[..., 0])
 
 
 class JointHead(nn.Module):
