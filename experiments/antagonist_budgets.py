@@ -31,7 +31,6 @@ from pathlib import Path
 from typing import Literal
 
 import jax
-import numpy as np
 
 from cpjax.attacks import antagonist as ant_lib
 from cpjax.checkpoint import atomic_write_text

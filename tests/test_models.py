@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from cpjax.models.dynamics import LearnedModel, Normalizer, SimulatorPredictor
-from cpjax.models.train import ModelTrainConfig, Transitions, collect_transitions, evaluate_model, split_holdout, train_model
+from cpjax.models.train import ModelTrainConfig, collect_transitions, evaluate_model, split_holdout, train_model
 
 from fakes import CliffEnv, ZeroPolicy
 

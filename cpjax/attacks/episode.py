@@ -123,7 +123,6 @@ def make_episode_fn(
     if perturbation is None and not cfg.force:
         raise ValueError("a perturbation is required unless cfg.force=True (impose the target action)")
     n = scheduler.horizon
-    space = policy.action_space
 
     # a scheduler that observes its remaining budget (the antagonist) declares it and gets the count
     wants_count = bool(getattr(scheduler, "wants_attack_count", False))
