@@ -813,14 +813,25 @@ def evaluate(
     counted = AttackCounter(env, antagonist)
     cfg = EpisodeConfig(max_steps=max_steps, force=perturbation is None, record=record)
     run = _runner(cfg, counted, policy, antagonist, perturbation)
-    keys = jax.vmap(jax.random.key)(jnp.arange(seeds))
+    m, trace = run(_seed_keys(seeds), *_episode_inputs(counted, env_params, params, victim_params, seeds,
+                                                       perturbation, perturb_hyper))
+    return jax.device_get(m), (jax.device_get(trace) if record else None)
+
+
+def _seed_keys(seeds: int) -> Array:
+    return jax.vmap(jax.random.key)(jnp.arange(seeds))
+
+
+def _episode_inputs(counted: AttackCounter, env_params: PyTree, params: AntagonistParams, victim_params: Params,
+                    seeds: int, perturbation: Perturbation | None, perturb_hyper: PyTree):
+    """``(env params, victim params, AttackParams)`` of ``make_episode_fn`` for ``seeds`` episodes of one
+    antagonist, run with its own ``params.budget``."""
     bcast = lambda tree: jax.tree_util.tree_map(  # noqa: E731
         lambda x: jnp.broadcast_to(jnp.asarray(x), (seeds,) + jnp.shape(x)), tree
     )
     hyper = jnp.zeros((seeds,)) if perturbation is None else bcast(perturb_hyper)
-    ap = AttackParams(scheduler=bcast(params), perturb=hyper, budget=jnp.full((seeds,), budget, jnp.int32))
-    m, trace = run(keys, counted.make_params(env_params, params), victim_params, ap)
-    return jax.device_get(m), (jax.device_get(trace) if record else None)
+    ap = AttackParams(scheduler=bcast(params), perturb=hyper, budget=jnp.full((seeds,), params.budget, jnp.int32))
+    return counted.make_params(env_params, params), victim_params, ap
 
 
 @functools.lru_cache(maxsize=16)
@@ -856,19 +867,10 @@ def evaluate_budgets(
     counted = AttackCounter(env, antagonist)
     cfg = EpisodeConfig(max_steps=max_steps, force=perturbation is None, record=False)
     run = _runner_budgets(cfg, counted, policy, antagonist, perturbation)
-    keys = jax.vmap(jax.random.key)(jnp.arange(seeds))
-    bcast = lambda tree: jax.tree_util.tree_map(  # noqa: E731
-        lambda x: jnp.broadcast_to(jnp.asarray(x), (seeds,) + jnp.shape(x)), tree
-    )
-
-    def one(p: AntagonistParams):
-        hyper = jnp.zeros((seeds,)) if perturbation is None else bcast(perturb_hyper)
-        return counted.make_params(env_params, p), AttackParams(
-            scheduler=bcast(p), perturb=hyper, budget=jnp.full((seeds,), p.budget, jnp.int32)
-        )
-
-    counted_params, attack_params = jax.vmap(one)(params)
-    m, _ = run(keys, counted_params, victim_params, attack_params)
+    counted_params, _, attack_params = jax.vmap(
+        lambda p: _episode_inputs(counted, env_params, p, None, seeds, perturbation, perturb_hyper)
+    )(params)
+    m, _ = run(_seed_keys(seeds), counted_params, victim_params, attack_params)
     return jax.device_get(m)
 
 
