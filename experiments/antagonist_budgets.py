@@ -153,7 +153,7 @@ def evaluate_all(cfg: BudgetsConfig, prep, trained: list, todo: list[int], say) 
     N at once with a' imposed and with C&W in the loop (``evaluate_budgets``); saves each antagonist
     with its evaluation and returns the summaries, in the order of ``todo``."""
     env, kw = prep.env, dict(seeds=cfg.eval_seeds, max_steps=prep.max_steps)
-    stacked = jax.tree_util.tree_map(lambda *xs: jax.numpy.stack(xs), *(t.params for t in trained))
+    stacked = ant_lib.stack_params([t.params for t in trained])
     t1 = time.time()
     m0, _ = ant_lib.evaluate(trained[0].antagonist, trained[0].params, env, env.default_params, prep.policy,
                              prep.vparams, budget=0, **kw)

@@ -378,7 +378,7 @@ def test_decide_without_budget_obs_needs_no_counter(key_reuse):
 
 def test_budgets_trained_together_match_their_runs_alone(cliff, tmp_path):
     """train_budgets vmaps PPO over N: N=1's run equals train()'s (float noise only); N=3 keeps its budget."""
-    from cpjax.attacks.antagonist import budget_slice, train_budgets
+    from cpjax.attacks.antagonist import budget_slice, stack_params, train_budgets
 
     path = tmp_path / "budgets"
     trainer, state, history = train_budgets(CFG, cliff["aenv"], cliff["params"], (1, 3), progress=False,
@@ -393,9 +393,7 @@ def test_budgets_trained_together_match_their_runs_alone(cliff, tmp_path):
     m3, trace = drive(cliff, *export_antagonist(trainer, budget_slice(state, 1), budget=3))
     assert (np.asarray(m3.attacked) <= 3).all() and (np.asarray(trace["attacked"]).sum(0) <= 3).all()
     # all antagonists evaluated in one vmapped call: each row as its own evaluation
-    stacked = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *(export_antagonist(trainer, budget_slice(state, i),
-                                                                                     budget=n)[1]
-                                                                  for i, n in enumerate((1, 3))))
+    stacked = stack_params([export_antagonist(trainer, budget_slice(state, i), budget=n)[1] for i, n in enumerate((1, 3))])
     mb = evaluate_budgets(export_antagonist(trainer, one)[0], stacked, cliff["env"], cliff["env"].default_params,
                           cliff["victim"], None, seeds=EVAL_SEEDS, max_steps=CLIFF_STEPS)
     for row, m in ((0, m1), (1, m3)):

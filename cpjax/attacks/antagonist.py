@@ -109,6 +109,7 @@ __all__ = [
     "train",
     "train_budgets",
     "budget_slice",
+    "stack_params",
     "export_antagonist",
     "save_antagonist",
     "load_antagonist",
@@ -718,6 +719,11 @@ def train_budgets(
 def budget_slice(state: PyTree, i: int) -> PyTree:
     """Budget ``i``'s state (by position in ``budgets``) out of :func:`train_budgets`' batched state."""
     return jax.tree_util.tree_map(lambda x: x[i], state)
+
+
+def stack_params(params: list[AntagonistParams]) -> AntagonistParams:
+    """Several antagonists' parameters (same structure) stacked on a leading axis, for :func:`evaluate_budgets`."""
+    return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *params)
 
 
 def export_antagonist(trainer, state, budget: int | Array | None = None) -> tuple[Antagonist, AntagonistParams]:
