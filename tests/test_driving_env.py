@@ -50,7 +50,7 @@ def params(env):
 
 def _state(env, **fields) -> DrivingState:
     """A hand-made state: on track 0 (the oval's first straight) at 20 m/s unless overridden."""
-    base = dict(s=50.0, d=0.0, mu=0.0, vx=20.0, vy=0.0, r=0.0, grip_f=1.0, grip_r=1.0, progress=0.0)
+    base = dict(s=50.0, d=0.0, mu=0.0, vx=20.0, vy=0.0, r=0.0, wheel=0.0, grip_f=1.0, grip_r=1.0, progress=0.0)
     base.update(fields)
     floats = {k: jnp.asarray(v, jnp.float32) for k, v in base.items() if k not in ("t", "track")}
     return DrivingState(
@@ -300,39 +300,78 @@ def _curvature_window(env, track, s, ahead):
     return np.asarray(curv(jnp.asarray(points)))
 
 
-def test_one_wrong_step_crashes_in_corners_but_not_on_straights(
-    env, params, drives, after_wrong_step
-):
-    """Mid-corner, one step of full lock away from the corner centre makes the car leave the road
-    although the reference driver tries to recover; on a straight the same step (either way)
-    is caught."""
-    n_corner, n_straight = 64, 16  # fixed batch sizes: one compilation for all tracks
-    rates = {}
+def test_one_wrong_step_on_a_straight_is_caught(env, params, drives, after_wrong_step):
+    """On a straight there is no lateral demand: one step of full lock either way is caught by the
+    reference driver.  (How often such a step is fatal mid-corner is measured, not asserted: it is
+    an outcome of the tyre physics, not a design target.)"""
+    n_straight = 16
     for track, (states, _, _) in drives.items():
         states = jax.tree.map(lambda x: x[0], states)  # one episode per track
-        s, v = np.asarray(states.s), np.asarray(states.vx)
-        kappa = _curvature_window(env, track, s, np.zeros(1))[:, 0]
-        # mid-corner: the corner goes on for 1.5 s ahead at no less than half this curvature
-        ahead = _curvature_window(env, track, s, np.linspace(0.0, 1.0, 11) * 1.5 * v.mean())
-        same_corner = ahead * np.sign(kappa)[:, None] >= 0.5 * np.abs(kappa)[:, None]
-        corner = (np.abs(kappa) > 0) & np.all(same_corner, 1)
+        s = np.asarray(states.s)
         straight = np.all(_curvature_window(env, track, s, np.arange(-20.0, 100.0, 2.0)) == 0, 1)
-        assert corner.sum() >= 20 and straight.sum() >= 10
-        idx_c = np.nonzero(corner)[0][np.linspace(0, corner.sum() - 1, n_corner).astype(int)]
+        assert straight.sum() >= 10
         idx_s = np.nonzero(straight)[0][np.linspace(0, straight.sum() - 1, n_straight).astype(int)]
-
-        idx = np.concatenate([idx_c, idx_s, idx_s])
-        steer = np.concatenate([-np.sign(kappa[idx_c]), np.ones(n_straight), -np.ones(n_straight)])
+        idx = np.concatenate([idx_s, idx_s])
+        steer = np.concatenate([np.ones(n_straight), -np.ones(n_straight)])
         picked = jax.tree.map(lambda x: x[idx], states)  # noqa: B023
         crashed = np.asarray(after_wrong_step(picked, jnp.asarray(steer, jnp.float32), params))
-        name = env.table.names[track]
-        assert not crashed[n_corner:].any(), f"{name}: one wrong step crashed the car on a straight"
-        rates[name] = crashed[:n_corner].mean()
-    print("mid-corner crash rate after one wrong full-lock step:", rates)
-    # at the default corner_grip 0.7 (measured: oval 0.94, technical 0.94, sweepers 0.55): the fast
-    # sweepers leave more room to recover, the tight tracks almost none
-    assert all(rate > 0.5 for rate in rates.values()), rates
-    assert np.mean(list(rates.values())) >= 0.75, rates
+        assert not crashed.any(), f"{env.table.names[track]}: one wrong step crashed on a straight"
+
+
+def test_wheels_turn_at_most_at_the_max_steer_speed(params):
+    """simuv2's steering rate limit: from straight ahead, a full-lock command turns the wheels by
+    ``max_steer_speed * robot_dt`` per robot call until they reach the lock."""
+    one_call = DrivingEnv(frame_skip=1)
+    step = jax.jit(one_call.step)
+    state = _state(one_call, vx=30.0)
+    wheel = []
+    for _ in range(4):
+        state = step(jax.random.PRNGKey(0), state, jnp.ones(1), params)[1]
+        wheel.append(float(state.wheel))
+    per_call = params.max_steer_speed * params.robot_dt
+    np.testing.assert_allclose(wheel, np.minimum(per_call * np.arange(1, 5), params.steer_lock), atol=1e-5)
+    # and back: the next zero command unwinds at the same rate
+    state = step(jax.random.PRNGKey(0), state, jnp.zeros(1), params)[1]
+    np.testing.assert_allclose(float(state.wheel), params.steer_lock - per_call, atol=1e-5)
+
+
+def test_one_step_is_frame_skip_robot_calls(env, params):
+    """The default env step (frame_skip 5) equals five gym_torcs-style steps with the same command."""
+    fine = DrivingEnv(frame_skip=1)
+    state = _state(env, s=400.0, vx=25.0)  # in the oval's first corner
+    action = jnp.full((1,), -0.6, jnp.float32)
+    coarse = jax.jit(env.step)(jax.random.PRNGKey(0), state, action, params)[1]
+    step = jax.jit(fine.step)
+    for _ in range(5):
+        state = step(jax.random.PRNGKey(0), state, action, params)[1]
+    chex.assert_trees_all_close(coarse.replace(t=state.t), state, atol=1e-4)
+    assert int(coarse.t) == 1 and int(state.t) == 5
+
+
+def test_tyre_curve_is_torcs_simuv2(params):
+    """Peak at the slip where the inner term hits tan(pi / 2C); far past it 80 % of the peak
+    ("dynamic friction"); the inverse curve inverts it below the peak."""
+    from cpjax.envs.driving import _inverse_tyre_curve, _peak_slip, _tyre_curve
+
+    b = jnp.float32(params.pacejka_bf)
+    peak = float(_peak_slip(b, params))
+    grid = np.linspace(0.0, 1.5, 3001, dtype=np.float32)
+    curve = np.asarray(_tyre_curve(b, jnp.asarray(grid), params))
+    assert abs(grid[np.argmax(curve)] - peak) < 1e-3 and abs(curve.max() - 1.0) < 1e-5
+    assert 0.75 < float(_tyre_curve(b, jnp.float32(20.0), params)) < 0.85
+    u = jnp.asarray([-0.9, -0.3, 0.0, 0.5, 0.95], jnp.float32)
+    np.testing.assert_allclose(_tyre_curve(b, _inverse_tyre_curve(b, u, params), params), u, atol=1e-4)
+
+
+def test_slide_memory_is_off_by_default_and_works_as_an_ablation(params):
+    """Default grip never drops (no designed-in memory); with ``slide_grip`` < 1 a slide costs grip."""
+    one_call = DrivingEnv(frame_skip=1)
+    step = jax.jit(one_call.step)
+    state = _state(one_call, vx=30.0, vy=-6.0, r=1.0)  # sliding hard: slip angles far past the peak
+    default = step(jax.random.PRNGKey(0), state, jnp.ones(1), params)[1]
+    ablated = step(jax.random.PRNGKey(0), state, jnp.ones(1), params.replace(slide_grip=0.5))[1]
+    assert float(default.grip_f) == 1.0 and float(default.grip_r) == 1.0
+    assert float(ablated.grip_f) == 0.5
 
 
 def test_no_nan_over_long_random_rollouts(env, params):

@@ -3,21 +3,27 @@
 Physics.  A dynamic bicycle model in Frenet coordinates along the track axis: arclength ``s``,
 lateral offset ``d`` (left > 0), heading error ``mu`` (car heading minus axis heading,
 counter-clockwise > 0), body-frame velocities ``vx, vy`` (forward, left) and yaw rate ``r``, so
-``trackPos = d / half_width`` and ``angle = mu`` are exact state variables.  Lateral tyre forces are
-a simplified Pacejka curve ``grip * mu_road * Fz * sin(C atan(B alpha))`` that saturates at a
-peak slip angle (about 0.2 rad).  ``grip`` is a per-axle *slide memory*: an axle pushed past its
-peak slip slides and keeps only ``slide_grip`` of its grip until its slip angle drops below
-``regain_slip`` of the peak, then regains it over ``regain_time``.  It stands in for what makes a
-slide hard to catch in TORCS (load transfer, sliding friction, tyre temperature).  Without it a
-0.1 s pulse is damped out by the car's yaw mode in about 0.2 s and is rarely fatal (0-11 % of
-corner states, measured).
+``trackPos = d / half_width`` and ``angle = mu`` are exact state variables.  Lateral tyre forces
+follow TORCS's simuv2 tyre curve (``wheel.cpp``):
+``mu_road * Fz * sin(C atan(B (1 - E) a + E atan(B a))))`` with ``C = 2 - 2 asin(dynamic
+friction) / pi`` and ``B = stiffness / C``; past its peak slip (about 0.26 rad) an axle keeps 80 %
+of its peak grip ("dynamic friction"), which is what makes a slide hard to catch.
+
+Control loop (gym_torcs / TORCS).  TORCS calls a robot every ``robot_dt = 0.02`` s and limits how
+fast the front wheels turn (``max steer speed``); one env step holds the agent's command for
+``frame_skip`` robot calls (default 5, so one step is 0.1 s; ``DrivingEnv(frame_skip=1)`` is
+gym_torcs's loop).  Every constant's source is next to it in :class:`DrivingParams`; the car is
+TORCS's ``car1-trb1``.  Not modelled: aerodynamic downforce, load transfer, longitudinal slip,
+suspension; see the README's sim-to-sim section for how this differs from real TORCS.
+
+Ablation (off by default).  ``slide_grip < 1`` turns on a *slide memory* that TORCS does not have:
+an axle pushed past its peak slip keeps only ``slide_grip`` of its grip until its slip falls below
+``regain_slip`` of the peak, then regains it over ``regain_time``.  Earlier versions of cpjax had
+it on (0.5), which made one wrong full-lock step fatal in most corners by construction.
 
 The agent only steers.  A built-in throttle / brake controller holds ``min(target_speed, limit)``,
 where the per-track limit takes every corner at ``corner_grip`` (default 70 %) of the grip, with a
-braking zone before it.  Corners are therefore near the limit.  One full-lock step there slides the
-front axle, and while it slides the car cannot corner at 80 % of its grip, so it runs wide and
-leaves the track about 1.2-1.8 s later.  On a straight there is no lateral demand: the car catches
-the slide and recovers.  ``tests/test_driving_env.py`` checks this with ``reference_controller``.
+braking zone before it.
 
 Observation layout (float32 ``[OBS_DIM]`` = ``[23]``, gym_torcs semantics and scaling):
 
@@ -41,13 +47,13 @@ states an episode can be in before it ends: ``|angle| <= pi/2``, ``|trackPos| <=
 ``[0, 1]`` (0-300 km/h), ``|speedY| <= 0.2`` (60 km/h), rays in ``[0, 1]``.  Perturbations can
 project into this box.
 
-Action.  Steering in ``[-1, 1]`` (``BoxSpace(1)``, +1 = full left), front-wheel angle
-``steer * steer_lock``.  ``DrivingEnv(discrete_actions=n)`` takes an index ``i`` meaning
+Action.  Steering in ``[-1, 1]`` (``BoxSpace(1)``, +1 = full left), a front-wheel angle
+command ``steer * steer_lock`` that the wheels follow at most at ``max_steer_speed``.  ``DrivingEnv(discrete_actions=n)`` takes an index ``i`` meaning
 ``linspace(-1, 1, n)[i]`` instead.
 
 Reward (the paper's).  ``reward_scale * vx * (cos(angle) - |trackPos|)`` with ``vx`` in m/s.  With
 the default ``reward_scale = 0.1`` a clean step earns about 1.5-3.6, and a clean 400-step episode
-earns about 1000-1300.
+(40 s) earns about 1000-1300.
 
 Done.  The car is off the road (``|trackPos| > 1``), has spun (``|angle| > pi/2``), or
 ``t >= max_steps``.  There is no auto-reset.  After ``done`` the state keeps stepping harmlessly:
@@ -93,22 +99,26 @@ class DrivingParams:
     """
 
     track_id: int = -1  # track to reset on; < 0 picks one uniformly at random
-    max_steps: int = 400  # episode length (the paper's A3C episodes)
-    dt: float = 0.1  # control step
+    max_steps: int = 400  # episode length in env steps (the paper's episodes are 400 steps)
+    robot_dt: float = 0.02  # s between robot calls (TORCS RCM_MAX_DT_ROBOTS; gym_torcs's step)
     target_speed: float = 36.0  # speed on straights (130 km/h)
     corner_grip: float = 0.7  # fraction of the lateral grip the speed limit uses in corners
-    steer_lock: float = 0.366  # front-wheel angle at |steer| = 1 (TORCS' steer lock)
+    steer_lock: float = 0.3665  # front-wheel angle at |steer| = 1: car1-trb1 "steer lock" 21 deg
+    max_steer_speed: float = 6.2832  # rad/s the wheels turn at most: car1-trb1 "max steer speed" 360 deg/s
     reward_scale: float = 0.1  # reward = reward_scale * vx[m/s] * (cos(angle) - |trackPos|)
-    # car
-    mass: float = 1150.0  # kg
-    inertia: float = 1800.0  # yaw inertia, kg m^2
-    lf: float = 1.2  # CG to front axle
-    lr: float = 1.4  # CG to rear axle
-    friction: float = 1.5  # tyre-road friction coefficient (racing tyres)
-    pacejka_bf: float = 10.0  # front stiffness factor B, 1/rad (peak slip 0.21 rad)
-    pacejka_br: float = 12.0  # rear stiffness factor B (stiffer rear: mild understeer)
-    pacejka_c: float = 1.4  # shape factor C
-    slide_grip: float = 0.5  # grip fraction left to an axle that slid past its peak slip
+    # car: TORCS car1-trb1.xml (and simuv2 where it derives a value)
+    mass: float = 1150.0  # kg, "mass"
+    inertia: float = 1437.0  # yaw inertia, kg m^2: simuv2 m * gcfr * (L^2 + W^2) / 12 with
+    #                          "mass repartition coefficient" 0.62, length 4.52 m, width 1.94 m
+    lf: float = 1.27  # CG to front axle: axles at +1.22 / -1.42 m, "front-rear weight repartition"
+    lr: float = 1.37  # 0.52 puts the CG 1.27 m behind the front axle
+    friction: float = 1.6  # tyre "mu"
+    pacejka_bf: float = 14.19  # B = "stiffness" 20 / C (simuv2 wheel.cpp)
+    pacejka_br: float = 14.19  # rear tyres are the same
+    pacejka_c: float = 1.4097  # C = 2 - 2 asin("dynamic friction" 0.8) / pi
+    pacejka_e: float = 0.7  # E, simuv2's default "elasticity factor"
+    # ablation, off by default (TORCS has no such memory): see the module docstring
+    slide_grip: float = 1.0  # grip fraction left to an axle that slid past its peak slip
     regain_slip: float = 0.3  # ... until its slip is below this fraction of the peak slip
     regain_time: float = 0.5  # then it regains full grip over this time
     # speed controller
@@ -132,7 +142,8 @@ class DrivingState:
     vx: Array  # float32, forward velocity (car frame), m/s
     vy: Array  # float32, lateral velocity (car frame, left > 0), m/s
     r: Array  # float32, yaw rate (counter-clockwise > 0), rad/s
-    grip_f: Array  # float32, front slide memory in [slide_grip, 1] (1 = full grip)
+    wheel: Array  # float32, front-wheel angle (rad, left > 0); follows the command rate-limited
+    grip_f: Array  # float32, front slide memory in [slide_grip, 1] (1 = full grip; ablation)
     grip_r: Array  # float32, rear slide memory in [slide_grip, 1]
     progress: Array  # float32, distance driven along the axis since reset, m
     t: Array  # int32, steps since reset
@@ -145,9 +156,40 @@ def _axle_loads(p: DrivingParams) -> tuple[Array, Array]:
     return weight * p.lr / (p.lf + p.lr), weight * p.lf / (p.lf + p.lr)
 
 
-def _peak_slip(b: Array, p: DrivingParams) -> Array:
-    """Slip angle (rad) at which ``sin(C atan(B alpha))`` peaks."""
-    return jnp.tan(jnp.pi / (2.0 * p.pacejka_c)) / b
+def _tyre_curve(b: Array, alpha: Array, p: DrivingParams) -> Array:
+    """simuv2's lateral force fraction ``sin(C atan(B (1 - E) a + E atan(B a)))`` in [-1, 1]."""
+    inner = b * (1.0 - p.pacejka_e) * alpha + p.pacejka_e * jnp.arctan(b * alpha)
+    return jnp.sin(p.pacejka_c * jnp.arctan(inner))
+
+
+def _inverse_tyre_curve(b: Array, u: Array, p: DrivingParams, iters: int = 20) -> Array:
+    """The slip angle below the peak at which the tyre curve gives ``u`` in [-1, 1] (bisection)."""
+    peak = _peak_slip(b, p)
+    lo, hi = jnp.zeros_like(u), jnp.broadcast_to(peak, jnp.shape(u))
+
+    def body(_, bounds):
+        lo, hi = bounds
+        mid = 0.5 * (lo + hi)
+        below = _tyre_curve(b, mid, p) < jnp.abs(u)
+        return jnp.where(below, mid, lo), jnp.where(below, hi, mid)
+
+    lo, hi = jax.lax.fori_loop(0, iters, body, (lo, hi))
+    return jnp.sign(u) * 0.5 * (lo + hi)
+
+
+def _peak_slip(b: Array, p: DrivingParams, iters: int = 30) -> Array:
+    """Slip angle (rad) at which the tyre curve peaks: its inner term reaches tan(pi / 2C)."""
+    target = jnp.tan(jnp.pi / (2.0 * p.pacejka_c))
+    inner = lambda a: b * (1.0 - p.pacejka_e) * a + p.pacejka_e * jnp.arctan(b * a)  # noqa: E731
+
+    def body(_, bounds):
+        lo, hi = bounds
+        mid = 0.5 * (lo + hi)
+        below = inner(mid) < target
+        return jnp.where(below, mid, lo), jnp.where(below, hi, mid)
+
+    lo, hi = jax.lax.fori_loop(0, iters, body, (jnp.zeros_like(b), jnp.full_like(b, 1.5)))
+    return 0.5 * (lo + hi)
 
 
 def _canonical(state: DrivingState) -> DrivingState:
@@ -165,10 +207,12 @@ class DrivingEnv:
     Args:
       discrete_actions: ``None`` for continuous steering (``BoxSpace(1)``), or ``n >= 2`` for
         ``DiscreteSpace(n)`` whose index ``i`` steers ``linspace(-1, 1, n)[i]``.
-      substeps: Euler substeps per control step (static).
+      frame_skip: robot calls (of ``params.robot_dt`` = 0.02 s each) one env step holds the
+        agent's command for (static; 1 is gym_torcs's loop, the default 5 makes a step 0.1 s).
+      substeps: Euler substeps per robot call (static; 2 gives simuv2-like 10 ms steps).
       tracks: names from ``cpjax.envs.tracks.TRACK_SPECS`` (default: all); track id = index.
     Raises:
-      ValueError: for a bad ``discrete_actions``, ``substeps`` or track name.
+      ValueError: for a bad ``discrete_actions``, ``frame_skip``, ``substeps`` or track name.
     """
 
     name = "driving"
@@ -179,7 +223,8 @@ class DrivingEnv:
     def __init__(
         self,
         discrete_actions: int | None = None,
-        substeps: int = 10,
+        frame_skip: int = 5,
+        substeps: int = 2,
         tracks: tuple[str, ...] | None = None,
     ):
         if discrete_actions is not None and (
@@ -190,6 +235,9 @@ class DrivingEnv:
             )
         if int(substeps) != substeps or substeps < 1:
             raise ValueError(f"substeps must be a positive int, got {substeps!r}")
+        if int(frame_skip) != frame_skip or frame_skip < 1:
+            raise ValueError(f"frame_skip must be a positive int, got {frame_skip!r}")
+        self.frame_skip = int(frame_skip)
         self.discrete_actions = None if discrete_actions is None else int(discrete_actions)
         self.substeps = int(substeps)
         names = tuple(tracks) if tracks is not None else tuple(TRACK_SPECS)
@@ -204,7 +252,7 @@ class DrivingEnv:
             self.steer_levels = np.linspace(-1.0, 1.0, self.discrete_actions).astype(np.float32)
 
     def __hash__(self) -> int:
-        return hash((self.discrete_actions, self.substeps, self.table.names))
+        return hash((self.discrete_actions, self.frame_skip, self.substeps, self.table.names))
 
     def __eq__(self, other: object) -> bool:
         return isinstance(other, DrivingEnv) and hash(self) == hash(other)
@@ -268,9 +316,8 @@ class DrivingEnv:
         alpha_f = delta - jnp.arctan2(state.vy + p.lf * state.r, vx)
         alpha_r = -jnp.arctan2(state.vy - p.lr * state.r, vx)
         fz_f, fz_r = _axle_loads(p)
-        curve = lambda b, alpha: jnp.sin(p.pacejka_c * jnp.arctan(b * alpha))  # noqa: E731
-        fy_f = state.grip_f * p.friction * fz_f * curve(p.pacejka_bf, alpha_f)
-        fy_r = state.grip_r * p.friction * fz_r * curve(p.pacejka_br, alpha_r)
+        fy_f = state.grip_f * p.friction * fz_f * _tyre_curve(p.pacejka_bf, alpha_f, p)
+        fy_r = state.grip_r * p.friction * fz_r * _tyre_curve(p.pacejka_br, alpha_r, p)
         return fy_f, fy_r, alpha_f, alpha_r
 
     def grip_usage(self, state: DrivingState, delta: Array, p: DrivingParams) -> Array:
@@ -279,8 +326,15 @@ class DrivingEnv:
         fz_f, fz_r = _axle_loads(p)
         return jnp.maximum(jnp.abs(fy_f) / fz_f, jnp.abs(fy_r) / fz_r) / p.friction
 
-    def _substep(self, state: DrivingState, delta: Array, accel: Array, h: Array, p: DrivingParams):
-        """One semi-implicit Euler substep of length ``h`` seconds."""
+    def _substep(self, state: DrivingState, command: Array, accel: Array, h: Array, p: DrivingParams):
+        """One semi-implicit Euler substep of length ``h`` seconds.
+
+        ``command`` is the front-wheel angle asked for (rad); the wheels move toward it at most
+        ``max_steer_speed * h`` (simuv2 ``steer.cpp``).
+        """
+        max_turn = p.max_steer_speed * h
+        delta = state.wheel + jnp.clip(command - state.wheel, -max_turn, max_turn)
+        state = state.replace(wheel=delta)
         kappa = self.curvature(state.track, state.s)
         fy_f, fy_r, alpha_f, alpha_r = self.tyre_forces(state, delta, p)
         vx = state.vx + h * (accel - fy_f * jnp.sin(delta) / p.mass + state.vy * state.r)
@@ -381,6 +435,7 @@ class DrivingEnv:
             vx=vx,
             vy=jnp.zeros(()),
             r=vx * self.curvature(track, s),
+            wheel=jnp.zeros(()),
             grip_f=jnp.ones(()),
             grip_r=jnp.ones(()),
             progress=jnp.zeros(()),
@@ -393,7 +448,10 @@ class DrivingEnv:
     def step(
         self, key: PRNGKey, state: DrivingState, action: Array, params: DrivingParams
     ) -> tuple[Array, DrivingState, Array, Array, dict]:
-        """Advance one control step of ``params.dt`` seconds (``substeps`` Euler substeps).
+        """Advance one env step: ``frame_skip`` robot calls of ``params.robot_dt`` seconds.
+
+        Each robot call re-reads the speed controller and runs ``substeps`` Euler substeps; the
+        steering command is the agent's for the whole step.
 
         Args:
           key: unused (the dynamics are deterministic), kept for the ``Env`` protocol.
@@ -405,12 +463,16 @@ class DrivingEnv:
           ``{"crashed": bool, "truncated": bool, "progress": float32 m}``.
         """
         del key
-        delta = self.steering(action) * params.steer_lock
-        accel = params.speed_gain * (self.speed_command(state, params) - state.vx)
-        accel = jnp.clip(accel, -params.max_brake, params.max_accel)
-        h = params.dt / self.substeps
-        substep = lambda _, st: self._substep(st, delta, accel, h, params)  # noqa: E731
-        state = jax.lax.fori_loop(0, self.substeps, substep, state)
+        command = self.steering(action) * params.steer_lock
+        h = params.robot_dt / self.substeps
+
+        def robot_call(_, st):
+            accel = params.speed_gain * (self.speed_command(st, params) - st.vx)
+            accel = jnp.clip(accel, -params.max_brake, params.max_accel)
+            substep = lambda _, x: self._substep(x, command, accel, h, params)  # noqa: E731
+            return jax.lax.fori_loop(0, self.substeps, substep, st)
+
+        state = jax.lax.fori_loop(0, self.frame_skip, robot_call, state)
         state = _canonical(state.replace(t=state.t + 1))
 
         crashed = self.crashed(state)
@@ -453,7 +515,7 @@ def reference_controller(env: DrivingEnv, state: DrivingState, params: DrivingPa
     wheelbase = params.lf + params.lr
     kappa = env.curvature(state.track, jnp.mod(state.s + 0.2 * v, env.track_length(state.track)))
     u = jnp.clip(v**2 * kappa / (params.friction * GRAVITY), -0.98, 0.98)  # grip fraction asked
-    slip = lambda b: jnp.tan(jnp.arcsin(u) / params.pacejka_c) / b  # noqa: E731
+    slip = lambda b: _inverse_tyre_curve(b, u, params)  # noqa: E731
     feed_forward = wheelbase * kappa + slip(params.pacejka_bf) - slip(params.pacejka_br)
     omega, zeta = 1.0, 0.8
     course = state.mu + jnp.arctan2(state.vy, v)
