@@ -7,6 +7,7 @@
 set -u
 out=${1:?usage: gpu_victims.sh OUT MAX_MINUTES}
 mins=${2:-7.5}
+bundle=${BUNDLE:-$out/bundle.tgz}
 mkdir -p "$out/v"
 export XLA_PYTHON_CLIENT_MEM_FRACTION=${XLA_PYTHON_CLIENT_MEM_FRACTION:-0.12}
 export PYTHONUNBUFFERED=1
@@ -21,7 +22,7 @@ run() {  # name env variant
     --total-steps "${STEPS:-100000000}" --set ${!v} > "$out/v/$name.log" 2>&1
   echo "$name exit $?" >> "$out/v/exits.txt"
 }
-( while true; do tar czf "$out/bundle.tmp.tgz" -C "$out" v 2>/dev/null && mv "$out/bundle.tmp.tgz" "$out/bundle.tgz"; sleep 20; done ) &
+( while true; do tar czf "$bundle.tmp" -C "$out" v 2>/dev/null && mv "$bundle.tmp" "$bundle"; sleep 20; done ) &
 tarloop=$!
 pids=()
 for spec in ${RUNS:-hopper_sb3:hopper:sb3 walker2d_sb3:walker2d:sb3 halfcheetah_sb3:halfcheetah:sb3 hopper_brax:hopper:brax walker2d_brax:walker2d:brax driving-discrete:driving-discrete:ddisc}; do
@@ -31,4 +32,4 @@ for spec in ${RUNS:-hopper_sb3:hopper:sb3 walker2d_sb3:walker2d:sb3 halfcheetah_
 done
 wait "${pids[@]}"
 kill $tarloop 2>/dev/null
-tar czf "$out/bundle.tgz" -C "$out" v
+tar czf "$bundle" -C "$out" v
