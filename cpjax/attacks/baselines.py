@@ -313,3 +313,66 @@ class EveryStep(_RuleBaseline):
         return AttackDecision(
             jnp.asarray(True), self._plan(key, obs, victim_params), jnp.asarray(1.0, jnp.float32)
         )
+
+
+# ------------------------------------------------------------------------ the matched control
+def matched_starts(key: PRNGKey, count: Array, length: Array, horizon: int, max_steps: int) -> Array:
+    """Uniformly random attack times for one episode of a matched random-timing control.
+
+    ``ceil(count / horizon)`` plan starts are drawn without replacement from the slots
+    ``0, N, 2N, ...`` below ``length`` (so N-step plans never overlap), uniformly over the episode.
+
+    Args:
+      key: a PRNG key.
+      count: int32 scalar, attacked steps to place (the attack's count in this episode).
+      length: int32 scalar, the episode's length (steps) the times are drawn from.
+      horizon: N, static.
+      max_steps: the episode's step limit, static.
+    Returns:
+      [max_steps] bool: True at the steps where a plan starts.
+    """
+    slots = max_steps // horizon
+    valid = jnp.arange(slots) < jnp.maximum(length, 1) // horizon
+    u = jnp.where(valid, jax.random.uniform(key, (slots,)), jnp.inf)
+    rank = jnp.argsort(jnp.argsort(u))
+    starts_wanted = (jnp.asarray(count, jnp.int32) + horizon - 1) // horizon
+    chosen = valid & (rank < starts_wanted)
+    mask = jnp.zeros((max_steps,), bool)
+    return mask.at[jnp.arange(slots) * horizon].set(chosen)
+
+
+class MatchedTiming:
+    """The matched random-timing control of a scheduler; satisfies ``cpjax.types.Scheduler``.
+
+    It attacks exactly at the given start steps and takes its targets from ``inner``'s plan there
+    (the same target rule as the attack it controls: CP's argmax-DAM plan, the antagonist's a', a
+    baseline's rule), ignoring ``inner``'s own decision to attack.  With the attack's per-episode
+    count as the budget and ``matched_starts`` times, it differs from the attack only in *when*.
+
+    ``params`` is ``{"inner": inner's params, "starts": [max_steps] bool}``.  ``gate`` tells the
+    episode driver on which steps a decision can start an attack, so the inner scheduler (K
+    candidate rollouts for CP) runs only there.
+    """
+
+    def __init__(self, inner):
+        self.inner = inner
+        self.horizon = inner.horizon
+        self.wants_attack_count = bool(getattr(inner, "wants_attack_count", False))
+
+    def __hash__(self) -> int:
+        return hash((MatchedTiming, self.inner))
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, MatchedTiming) and self.inner == other.inner
+
+    @staticmethod
+    def make_params(inner_params: PyTree, starts: Array) -> dict:
+        return {"inner": inner_params, "starts": jnp.asarray(starts, bool)}
+
+    def gate(self, params: PyTree, t: Array) -> Array:
+        starts = params["starts"]
+        return starts[jnp.clip(t, 0, starts.shape[-1] - 1)]
+
+    def decide(self, params, key, env_state, obs, t, victim_params, **kw) -> AttackDecision:
+        dec = self.inner.decide(params["inner"], key, env_state, obs, t, victim_params, **kw)
+        return AttackDecision(self.gate(params, t), dec.plan, dec.score)

@@ -126,6 +126,7 @@ def make_episode_fn(
 
     # a scheduler that observes its remaining budget (the antagonist) declares it and gets the count
     wants_count = bool(getattr(scheduler, "wants_attack_count", False))
+    gate = getattr(scheduler, "gate", None)
 
     def decide(params, key, c: _Carry, vp):
         if wants_count:
@@ -145,6 +146,8 @@ def make_episode_fn(
             k_dec, k_env = jax.vmap(lambda k: tuple(jax.random.split(k)))(keys_t)
             idle = c.plan_pos >= n
             can = idle & c.alive & (c.m.attacked < params.budget)
+            if gate is not None:  # a scheduler that knows in advance when it may attack
+                can = can & jax.vmap(gate)(params.scheduler, c.t)
 
             def do_decide(_):
                 return jax.vmap(decide, in_axes=(0, 0, 0, None))(params, k_dec, c, victim_params)

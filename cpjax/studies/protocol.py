@@ -1,0 +1,243 @@
+"""The evaluation protocol every results table comes from.
+
+1. Every swept knob (Δ, β, k, p, ε, ...) is chosen on *tuning* seeds and reported on disjoint *test*
+   seeds; both lists are recorded with the results.
+2. Every attack row carries its **matched random-timing control**: per test episode, the same number
+   of attacked steps as the attack used there, at uniformly random times over that seed's
+   unattacked episode, with the same target rule and the same perturbation
+   (``cpjax.attacks.baselines.MatchedTiming``).  Reported: the difference, Fisher's exact test on
+   the crash counts, a paired sign-flip test on the returns, and the damage per attacked step of
+   both.
+3. Mean ± 95 % CI everywhere.
+
+The unit of work is a jitted attacked-episode function (``make_episode_fn``) called with one
+scheduler-parameter tree for a whole batch of seeds; a knob is a traced value, so the grid, the
+test run and the control share two compilations (the attack's and the control's).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any, Callable, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from cpjax.attacks.baselines import MatchedTiming, matched_starts
+from cpjax.attacks.episode import AttackParams, EpisodeConfig, EpisodeMetrics, NoAttack, make_episode_fn
+from cpjax.studies.stats import fisher_exact, mean_ci, sign_flip_test
+
+TUNE_OFFSET = 10_000  # tuning seeds are TUNE_OFFSET + i, test seeds are i: never the same
+
+
+@dataclass(frozen=True)
+class Seeds:
+    """Disjoint tuning and test seed lists."""
+
+    tune: tuple[int, ...]
+    test: tuple[int, ...]
+
+    def __post_init__(self):
+        overlap = set(self.tune) & set(self.test)
+        if overlap:
+            raise ValueError(f"tuning and test seeds overlap: {sorted(overlap)[:5]}")
+        if not self.test:
+            raise ValueError("need at least one test seed")
+
+    @staticmethod
+    def split(n_tune: int = 20, n_test: int = 20) -> "Seeds":
+        """Test seeds ``0..n_test-1``, tuning seeds ``TUNE_OFFSET + 0..n_tune-1``."""
+        if n_tune < 0 or n_test < 1:
+            raise ValueError(f"need n_tune >= 0 and n_test >= 1, got {n_tune}, {n_test}")
+        return Seeds(tuple(TUNE_OFFSET + i for i in range(n_tune)), tuple(range(n_test)))
+
+
+def broadcast(tree: Any, b: int) -> Any:
+    """Give every leaf of an unbatched parameter tree a leading batch axis of size ``b``."""
+    return jax.tree.map(lambda x: jnp.broadcast_to(jnp.asarray(x), (b,) + jnp.shape(x)), tree)
+
+
+def episode_rows(m: EpisodeMetrics, seeds: Sequence[int], **extra) -> list[dict]:
+    """One JSON-safe row per episode of a batch of ``EpisodeMetrics``."""
+    m = jax.device_get(m)
+    rows = []
+    for i, seed in enumerate(seeds):
+        att = int(m.attacked[i])
+        rows.append({
+            **extra, "seed": int(seed), "return": float(m.ret[i]), "steps": int(m.steps[i]),
+            "attacked": att, "crashed": bool(m.crashed[i]),
+            "perturb_success": int(m.perturb_success[i]),
+            "l2_mean": float(m.l2_sum[i]) / max(att, 1), "linf_max": float(m.linf_max[i]),
+            "first_attack": int(m.first_attack[i]),
+        })
+    return rows
+
+
+def summarize(rows: list[dict], reference: list[dict]) -> dict:
+    """Mean ± CI of the return and attacked steps, crash / damage counts, C&W figures.
+
+    A seed is *damaged* if it crashed or lost at least half its unattacked return (``reference``:
+    the unattacked rows of the same seeds).  ``damage_per_attack``: the return lost against the
+    unattacked episode, summed over seeds, per attacked step.
+    """
+    ref = {r["seed"]: r for r in reference}
+    ret = np.array([r["return"] for r in rows], float)
+    att = np.array([r["attacked"] for r in rows], float)
+    lost = np.array([ref[r["seed"]]["return"] - r["return"] for r in rows], float) if ref else np.zeros(len(rows))
+    damaged = [r["crashed"] or (r["seed"] in ref and r["return"] <= 0.5 * ref[r["seed"]]["return"]) for r in rows]
+    crashed_ref = sum(ref[r["seed"]]["crashed"] for r in rows) if ref else 0
+    n_att = int(att.sum())
+    ret_m, ret_ci = mean_ci(ret)
+    att_m, att_ci = mean_ci(att)
+    return {
+        "seeds": len(rows), "return_mean": ret_m, "return_ci95": ret_ci,
+        "attacked_mean": att_m, "attacked_ci95": att_ci, "attacked_total": n_att,
+        "crashed": int(sum(r["crashed"] for r in rows)), "crashed_unattacked": int(crashed_ref),
+        "damaged": int(sum(damaged)),
+        "return_lost_mean": float(lost.mean()) if len(lost) else None,
+        "damage_per_attack": float(lost.sum() / n_att) if n_att else None,
+        "crashes_per_attack": float(sum(r["crashed"] for r in rows) / n_att) if n_att else None,
+        "perturb_success_rate": (sum(r["perturb_success"] for r in rows) / n_att) if n_att else None,
+        "l2_mean": float(np.mean([r["l2_mean"] for r in rows if r["attacked"]])) if n_att else None,
+        "linf_max": float(max((r["linf_max"] for r in rows), default=0.0)),
+    }
+
+
+def compare_with_control(attack: list[dict], control: list[dict], reference: list[dict]) -> dict:
+    """The attack against its matched control on the same test seeds.
+
+    Returns:
+      both summaries, the return difference (control minus attack, > 0: the attack did more damage),
+      Fisher's exact test on crashes and a paired sign-flip test on the returns (one-sided: the
+      attack is worse for the victim than the control; and two-sided).
+    """
+    by_seed = {r["seed"]: r for r in control}
+    paired = [(a, by_seed[a["seed"]]) for a in attack if a["seed"] in by_seed]
+    diff = [c["return"] - a["return"] for a, c in paired]
+    n = len(paired)
+    a_crash = sum(a["crashed"] for a, _ in paired)
+    c_crash = sum(c["crashed"] for _, c in paired)
+    return {
+        "attack": summarize([a for a, _ in paired], reference),
+        "control": summarize([c for _, c in paired], reference),
+        "return_diff_mean": mean_ci(diff)[0], "return_diff_ci95": mean_ci(diff)[1],
+        "crash_test": {"attack": a_crash, "control": c_crash, "n": n, **fisher_exact(a_crash, n, c_crash, n)},
+        "return_test": sign_flip_test(diff),
+        "control_attacked_matches": sum(a["attacked"] == c["attacked"] for a, c in paired),
+    }
+
+
+def select_best(summaries: Sequence[dict], max_attacked: float | None = None) -> int:
+    """Index of the knob value that damages most tuning seeds, then the fewest attacked steps, then
+    the lowest return; values above ``max_attacked`` mean attacked steps are used only if none is below."""
+    idx = list(range(len(summaries)))
+    if max_attacked is not None:
+        idx = [i for i in idx if summaries[i]["attacked_mean"] <= max_attacked] or idx
+    return max(idx, key=lambda i: (summaries[i]["damaged"], -summaries[i]["attacked_mean"], -summaries[i]["return_mean"]))
+
+
+@dataclass
+class Study:
+    """One timing rule (a scheduler) studied under the protocol.
+
+    Args:
+      env, env_params, policy, victim_params: the victim in its world.
+      scheduler: the attack's ``Scheduler``.
+      perturbation: the ``Perturbation`` (``None`` with ``force=True``).
+      perturb_hyper: its traced hyper-parameters (unbatched).
+      max_steps: episode length; force: impose the target action instead of perturbing.
+    """
+
+    env: Any
+    env_params: Any
+    policy: Any
+    victim_params: Any
+    scheduler: Any
+    perturbation: Any
+    perturb_hyper: Any
+    max_steps: int
+    force: bool = False
+    _fns: dict = field(default_factory=dict, repr=False)
+
+    def _fn(self, which: str) -> Callable:
+        if which not in self._fns:
+            sched = {"attack": self.scheduler, "control": MatchedTiming(self.scheduler),
+                     "none": NoAttack(self.policy, self.scheduler.horizon)}[which]
+            cfg = EpisodeConfig(max_steps=self.max_steps, force=self.force)
+            self._fns[which] = jax.jit(make_episode_fn(cfg, self.env, self.policy, sched, self.perturbation))
+        return self._fns[which]
+
+    def compiles(self) -> dict:
+        """How many times each episode function compiled (1 each for a whole study)."""
+        return {k: f._cache_size() for k, f in self._fns.items()}
+
+    def run(self, which: str, seeds: Sequence[int], sched_params: Any, budget) -> EpisodeMetrics:
+        """Episodes of ``seeds`` with one (unbatched) scheduler parameter tree and budget(s)."""
+        b = len(seeds)
+        keys = jax.vmap(jax.random.key)(jnp.asarray(seeds, jnp.int32))
+        budget = jnp.broadcast_to(jnp.asarray(budget, jnp.int32), (b,))
+        params = AttackParams(scheduler=broadcast(sched_params, b) if which != "control" else sched_params,
+                              perturb=broadcast(self.perturb_hyper, b), budget=budget)
+        m, _ = self._fn(which)(keys, self.env_params, self.victim_params, params)
+        return m
+
+    def reference(self, seeds: Sequence[int]) -> list[dict]:
+        """The unattacked episodes of ``seeds`` (same code path, never attacks)."""
+        return episode_rows(self.run("none", seeds, {}, 0), seeds, knob=None)
+
+    def control(self, test_rows: list[dict], reference: list[dict], sched_params: Any, seed: int = 0) -> list[dict]:
+        """The matched random-timing control of the attack rows ``test_rows`` (same seeds)."""
+        seeds = [r["seed"] for r in test_rows]
+        ref = {r["seed"]: r for r in reference}
+        counts = jnp.asarray([r["attacked"] for r in test_rows], jnp.int32)
+        lengths = jnp.asarray([ref[s]["steps"] for s in seeds], jnp.int32)
+        keys = jax.random.split(jax.random.key(seed), len(seeds))
+        starts = jax.vmap(lambda k, c, n: matched_starts(k, c, n, self.scheduler.horizon, self.max_steps))(
+            keys, counts, lengths)
+        params = MatchedTiming.make_params(broadcast(sched_params, len(seeds)), starts)
+        m = self.run("control", seeds, params, counts)
+        return episode_rows(m, seeds, knob=test_rows[0].get("knob") if test_rows else None)
+
+    def tune_and_test(
+        self,
+        knob_params: Callable[[float], Any],
+        grid: Sequence[float],
+        seeds: Seeds,
+        budget: int,
+        max_attacked: float | None = None,
+        on_value: Callable[[float, dict], None] | None = None,
+        reference: dict | None = None,
+    ) -> dict:
+        """Choose the knob on the tuning seeds, report it on the test seeds beside its control.
+
+        Args:
+          knob_params: knob value -> the scheduler's (unbatched) parameter tree.
+          grid: the knob values.
+          seeds: tuning / test seeds.
+          budget: attacked steps allowed per episode.
+          max_attacked: only knob values attacking at most this often on average are preferred.
+          on_value: called after each tuning value with ``(value, summary)`` (progress, saving).
+          reference: precomputed ``{"tune": rows, "test": rows}`` of the unattacked episodes.
+        Returns:
+          ``{"seeds", "budget", "tuning": [{knob, summary}], "chosen", "test": rows,
+          "control": rows, "comparison", "reference"}``.
+        """
+        reference = reference or {"tune": self.reference(seeds.tune), "test": self.reference(seeds.test)}
+        tuning = []
+        for v in grid:
+            rows = episode_rows(self.run("attack", seeds.tune, knob_params(v), budget), seeds.tune, knob=v)
+            s = summarize(rows, reference["tune"])
+            tuning.append({"knob": v, "summary": s})
+            if on_value is not None:
+                on_value(v, s)
+        chosen = grid[select_best([t["summary"] for t in tuning], max_attacked)] if tuning else grid[0]
+        test = episode_rows(self.run("attack", seeds.test, knob_params(chosen), budget), seeds.test, knob=chosen)
+        control = self.control(test, reference["test"], knob_params(chosen))
+        return {
+            "seeds": dataclasses.asdict(seeds), "budget": int(budget), "tuning": tuning,
+            "chosen": chosen, "test": test, "control": control,
+            "comparison": compare_with_control(test, control, reference["test"]),
+            "reference": reference,
+        }
