@@ -87,3 +87,27 @@ def parse_overrides(pairs: tuple[str, ...] | list[str]) -> dict:
             raise ValueError(f"override {kv!r} is not of the form key=value")
         out[k] = coerce(v)
     return out
+
+
+class UserError(ValueError):
+    """Bad input from the user: reported as one line, exit code 2."""
+
+
+def main_guard(main: Any, argv: list[str] | None = None) -> Any:
+    """Run a CLI ``main``: bad input (``ValueError``, a bad checkpoint, an unwritable path) becomes one
+    line on stderr and exit code 2, Ctrl-C exit code 130; ``CPJAX_DEBUG=1`` shows the traceback."""
+    import os
+    import sys
+
+    from cpjax.checkpoint import CheckpointError
+
+    try:
+        return main(argv)
+    except KeyboardInterrupt:
+        print("interrupted: finished steps are saved; re-run the same command to resume", file=sys.stderr)
+        raise SystemExit(130) from None
+    except (ValueError, CheckpointError, OSError) as e:
+        if os.environ.get("CPJAX_DEBUG"):
+            raise
+        print(f"error: {e}", file=sys.stderr)
+        raise SystemExit(2) from None

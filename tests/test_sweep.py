@@ -2,33 +2,54 @@ import json
 
 import pytest
 
-from cpjax.sweep import SweepConfig, run_sweep
+from cpjax.studies.sweep import RunMismatch, SweepConfig, run_sweep
 
 
 def _cfg(out, **kw):
-    base = dict(out=str(out), seeds=2, deltas=(0.02, 0.05, 1.0), max_steps=40, cw_steps=10, cw_search=2,
-                action_set_size=21, progress=False)
+    base = dict(out=str(out), tune_seeds=2, test_seeds=2, budgets=(1,), deltas=(0.02, 1.0), max_steps=30,
+                cw_steps=5, cw_search=1, action_set_size=11, progress=False)
     base.update(kw)
     return SweepConfig(**base)
 
 
-def test_sweep_writes_results_compiles_once_and_resumes(tmp_path):
+def test_sweep_writes_results_compiles_once_resumes_and_is_deterministic(tmp_path):
     res = run_sweep(_cfg(tmp_path))
     d = tmp_path / "driving"
     assert (d / "results.json").exists() and (d / "results.csv").exists() and (d / "sweep.png").exists()
-    assert res["compiles_this_run"] == 1  # the reference and three Δ values: one compilation
-    assert len(res["rows"]) == 6 and len(res["reference"]) == 2
-    assert [s["delta"] for s in res["summary"]] == [0.02, 0.05, 1.0]
-    csv_lines = (d / "results.csv").read_text().strip().splitlines()
-    assert len(csv_lines) == 7
-    # resume: the finished Δ values are skipped, a new one is added
-    res2 = run_sweep(_cfg(tmp_path, deltas=(0.02, 0.05, 1.0, 0.1)))
-    assert res2["compiles_this_run"] == 1 and len(res2["rows"]) == 8
-    assert [r for r in res2["rows"] if r["delta"] == 0.02] == [r for r in res["rows"] if r["delta"] == 0.02]
+    # the reference (tuning and test seeds share a batch size) and the whole Δ grid: one compile each
+    assert res["compiles_this_run"] == {"none": 1, "attack": 1, "control": 1}
+    b = res["budgets"]["1"]
+    assert [t["knob"] for t in b["tuning"]] == [0.02, 1.0] and b["chosen"] in (0.02, 1.0)
+    assert {r["seed"] for r in b["test"]} == {0, 1} and {r["seed"] for r in b["control"]} == {0, 1}
+    assert set(res["seeds"]["tune"]).isdisjoint(res["seeds"]["test"])
+    json.loads((d / "results.json").read_text(), parse_constant=lambda c: pytest.fail(f"non-JSON {c}"))
+    # an identical re-run resumes: nothing is recomputed
+    res2 = run_sweep(_cfg(tmp_path))
+    assert res2["compiles_this_run"] == {} and res2["budgets"] == res["budgets"]
+    # another budget list is another configuration: refused, never mixed
+    with pytest.raises(RunMismatch, match="config"):
+        run_sweep(_cfg(tmp_path, budgets=(1, 2)))
     # same seed, same numbers
     res3 = run_sweep(_cfg(tmp_path / "again"))
-    assert res3["rows"] == res["rows"]
-    assert json.loads((d / "results.json").read_text())["config_key"] == res2["config_key"]
+    assert res3["budgets"] == res["budgets"]
+
+
+def test_a_retrained_checkpoint_never_resumes_old_rows(tmp_path):
+    import shutil
+
+    from cpjax import zoo
+
+    victim = zoo.resolve(None, "driving", "victim")
+    mine = tmp_path / "victim"
+    for suffix in (".msgpack", ".json"):
+        shutil.copy(victim.with_suffix(suffix), mine.with_suffix(suffix))
+    cfg = _cfg(tmp_path / "out", victim=str(mine), budgets=(1,), deltas=(1.0,))
+    run_sweep(cfg)
+    manifest = json.loads(mine.with_suffix(".json").read_text())
+    manifest["retrained"] = True  # the same path, other contents
+    mine.with_suffix(".json").write_text(json.dumps(manifest))
+    with pytest.raises(RunMismatch, match="victim_sha256"):
+        run_sweep(cfg)
 
 
 def test_bad_sweep_input_is_named():
@@ -36,8 +57,14 @@ def test_bad_sweep_input_is_named():
         SweepConfig(n=4, m=3)
     with pytest.raises(ValueError, match="delta"):
         SweepConfig(deltas=(0.1, -1.0))
-    with pytest.raises(ValueError, match="unknown env 'torcs'"):
-        SweepConfig(env="torcs")
+    with pytest.raises(ValueError, match="unknown env 'nope'"):
+        SweepConfig(env="nope")
+    with pytest.raises(ValueError, match="budgets"):
+        SweepConfig(budgets=(-1,))
+    with pytest.raises(ValueError, match="action_set_size"):
+        SweepConfig(action_set_size=1)
+    with pytest.raises(ValueError, match="tune_seeds"):
+        SweepConfig(tune_seeds=0)
 
 
 def test_sweep_defaults_follow_the_env():
@@ -48,10 +75,9 @@ def test_sweep_defaults_follow_the_env():
     hop = SweepConfig(env="hopper").effective()
     assert (hop.max_steps, hop.action_set, hop.deltas) == (1000, "vertices", DELTA_GRIDS["hopper"])
     assert SweepConfig(env="driving-discrete").effective().action_set == "grid"
-    # what the user gives wins; --quick keeps a few values of the env's grid
     assert SweepConfig(env="hopper", max_steps=50, deltas=(0.3,)).effective().deltas == (0.3,)
     quick = SweepConfig(env="hopper", quick=True).effective()
-    assert quick.seeds == 3 and set(quick.deltas) < set(DELTA_GRIDS["hopper"]) and len(quick.deltas) == 4
+    assert quick.test_seeds == 3 and set(quick.deltas) < set(DELTA_GRIDS["hopper"]) and len(quick.deltas) == 4
     assert default_deltas("Walker2d-v4") == DELTA_GRIDS["walker2d"]
     with pytest.raises(ValueError, match="no default Δ grid for env 'pong'"):
         default_deltas("pong")

@@ -209,6 +209,7 @@ class Study:
         max_attacked: float | None = None,
         on_value: Callable[[float, dict], None] | None = None,
         reference: dict | None = None,
+        cached: dict | None = None,
     ) -> dict:
         """Choose the knob on the tuning seeds, report it on the test seeds beside its control.
 
@@ -220,13 +221,18 @@ class Study:
           max_attacked: only knob values attacking at most this often on average are preferred.
           on_value: called after each tuning value with ``(value, summary)`` (progress, saving).
           reference: precomputed ``{"tune": rows, "test": rows}`` of the unattacked episodes.
+          cached: ``{value: tuning summary}`` already measured (a resumed run): not run again.
         Returns:
           ``{"seeds", "budget", "tuning": [{knob, summary}], "chosen", "test": rows,
           "control": rows, "comparison", "reference"}``.
         """
         reference = reference or {"tune": self.reference(seeds.tune), "test": self.reference(seeds.test)}
         tuning = []
+        cached = cached or {}
         for v in grid:
+            if v in cached:
+                tuning.append({"knob": v, "summary": cached[v]})
+                continue
             rows = episode_rows(self.run("attack", seeds.tune, knob_params(v), budget), seeds.tune, knob=v)
             s = summarize(rows, reference["tune"])
             tuning.append({"knob": v, "summary": s})

@@ -1,0 +1,341 @@
+"""The Δ sweep of the Critical Point attack under the evaluation protocol (``experiments/sweep_delta.py``).
+
+For each attack budget, Δ is chosen on the tuning seeds (the whole grid as one jitted batch per Δ,
+Δ a traced argument, so the grid compiles once), then the chosen Δ runs on the test seeds beside its
+matched random-timing control (``cpjax.studies.protocol``).  Results are written atomically after
+every Δ; a re-run resumes only a run whose configuration *and checkpoint contents* are identical,
+and refuses to mix otherwise.  By default results go to ``runs/`` (untracked); the committed
+reference in ``results/sweep_delta/<env>/`` is only read, to compare with.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import hashlib
+import io
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import jax.numpy as jnp
+import numpy as np
+from tqdm.auto import tqdm
+
+from cpjax import zoo
+from cpjax.attacks.critical_point import CPParams, validate_delta
+from cpjax.checkpoint import atomic_write_text
+from cpjax.divergences import default_deltas
+from cpjax.plotting import pyplot, save_png
+from cpjax.studies.protocol import Seeds, Study
+
+REFERENCE_DIR = Path("results/sweep_delta")  # the committed reference results (read, never written)
+
+
+class RunMismatch(ValueError):
+    """An output folder holds results of another configuration or other checkpoints."""
+
+
+@dataclass(frozen=True)
+class SweepConfig:
+    """Sweep the Critical Point threshold Δ on a shipped victim: tuned on tuning seeds, reported on test seeds."""
+
+    env: str = field(default="driving", metadata={"help": "environment name (cpjax.envs.ENV_NAMES)"})
+    victim: str = field(default="", metadata={"help": "victim checkpoint (default: the shipped one for --env)"})
+    model: str = field(default="", metadata={"help": "prediction model checkpoint (default: shipped)"})
+    predictor: Literal["model", "sim"] = field(default="model", metadata={"help": "learned model or the true simulator"})
+    n: int = field(default=1, metadata={"help": "attack steps N"})
+    m: int = field(default=3, metadata={"help": "look-ahead M >= N"})
+    deltas: tuple[float, ...] = field(default=(), metadata={"help": "Δ grid (empty: the env's, cpjax.divergences.DELTA_GRIDS)"})
+    tune_seeds: int = field(default=20, metadata={"help": "tuning episodes (seeds 10000..): Δ is chosen on these"})
+    test_seeds: int = field(default=20, metadata={"help": "test episodes (seeds 0..): the chosen Δ is reported on these"})
+    budgets: tuple[int, ...] = field(default=(1, 2, 3), metadata={"help": "attack budgets (max attacked steps per episode)"})
+    quick: bool = field(default=False, metadata={"help": "a few seeds and a short grid, for a smoke run"})
+    max_steps: int = field(default=0, metadata={"help": "episode length (0: the env's, 400 for driving, 1000 for MuJoCo)"})
+    select: Literal["argmax", "first"] = field(default="argmax", metadata={"help": "CP selection rule"})
+    action_set: Literal["auto", "steering", "grid", "vertices", "samples"] = field(
+        default="auto", metadata={"help": "per-step candidate actions (steering: 201 targets in [-1, 1]; "
+                                          "auto: steering for driving, the box's vertices for MuJoCo, "
+                                          "every action for a discrete env)"}
+    )
+    action_set_size: int = field(default=0, metadata={"help": "size of the action set (0: its default)"})
+    divergence: str = field(default="default", metadata={"help": "divergence T (cpjax.divergences)"})
+    perturbation: Literal["cw", "force"] = field(
+        default="cw", metadata={"help": "cw: C&W on the observation; force: impose the target action"}
+    )
+    cw_steps: int = field(default=60, metadata={"help": "C&W inner Adam steps"})
+    cw_search: int = field(default=4, metadata={"help": "C&W binary search steps over c"})
+    control_seed: int = field(default=0, metadata={"help": "seed of the matched control's random attack times"})
+    out: str = field(default="runs/sweep_delta", metadata={"help": "output folder (a subfolder per env)"})
+    resume: bool = field(default=True, metadata={"help": "continue an identical earlier run in --out"})
+    progress: bool = field(default=True, metadata={"help": "show a progress bar"})
+
+    def __post_init__(self):
+        from cpjax.envs import ENV_NAMES
+
+        if self.env not in ENV_NAMES:
+            raise ValueError(f"unknown env {self.env!r}; allowed: {', '.join(ENV_NAMES)}")
+        if self.n < 1 or self.m < self.n:
+            raise ValueError(f"need 1 <= N <= M, got N={self.n}, M={self.m}")
+        for d in self.deltas:
+            validate_delta(d)
+        if self.tune_seeds < 1 or self.test_seeds < 1:
+            raise ValueError(f"tune_seeds and test_seeds must be >= 1, got {self.tune_seeds}, {self.test_seeds}")
+        if not self.budgets or any(b < 1 for b in self.budgets):
+            raise ValueError(f"budgets must be ints >= 1, got {self.budgets}")
+        if self.max_steps < 0 or (self.max_steps and self.max_steps < self.m):
+            raise ValueError(f"max_steps ({self.max_steps}) must be 0 (the env's) or >= M ({self.m})")
+        if self.action_set_size < 0 or self.action_set_size == 1:
+            raise ValueError(f"action_set_size must be 0 (its default) or >= 2, got {self.action_set_size}")
+        if self.cw_steps < 1 or self.cw_search < 1:
+            raise ValueError(f"cw_steps and cw_search must be >= 1, got {self.cw_steps}, {self.cw_search}")
+
+    def effective(self) -> "SweepConfig":
+        """The configuration with the env's defaults filled in (and ``quick`` applied)."""
+        from cpjax.envs import make
+
+        deltas = self.deltas or default_deltas(self.env)
+        max_steps = self.max_steps or int(make(self.env).default_params.max_steps)
+        action_set = self.action_set
+        if action_set == "auto":
+            action_set = "steering" if self.env == "driving" else ("grid" if self.env == "driving-discrete" else "vertices")
+        if max_steps < self.m:
+            raise ValueError(f"max_steps ({max_steps}) must be >= M ({self.m})")
+        cfg = dataclasses.replace(self, deltas=tuple(deltas), max_steps=max_steps, action_set=action_set)
+        if not self.quick:
+            return cfg
+        if not self.deltas:  # a short grid: four values spread over the env's grid
+            idx = np.linspace(0, len(deltas) - 1, 4).round().astype(int)
+            deltas = tuple(deltas[i] for i in sorted(set(idx.tolist())))
+        return dataclasses.replace(cfg, tune_seeds=min(self.tune_seeds, 3), test_seeds=min(self.test_seeds, 3),
+                                   budgets=self.budgets[:1], deltas=tuple(deltas), quick=False)
+
+    def numbers(self) -> dict:
+        """Everything that changes the numbers (not the output folder, progress or resume flags)."""
+        d = dataclasses.asdict(self)
+        for k in ("out", "resume", "progress", "quick"):
+            d.pop(k)
+        return d
+
+
+def file_digest(path: Path) -> str:
+    """sha256 of a checkpoint's files (``.msgpack`` and ``.json``), so a retrained one never resumes."""
+    h = hashlib.sha256()
+    for suffix in (".msgpack", ".json"):
+        f = path.with_suffix(suffix)
+        h.update(f.read_bytes() if f.exists() else b"")
+    return h.hexdigest()[:16]
+
+
+def run_identity(cfg: SweepConfig) -> dict:
+    """The full resolved configuration plus the content hashes of the checkpoints it uses."""
+    victim = zoo.resolve(cfg.victim or None, cfg.env, "victim")
+    ident = {"config": cfg.numbers(), "victim_sha256": file_digest(victim)}
+    if cfg.predictor == "model":
+        ident["model_sha256"] = file_digest(zoo.resolve(cfg.model or None, cfg.env, "model"))
+    return json.loads(json.dumps(_json_safe(ident)))  # as it reads back from results.json
+
+
+def _json_safe(x):
+    """Replaces inf / nan (which strict JSON parsers reject) by None, recursively."""
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, dict):
+        return {k: _json_safe(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_json_safe(v) for v in x]
+    return x
+
+
+def prepare_output(cfg: SweepConfig) -> tuple[Path, dict | None]:
+    """Create and test-write the output folder before any work; load an identical earlier run.
+
+    Raises:
+      RunMismatch: the folder holds a run of another configuration or other checkpoints.
+      OSError: the folder cannot be created or written.
+    """
+    out = Path(cfg.out) / cfg.env
+    out.mkdir(parents=True, exist_ok=True)
+    probe = out / ".write-test"
+    probe.write_text("ok")
+    probe.unlink()
+    path = out / "results.json"
+    if not path.exists():
+        return out, None
+    prev = json.loads(path.read_text())
+    ident = run_identity(cfg)
+    if prev.get("identity") != ident:
+        changed = sorted(k for k in set(ident) | set(prev.get("identity") or {})
+                         if ident.get(k) != (prev.get("identity") or {}).get(k))
+        raise RunMismatch(
+            f"{path} holds a run with a different {', '.join(changed) or 'format'}; "
+            f"pass another --out, or delete that folder to start afresh")
+    return out, (prev if cfg.resume else None)
+
+
+def run_sweep(cfg: SweepConfig) -> dict:
+    """Runs (or resumes) the sweep; writes ``results.json``, ``results.csv`` and ``sweep.png``."""
+    cfg = cfg.effective()
+    out, prev = prepare_output(cfg)
+    ident = run_identity(cfg)
+    seeds = Seeds.split(cfg.tune_seeds, cfg.test_seeds)
+    setup = zoo.build_cp_attack(
+        env_name=cfg.env, victim=cfg.victim or None, model=cfg.model or None, predictor=cfg.predictor,
+        n=cfg.n, m=cfg.m, select=cfg.select, action_set=cfg.action_set,
+        action_set_size=cfg.action_set_size or None, divergence=cfg.divergence,
+        perturbation=cfg.perturbation, cw_steps=cfg.cw_steps, cw_search=cfg.cw_search,
+    )
+    force = cfg.perturbation == "force"
+    study = Study(setup.env, setup.env_params, setup.policy, setup.victim_params, setup.scheduler,
+                  None if force else setup.perturbation, setup.perturb_hyper, cfg.max_steps, force=force)
+    knob = lambda d: CPParams(delta=jnp.float32(d), predictor=setup.predictor_params)  # noqa: E731
+
+    state = {"reference": None, "budgets": {}, "partial": {}}
+    state.update({k: prev[k] for k in state if prev and k in prev})
+    t0 = time.time()
+    total = 2 + len(cfg.budgets) * (len(cfg.deltas) + 2)
+    bar = tqdm(total=total, desc=f"CP sweep ({cfg.env})", disable=not cfg.progress)
+
+    def save(final: bool = False) -> dict:
+        result = {
+            "identity": ident, "config": dataclasses.asdict(cfg), "seeds": dataclasses.asdict(seeds),
+            "victim": setup.victim_manifest, "model": setup.model_manifest,
+            "device": _device(), "wall_s_this_run": time.time() - t0, "compiles_this_run": study.compiles(),
+            **state, "table": _table(state), "complete": final,
+        }
+        text = json.dumps(_json_safe(result), indent=1) + "\n"
+        atomic_write_text(out / "results.json", text)
+        atomic_write_text(out / "results.csv", _csv(state))
+        return json.loads(text)  # what a resumed run reads back
+
+    if state["reference"] is None:
+        state["reference"] = {"tune": study.reference(seeds.tune), "test": study.reference(seeds.test)}
+        save()
+    bar.update(2)
+    for budget in cfg.budgets:
+        b = str(budget)
+        if b in state["budgets"]:
+            bar.update(len(cfg.deltas) + 2)
+            continue
+        cached = state["partial"].setdefault(b, {})
+
+        def on_value(v, s, b=b):
+            state["partial"][b][repr(v)] = s
+            bar.update(1)
+            bar.set_postfix(budget=b, delta=v, ret=f"{s['return_mean']:.0f}", crashed=s["crashed"])
+            save()
+
+        bar.update(len([d for d in cfg.deltas if repr(d) in cached]))
+        res = study.tune_and_test(knob, cfg.deltas, seeds, budget, on_value=on_value,
+                                  reference=state["reference"], cached={float(k): v for k, v in cached.items()})
+        res.pop("reference")
+        state["budgets"][b] = res
+        state["partial"].pop(b, None)
+        bar.update(2)
+        save()
+    bar.close()
+    result = save(final=True)
+    plot_sweep(result, out / "sweep.png")
+    return result
+
+
+def _device() -> str:
+    import jax
+
+    return jax.devices()[0].device_kind
+
+
+def _table(state: dict) -> list[dict]:
+    """One row per budget: the chosen Δ, the test result, its control and the tests."""
+    rows = []
+    for b, res in sorted(state["budgets"].items(), key=lambda kv: int(kv[0])):
+        c = res["comparison"]
+        rows.append({
+            "budget": int(b), "delta": res["chosen"], "attack": c["attack"], "control": c["control"],
+            "return_diff_mean": c["return_diff_mean"], "return_diff_ci95": c["return_diff_ci95"],
+            "p_crash": c["crash_test"]["p_greater"], "p_return": c["return_test"]["p_greater"],
+        })
+    return rows
+
+
+def _csv(state: dict) -> str:
+    """Every episode: reference, tuning summaries are in the JSON; here test and control rows."""
+    buf = io.StringIO()
+    fields = ["budget", "arm", "knob", "seed", "return", "steps", "attacked", "crashed", "perturb_success",
+              "l2_mean", "linf_max", "first_attack"]
+    w = csv.DictWriter(buf, fieldnames=fields, extrasaction="ignore")
+    w.writeheader()
+    for split in ("test", "tune"):
+        for r in (state.get("reference") or {}).get(split, []):
+            w.writerow({**r, "budget": 0, "arm": f"unattacked-{split}"})
+    for b, res in sorted(state["budgets"].items(), key=lambda kv: int(kv[0])):
+        for arm in ("test", "control"):
+            for r in res[arm]:
+                w.writerow({**r, "budget": b, "arm": "attack" if arm == "test" else "control"})
+    return buf.getvalue()
+
+
+def compare_with_reference(result: dict, reference_dir: Path = REFERENCE_DIR) -> list[str]:
+    """Lines comparing this run's table with the committed reference run of the same env, if any."""
+    path = reference_dir / result["config"]["env"] / "results.json"
+    if not path.exists():
+        return [f"no committed reference at {path}"]
+    ref = json.loads(path.read_text())
+    if ref.get("identity") != result.get("identity"):
+        return [f"committed reference {path} is of another configuration or checkpoints: not comparable"]
+    lines = []
+    ref_rows = {r["budget"]: r for r in ref.get("table", [])}
+    for r in result["table"]:
+        q = ref_rows.get(r["budget"])
+        if q is None:
+            continue
+        lines.append(
+            f"budget {r['budget']}: return {r['attack']['return_mean']:.1f} (reference {q['attack']['return_mean']:.1f}), "
+            f"crashes {r['attack']['crashed']} (reference {q['attack']['crashed']}), Δ {r['delta']} (reference {q['delta']})")
+    return lines
+
+
+def plot_sweep(result: dict, path: Path) -> None:
+    """Left: return and crashes against Δ on the tuning seeds, the chosen Δ marked, per budget.
+    Right: on the test seeds, the attack beside its matched random-timing control, per budget."""
+    plt = pyplot()
+    budgets = sorted(result["budgets"], key=int)
+    if not budgets:
+        return
+    cfg = result["config"]
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(12, 4.4))
+    ref_tune = np.mean([r["return"] for r in result["reference"]["tune"]])
+    for i, b in enumerate(budgets):
+        res = result["budgets"][b]
+        d = [t["knob"] for t in res["tuning"]]
+        ret = [t["summary"]["return_mean"] for t in res["tuning"]]
+        ci = [t["summary"]["return_ci95"] for t in res["tuning"]]
+        ax.errorbar(d, ret, yerr=ci, marker="o", capsize=3, color=f"C{i}", label=f"budget {b}")
+        for x, y, t in zip(d, ret, res["tuning"]):
+            ax.annotate(str(t["summary"]["crashed"]), (x, y), textcoords="offset points", xytext=(0, 6),
+                        fontsize=7, color=f"C{i}", ha="center")
+        chosen = res["chosen"]
+        ax.axvline(chosen, color=f"C{i}", ls=":", lw=1)
+    ax.axhline(ref_tune, color="gray", ls="--", label="unattacked")
+    ax.set_xlabel("Δ")
+    ax.set_ylabel("mean return, tuning seeds (95% CI); labels: crashes")
+    ax.set_title(f"tuning: {cfg['env']} N={cfg['n']} M={cfg['m']} {cfg['predictor']}, {cfg['tune_seeds']} seeds", fontsize=9)
+    ax.legend(fontsize=8)
+    x = np.arange(len(budgets))
+    for j, (arm, label) in enumerate((("attack", "CP at chosen Δ"), ("control", "matched random timing"))):
+        s = [result["budgets"][b]["comparison"][arm] for b in budgets]
+        bx.bar(x + (j - 0.5) * 0.38, [v["return_mean"] for v in s], 0.38, yerr=[v["return_ci95"] for v in s],
+               capsize=3, color=f"C{3 + j}", label=label)
+        for xi, v in zip(x, s):
+            bx.annotate(f"{v['crashed']} crashed\n{v['attacked_mean']:.1f} att.", (xi + (j - 0.5) * 0.38, v["return_mean"]),
+                        textcoords="offset points", xytext=(0, 4), fontsize=7, ha="center")
+    ref_test = np.mean([r["return"] for r in result["reference"]["test"]])
+    bx.axhline(ref_test, color="gray", ls="--", label="unattacked")
+    bx.set_xticks(x, [f"budget {b}\np={result['budgets'][b]['comparison']['crash_test']['p_greater']:.3f}" for b in budgets])
+    bx.set_ylabel(f"mean return, {cfg['test_seeds']} test seeds (95% CI)")
+    bx.set_title("test: attack vs its matched control (p: Fisher, crashes, one-sided)", fontsize=9)
+    bx.legend(fontsize=8, loc="lower right")
+    save_png(fig, path)
