@@ -31,6 +31,10 @@ def make(name: str, **kwargs: Any):
 
         kwargs.setdefault("discrete_actions", 7)
         return DrivingEnv(**kwargs)
+    if name == "torcs":  # the real TORCS: numpy in and out, not jittable (not in ENV_NAMES)
+        from cpjax.envs.torcs import TorcsEnv
+
+        return TorcsEnv(**kwargs)
     if name in MUJOCO:
         from cpjax.envs.mujoco import MujocoEnv
 
