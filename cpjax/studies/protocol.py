@@ -173,13 +173,15 @@ class Study:
         """How many times each episode function compiled (1 each for a whole study)."""
         return {k: f._cache_size() for k, f in self._fns.items()}
 
-    def run(self, which: str, seeds: Sequence[int], sched_params: Any, budget) -> EpisodeMetrics:
-        """Episodes of ``seeds`` with one (unbatched) scheduler parameter tree and budget(s)."""
+    def run(self, which: str, seeds: Sequence[int], sched_params: Any, budget, hyper: Any = None) -> EpisodeMetrics:
+        """Episodes of ``seeds`` with one (unbatched) scheduler parameter tree, budget(s) and
+        perturbation hyper-parameters (default: the study's)."""
         b = len(seeds)
         keys = jax.vmap(jax.random.key)(jnp.asarray(seeds, jnp.int32))
         budget = jnp.broadcast_to(jnp.asarray(budget, jnp.int32), (b,))
+        hyper = self.perturb_hyper if hyper is None else hyper
         params = AttackParams(scheduler=broadcast(sched_params, b) if which != "control" else sched_params,
-                              perturb=broadcast(self.perturb_hyper, b), budget=budget)
+                              perturb=broadcast(hyper, b), budget=budget)
         m, _ = self._fn(which)(keys, self.env_params, self.victim_params, params)
         return m
 
@@ -187,7 +189,8 @@ class Study:
         """The unattacked episodes of ``seeds`` (same code path, never attacks)."""
         return episode_rows(self.run("none", seeds, {}, 0), seeds, knob=None)
 
-    def control(self, test_rows: list[dict], reference: list[dict], sched_params: Any, seed: int = 0) -> list[dict]:
+    def control(self, test_rows: list[dict], reference: list[dict], sched_params: Any, seed: int = 0,
+                hyper: Any = None) -> list[dict]:
         """The matched random-timing control of the attack rows ``test_rows`` (same seeds)."""
         seeds = [r["seed"] for r in test_rows]
         ref = {r["seed"]: r for r in reference}
@@ -197,7 +200,7 @@ class Study:
         starts = jax.vmap(lambda k, c, n: matched_starts(k, c, n, self.scheduler.horizon, self.max_steps))(
             keys, counts, lengths)
         params = MatchedTiming.make_params(broadcast(sched_params, len(seeds)), starts)
-        m = self.run("control", seeds, params, counts)
+        m = self.run("control", seeds, params, counts, hyper)
         return episode_rows(m, seeds, knob=test_rows[0].get("knob") if test_rows else None)
 
     def tune_and_test(
@@ -210,6 +213,8 @@ class Study:
         on_value: Callable[[float, dict], None] | None = None,
         reference: dict | None = None,
         cached: dict | None = None,
+        knob_hyper: Callable[[float], Any] | None = None,
+        control: bool = True,
     ) -> dict:
         """Choose the knob on the tuning seeds, report it on the test seeds beside its control.
 
@@ -222,6 +227,9 @@ class Study:
           on_value: called after each tuning value with ``(value, summary)`` (progress, saving).
           reference: precomputed ``{"tune": rows, "test": rows}`` of the unattacked episodes.
           cached: ``{value: tuning summary}`` already measured (a resumed run): not run again.
+          knob_hyper: knob value -> the perturbation's hyper-parameters, for a knob of the
+            perturbation (FGSM's ε); default: the study's fixed ones.
+          control: run the matched control (not for an every-step attack, which has no timing).
         Returns:
           ``{"seeds", "budget", "tuning": [{knob, summary}], "chosen", "test": rows,
           "control": rows, "comparison", "reference"}``.
@@ -229,21 +237,24 @@ class Study:
         reference = reference or {"tune": self.reference(seeds.tune), "test": self.reference(seeds.test)}
         tuning = []
         cached = cached or {}
+        hyper = knob_hyper or (lambda v: None)
         for v in grid:
             if v in cached:
                 tuning.append({"knob": v, "summary": cached[v]})
                 continue
-            rows = episode_rows(self.run("attack", seeds.tune, knob_params(v), budget), seeds.tune, knob=v)
-            s = summarize(rows, reference["tune"])
+            m = self.run("attack", seeds.tune, knob_params(v), budget, hyper(v))
+            s = summarize(episode_rows(m, seeds.tune, knob=v), reference["tune"])
             tuning.append({"knob": v, "summary": s})
             if on_value is not None:
                 on_value(v, s)
         chosen = grid[select_best([t["summary"] for t in tuning], max_attacked)] if tuning else grid[0]
-        test = episode_rows(self.run("attack", seeds.test, knob_params(chosen), budget), seeds.test, knob=chosen)
-        control = self.control(test, reference["test"], knob_params(chosen))
+        m = self.run("attack", seeds.test, knob_params(chosen), budget, hyper(chosen))
+        test = episode_rows(m, seeds.test, knob=chosen)
+        ctrl = self.control(test, reference["test"], knob_params(chosen), hyper=hyper(chosen)) if control else []
         return {
             "seeds": dataclasses.asdict(seeds), "budget": int(budget), "tuning": tuning,
-            "chosen": chosen, "test": test, "control": control,
-            "comparison": compare_with_control(test, control, reference["test"]),
+            "chosen": chosen, "test": test, "control": ctrl,
+            "comparison": compare_with_control(test, ctrl, reference["test"]) if control else
+            {"attack": summarize(test, reference["test"])},
             "reference": reference,
         }

@@ -1,0 +1,186 @@
+"""The Critical Point attack against the when-to-attack baselines, under the evaluation protocol.
+
+Every method attacks with at most ``budget`` attacked steps per episode (every-step FGSM is the
+exception: it perturbs every step), chooses its own knob on the tuning seeds (CP Δ, β, k, p, FGSM ε)
+and is reported on the test seeds beside its matched random-timing control (same count per episode,
+uniform times, same target rule and perturbation):
+
+* ``cp``: Critical Point (Sun et al. 2020), threshold Δ, C&W towards its plan;
+* ``strategically_timed`` (Lin et al. 2017, discrete victims only): preference threshold β, C&W
+  towards the least-preferred action;
+* ``uniform``: every k-th step (t % k == 0); ``random``: probability p per step; both with C&W
+  towards a static target (discrete: least preferred; continuous: the opposite end of the box);
+* ``fgsm_every_step`` (Huang et al. 2017): untargeted FGSM of L-inf ε on every step (no control).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import jax.numpy as jnp
+import numpy as np
+from tqdm.auto import tqdm
+
+from cpjax import zoo
+from cpjax.attacks.baselines import EveryStep, RandomTiming, StrategicallyTimed, Uniform
+from cpjax.attacks.critical_point import CPParams
+from cpjax.checkpoint import atomic_write_text
+from cpjax.divergences import default_deltas
+from cpjax.envs import ENV_NAMES
+from cpjax.plotting import pyplot, save_png
+from cpjax.studies.protocol import Seeds, Study
+
+METHODS = ("cp", "strategically_timed", "uniform", "random", "fgsm_every_step")
+
+
+@dataclass(frozen=True)
+class CompareBaselinesConfig:
+    """Critical Point against strategically-timed, uniform, random and every-step FGSM attacks."""
+
+    env: str = field(default="driving", metadata={"help": f"one of {', '.join(ENV_NAMES)}"})
+    victim: str = field(default="", metadata={"help": "victim checkpoint (default: the shipped one)"})
+    model: str = field(default="", metadata={"help": "CP prediction model (default: the shipped one)"})
+    predictor: Literal["model", "sim"] = field(default="model", metadata={"help": "CP predictor"})
+    methods: tuple[str, ...] = field(default=METHODS, metadata={"help": f"any of {', '.join(METHODS)}"})
+    tune_seeds: int = field(default=20, metadata={"help": "tuning episodes (knobs are chosen on these)"})
+    test_seeds: int = field(default=20, metadata={"help": "test episodes (reported)"})
+    budget: int = field(default=2, metadata={"help": "max attacked steps per episode (not FGSM every step)"})
+    max_steps: int = field(default=0, metadata={"help": "episode length (0: the env's)"})
+    n: int = field(default=1, metadata={"help": "CP attack steps N"})
+    m: int = field(default=3, metadata={"help": "CP look-ahead M >= N"})
+    deltas: tuple[float, ...] = field(default=(), metadata={"help": "CP Δ grid (empty: the env's)"})
+    betas: tuple[float, ...] = field(default=(0.1, 0.3, 0.5, 0.7, 0.9, 0.95), metadata={"help": "strategically-timed β grid"})
+    ks: tuple[int, ...] = field(default=(5, 10, 25, 50, 100), metadata={"help": "uniform: attack every k-th step"})
+    ps: tuple[float, ...] = field(default=(0.005, 0.01, 0.02, 0.05, 0.1), metadata={"help": "random: attack probability"})
+    epss: tuple[float, ...] = field(default=(0.005, 0.01, 0.02, 0.05, 0.1), metadata={"help": "FGSM L-inf ε grid"})
+    cw_steps: int = field(default=60, metadata={"help": "C&W Adam steps per binary-search step"})
+    cw_search: int = field(default=4, metadata={"help": "C&W binary-search steps"})
+    out: str = field(default="runs/baselines", metadata={"help": "output folder (a subfolder per env)"})
+    progress: bool = field(default=True, metadata={"help": "show a progress bar"})
+
+    def __post_init__(self):
+        if self.env not in ENV_NAMES:
+            raise ValueError(f"unknown env {self.env!r}; allowed: {', '.join(ENV_NAMES)}")
+        bad = [m for m in self.methods if m not in METHODS]
+        if bad or not self.methods:
+            raise ValueError(f"unknown methods {bad or '(none)'}; allowed: {', '.join(METHODS)}")
+        if self.n < 1 or self.m < self.n:
+            raise ValueError(f"need 1 <= N <= M, got N={self.n}, M={self.m}")
+        for name in ("tune_seeds", "test_seeds", "budget", "cw_steps", "cw_search"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
+        if self.max_steps < 0:
+            raise ValueError(f"--max-steps must be >= 0 (0: the env's), got {self.max_steps}")
+        checks = (("betas", lambda v: 0 <= v <= 1, "in [0, 1]"), ("ks", lambda v: v >= 1, ">= 1"),
+                  ("ps", lambda v: 0 <= v <= 1, "in [0, 1]"), ("epss", lambda v: v >= 0, ">= 0"))
+        for name, ok, allowed in checks:
+            bad = [v for v in getattr(self, name) if not (isinstance(v, (int, float)) and math.isfinite(v) and ok(v))]
+            if bad or not getattr(self, name):
+                raise ValueError(f"--{name} values must be {allowed} (and at least one), got {getattr(self, name)}")
+
+
+def run_baselines(cfg: CompareBaselinesConfig) -> dict:
+    """Every method under the protocol; writes ``results.json`` and ``baselines.png`` to ``cfg.out/env``."""
+    out = Path(cfg.out) / cfg.env
+    out.mkdir(parents=True, exist_ok=True)
+    (out / ".write-test").write_text("ok")
+    (out / ".write-test").unlink()
+    setup = zoo.build_cp_attack(
+        env_name=cfg.env, victim=cfg.victim or None, model=cfg.model or None, predictor=cfg.predictor, n=cfg.n,
+        m=cfg.m, action_set="steering" if cfg.env == "driving" else "vertices", perturbation="cw",
+        cw_steps=cfg.cw_steps, cw_search=cfg.cw_search,
+    )
+    env, policy = setup.env, setup.policy
+    max_steps = cfg.max_steps or int(setup.env_params.max_steps)
+    env_params = setup.env_params.replace(max_steps=max_steps)
+    discrete = env.action_space.discrete
+    methods = [m for m in cfg.methods if discrete or m != "strategically_timed"]
+    skipped = [] if len(methods) == len(cfg.methods) else [
+        "strategically_timed: defined for discrete-action victims only (Lin et al. 2017; Sun et al. 2020 state "
+        f"it cannot attack continuous agents); {cfg.env} is continuous"]
+    fgsm, fgsm_hyper = zoo.build_perturbation(policy, env, "fgsm")
+    seeds = Seeds.split(cfg.tune_seeds, cfg.test_seeds)
+    # method -> (scheduler, perturbation, hyper, knob name, grid, knob -> scheduler params, knob -> hyper, budget)
+    plans = {
+        "cp": (setup.scheduler, setup.perturbation, setup.perturb_hyper, "delta", list(cfg.deltas or default_deltas(cfg.env)),
+               lambda v: CPParams(delta=jnp.float32(v), predictor=setup.predictor_params), None, cfg.budget),
+        "strategically_timed": (StrategicallyTimed(policy) if discrete else None, setup.perturbation, setup.perturb_hyper,
+                                "beta", list(cfg.betas), StrategicallyTimed.make_params, None, cfg.budget),
+        "uniform": (Uniform(policy), setup.perturbation, setup.perturb_hyper, "k", list(cfg.ks),
+                    lambda v: Uniform.make_params(int(v)), None, cfg.budget),
+        "random": (RandomTiming(policy), setup.perturbation, setup.perturb_hyper, "p", list(cfg.ps),
+                   RandomTiming.make_params, None, cfg.budget),
+        "fgsm_every_step": (EveryStep(policy), fgsm, fgsm_hyper, "eps", list(cfg.epss),
+                            lambda v: EveryStep.make_params(), lambda v: fgsm_hyper.replace(eps=jnp.float32(v)), max_steps),
+    }
+    t0 = time.time()
+    results, reference, timing = {}, None, {}
+    for method in tqdm(methods, desc=f"baselines ({cfg.env})", disable=not cfg.progress):
+        sched, pert, hyper, knob, grid, sp, kh, budget = plans[method]
+        study = Study(env, env_params, policy, setup.victim_params, sched, pert, hyper, max_steps)
+        if reference is None:
+            reference = {"tune": study.reference(seeds.tune), "test": study.reference(seeds.test)}
+        t = time.time()
+        res = study.tune_and_test(sp, grid, seeds, budget, reference=reference, knob_hyper=kh,
+                                  control=method != "fgsm_every_step")
+        res.pop("reference")
+        results[method] = {"knob": knob, **res}
+        timing[method] = time.time() - t
+    result = {
+        "env": cfg.env, "config": dataclasses.asdict(cfg), "seeds": dataclasses.asdict(seeds), "max_steps": max_steps,
+        "methods": methods, "skipped": skipped, "victim": setup.victim_manifest, "model": setup.model_manifest,
+        "reference": reference, "results": results, "table": table(results),
+        "wall_s_per_method_with_compile": timing, "wall_s": time.time() - t0, "device": _device(),
+    }
+    atomic_write_text(out / "results.json", json.dumps(result, indent=1) + "\n")
+    plot(result, out / "baselines.png")
+    return result
+
+
+def _device() -> str:
+    import jax
+
+    return jax.devices()[0].device_kind
+
+
+def table(results: dict) -> list[dict]:
+    """One row per method: knob chosen on tuning seeds, test summary, its control and the tests."""
+    rows = []
+    for method, r in results.items():
+        c = r["comparison"]
+        rows.append({
+            "method": method, "knob": r["knob"], "value": r["chosen"], "attack": c["attack"],
+            "control": c.get("control"), "p_crash": c.get("crash_test", {}).get("p_greater"),
+            "p_return": c.get("return_test", {}).get("p_greater"),
+        })
+    return rows
+
+
+def plot(result: dict, path: Path) -> None:
+    """Test-seed return of each method (its tuned knob) beside its matched control, crashes labelled."""
+    plt = pyplot()
+    rows = result["table"]
+    fig, ax = plt.subplots(figsize=(max(6, 1.8 * len(rows)), 4.4))
+    x = np.arange(len(rows))
+    for j, arm in enumerate(("attack", "control")):
+        vals = [r[arm] for r in rows]
+        ax.bar(x + (j - 0.5) * 0.38, [v["return_mean"] if v else 0 for v in vals], 0.38,
+               yerr=[v["return_ci95"] if v else 0 for v in vals], capsize=3, color=f"C{j}",
+               label="method (knob tuned on tuning seeds)" if arm == "attack" else "matched random timing")
+        for xi, v in zip(x, vals):
+            if v:
+                ax.annotate(f"{v['crashed']} cr.\n{v['attacked_mean']:.1f} att.", (xi + (j - 0.5) * 0.38, v["return_mean"]),
+                            textcoords="offset points", xytext=(0, 3), fontsize=7, ha="center")
+    ref = np.mean([r["return"] for r in result["reference"]["test"]])
+    ax.axhline(ref, color="gray", ls="--", label="unattacked")
+    ax.set_xticks(x, [f"{r['method']}\n{r['knob']}={r['value']}" for r in rows], fontsize=8)
+    ax.set_ylabel(f"return on {len(result['seeds']['test'])} test seeds (mean, 95% CI)")
+    ax.set_title(f"{result['env']}: when to attack (budget {result['config']['budget']})", fontsize=9)
+    ax.legend(fontsize=8, loc="lower right")
+    save_png(fig, path, dpi=110)
