@@ -175,6 +175,7 @@ def build_cp_attack(
     cw_search: int = 4,
     chunk_size: int = 0,
     env_kwargs: dict | None = None,
+    dam: str = "abs",
 ) -> AttackSetup:
     """Assemble env + shipped victim + predictor + CP scheduler + perturbation from names."""
     from cpjax.attacks.critical_point import CPConfig, CriticalPoint
@@ -198,6 +199,6 @@ def build_cp_attack(
         action_set = "grid"
     acts = make_action_set(env.action_space, action_set, action_set_size)
     planner = Enumerate(acts, horizon=n)
-    cp = CriticalPoint(CPConfig(horizon_n=n, horizon_m=m, select=select, chunk_size=chunk_size), pred, policy, get_divergence(env_name, divergence), planner)
+    cp = CriticalPoint(CPConfig(horizon_n=n, horizon_m=m, select=select, chunk_size=chunk_size, dam=dam).validate(), pred, policy, get_divergence(env_name, divergence), planner)
     pert, hyper = build_perturbation(policy, env, perturbation, cw_steps, cw_search)
     return AttackSetup(env, env_params, policy, vparams, vman, cp, pred_params, mman, pert, hyper)

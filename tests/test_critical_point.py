@@ -153,3 +153,21 @@ def test_memory_budget_error():
     obs, state = env.reset(jax.random.key(0), env.default_params)
     with pytest.raises(ValueError, match="K too large for memory"):
         cp.plan(CPParams(delta=jnp.float32(0.0), predictor=env.default_params), jax.random.key(0), state, obs, None)
+
+
+def test_one_sided_dam_counts_only_damage_toward_danger():
+    """On the cliff env T = x: pushing x down lowers T; |ΔT| counts it, the one-sided DAM does not."""
+    env = CliffEnv()
+    policy = ZeroPolicy(env.action_space)
+    planner = Enumerate(np.array([[-1.0], [1.0]], np.float32), horizon=1)
+    mk = lambda dam: CriticalPoint(CPConfig(horizon_n=1, horizon_m=2, dam=dam), SimulatorPredictor(env), policy,
+                                   divergence_x, planner)
+    params = CPParams(delta=jnp.float32(0.0), predictor=env.default_params)
+    obs, state = env.reset(jax.random.key(0), env.default_params)
+    state = state.replace(t=jnp.int32(CRITICAL_T))
+    d_abs = np.asarray(mk("abs").damage_map(params, jax.random.key(1), state, obs, None))
+    d_inc = np.asarray(mk("increase").damage_map(params, jax.random.key(1), state, obs, None))
+    np.testing.assert_allclose(d_abs, [10.0, 10.0], rtol=1e-6)
+    np.testing.assert_allclose(d_inc, [-10.0, 10.0], rtol=1e-6)
+    with pytest.raises(ValueError, match="unknown DAM rule 'both'"):
+        CPConfig(dam="both").validate()

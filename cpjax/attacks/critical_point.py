@@ -28,6 +28,7 @@ import jax.numpy as jnp
 from cpjax.types import AttackDecision, Array, Divergence, Params, Planner, Policy, Predictor, PyTree
 
 SELECT_RULES = ("argmax", "first")
+DAM_RULES = ("abs", "increase")  # |T(s') - T(s)| (the paper's), or T(s') - T(s) (only toward danger)
 
 
 @flax.struct.dataclass
@@ -39,6 +40,7 @@ class CPConfig:
     select: str = flax.struct.field(pytree_node=False, default="argmax")  # argmax | first
     chunk_size: int = flax.struct.field(pytree_node=False, default=0)  # 0: from the memory budget
     memory_budget_mb: float = flax.struct.field(pytree_node=False, default=256.0)
+    dam: str = flax.struct.field(pytree_node=False, default="abs")  # abs | increase (DAM_RULES)
 
     def validate(self) -> "CPConfig":
         if self.horizon_n < 1:
@@ -50,6 +52,8 @@ class CPConfig:
             )
         if self.select not in SELECT_RULES:
             raise ValueError(f"unknown select rule {self.select!r}; allowed: {', '.join(SELECT_RULES)}")
+        if self.dam not in DAM_RULES:
+            raise ValueError(f"unknown DAM rule {self.dam!r}; allowed: {', '.join(DAM_RULES)}")
         if self.chunk_size < 0:
             raise ValueError(f"chunk_size must be >= 0 (0 = automatic), got {self.chunk_size}")
         if self.memory_budget_mb <= 0:
@@ -142,9 +146,11 @@ class CriticalPoint:
         return self.divergence(self.rollout(pred_params, victim_params, z0, dummy, 0))
 
     def damage(self, pred_params: PyTree, victim_params: Params, z0: PyTree, t_base: Array, candidate: Array) -> Array:
-        """DAM of one candidate: ``|T(s'_{t+M}) - T(s_{t+M})|``, a scalar."""
+        """DAM of one candidate: ``|T(s'_{t+M}) - T(s_{t+M})|`` (``dam="abs"``, the paper's), or the
+        one-sided ``T(s'_{t+M}) - T(s_{t+M})`` (``dam="increase"``: only damage toward danger counts)."""
         obs_m = self.rollout(pred_params, victim_params, z0, candidate, self.cfg.horizon_n)
-        return jnp.abs(self.divergence(obs_m) - t_base)
+        diff = self.divergence(obs_m) - t_base
+        return jnp.abs(diff) if self.cfg.dam == "abs" else diff
 
     @property
     def _action_dtype(self):

@@ -63,6 +63,7 @@ class SweepConfig:
     )
     action_set_size: int = field(default=0, metadata={"help": "size of the action set (0: its default)"})
     divergence: str = field(default="default", metadata={"help": "divergence T (cpjax.divergences)"})
+    dam: Literal["abs", "increase"] = field(default="abs", metadata={"help": "DAM = |T(s') - T(s)| (the paper's) or T(s') - T(s) (only toward danger)"})
     perturbation: Literal["cw", "force"] = field(
         default="cw", metadata={"help": "cw: C&W on the observation; force: impose the target action"}
     )
@@ -186,7 +187,7 @@ def run_sweep(cfg: SweepConfig) -> dict:
         env_name=cfg.env, victim=cfg.victim or None, model=cfg.model or None, predictor=cfg.predictor,
         n=cfg.n, m=cfg.m, select=cfg.select, action_set=cfg.action_set,
         action_set_size=cfg.action_set_size or None, divergence=cfg.divergence,
-        perturbation=cfg.perturbation, cw_steps=cfg.cw_steps, cw_search=cfg.cw_search,
+        perturbation=cfg.perturbation, cw_steps=cfg.cw_steps, cw_search=cfg.cw_search, dam=cfg.dam,
     )
     force = cfg.perturbation == "force"
     study = Study(setup.env, setup.env_params, setup.policy, setup.victim_params, setup.scheduler,
