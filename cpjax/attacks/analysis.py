@@ -8,7 +8,8 @@ that attack, and reports 81.5% accuracy.  ``critical_moment_accuracy`` measures 
 * truly critical: forcing ``a'`` for N steps in the real environment, then letting the victim drive
   for ``horizon`` steps, ends the episode by a crash.
 
-It reports accuracy, precision and recall over every (state, candidate) cell, and the same at the
+It reports accuracy beside its base rate (the accuracy of always answering the majority class),
+balanced accuracy, precision and recall over every (state, candidate) cell, and the same at the
 level of states (a state is critical when any candidate crashes the car).
 """
 
@@ -101,12 +102,18 @@ def confusion(pred: np.ndarray, truth: np.ndarray) -> dict:
     fp = int(np.sum(pred & ~truth))
     fn = int(np.sum(~pred & truth))
     n = max(tp + tn + fp + fn, 1)
+    pos = (tp + fn) / n
+    recall = tp / max(tp + fn, 1)
+    specificity = tn / max(tn + fp, 1)
     return {
         "accuracy": (tp + tn) / n,
+        "base_rate": max(pos, 1.0 - pos),  # the accuracy of always answering the majority class
+        "balanced_accuracy": 0.5 * (recall + specificity),
         "precision": tp / max(tp + fp, 1),
-        "recall": tp / max(tp + fn, 1),
+        "recall": recall,
+        "specificity": specificity,
         "tp": tp, "tn": tn, "fp": fp, "fn": fn,
-        "positive_rate_true": (tp + fn) / n,
+        "positive_rate_true": pos,
     }
 
 
