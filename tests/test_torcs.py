@@ -187,3 +187,58 @@ def test_missing_install_says_how_to_install(tmp_path, monkeypatch):
     monkeypatch.setenv("CPJAX_TORCS_HOME", str(tmp_path / "nowhere"))
     with pytest.raises(TorcsError, match=r"TORCS is not installed .*bash torcs/install\.sh"):
         TorcsEnv()
+
+
+# ------------------------------------------------------------- the host-loop DDPG behind the victim
+def test_numpy_actor_matches_the_network():
+    from cpjax.agents.ddpg.host import make_host_learner, numpy_actor
+    from cpjax.agents.ddpg.train import DDPGConfig
+
+    learner = make_host_learner(DDPGConfig(actor_hidden=(16, 16), critic_hidden=(16,)), 23, 1, 8)
+    state = learner.init(jax.random.key(0))
+    obs = np.asarray(jax.random.normal(jax.random.key(1), (23,)))
+    np.testing.assert_allclose(
+        numpy_actor(learner.networks, state.actor_params)(obs),
+        learner.act(state.actor_params, obs),
+        rtol=1e-5,
+        atol=1e-6,
+    )
+
+
+def test_host_learner_fits_and_freezes_the_actor_in_critic_warmup(tmp_path):
+    from cpjax import zoo
+    from cpjax.agents.ddpg.host import load_host_victim, make_host_learner
+    from cpjax.agents.ddpg.train import DDPGConfig
+
+    cfg = DDPGConfig(actor_hidden=(16, 16), critic_hidden=(32, 32), batch_size=32, buffer_size=256)
+    learner = make_host_learner(cfg, 23, 1, chunk=64)
+    state = learner.init(jax.random.key(0))
+    rng = np.random.default_rng(0)
+    chunk = {
+        "obs": rng.standard_normal((64, 23)).astype(np.float32),
+        "action": rng.uniform(-1, 1, (64, 1)).astype(np.float32),
+        "reward": rng.standard_normal(64).astype(np.float32),
+        "next_obs": rng.standard_normal((64, 23)).astype(np.float32),
+        "terminated": np.ones(64, bool),  # Q = reward_scale * reward: a pure regression
+    }
+    frozen, first = learner.learn(state, chunk, np.bool_(False))
+    jax.tree_util.tree_map(np.testing.assert_array_equal, frozen.actor_params, state.actor_params)
+    for _ in range(10):
+        frozen, last = learner.learn(frozen, chunk, np.bool_(False))
+    assert float(last["critic_loss"]) < 0.5 * float(first["critic_loss"])
+    moved, _ = learner.learn(frozen, chunk, np.bool_(True))
+    diff = jax.tree_util.tree_map(lambda a, b: float(np.abs(a - b).max()), moved.actor_params,
+                                  frozen.actor_params)  # fmt: skip
+    assert max(jax.tree_util.tree_leaves(diff)) > 0.0
+
+    class FakeTorcs:  # what save_victim reads from an env
+        name = "torcs"
+
+    zoo.save_victim(
+        tmp_path / "v", "ddpg", cfg, FakeTorcs(), moved.actor_params, obs_dim=23, act_dim=1
+    )
+    policy, params, _ = load_host_victim(tmp_path / "v")
+    obs = chunk["obs"][0]
+    np.testing.assert_allclose(
+        policy.output(params, obs), learner.act(moved.actor_params, obs), rtol=1e-6
+    )
