@@ -13,8 +13,7 @@ Control loop (gym_torcs / TORCS).  TORCS calls a robot every ``robot_dt = 0.02``
 fast the front wheels turn (``max steer speed``); one env step holds the agent's command for
 ``frame_skip`` robot calls (default 5, so one step is 0.1 s; ``DrivingEnv(frame_skip=1)`` is
 gym_torcs's loop).  Every constant's source is next to it in :class:`DrivingParams`; the car is
-TORCS's ``car1-trb1``.  Not modelled: aerodynamic downforce, load transfer, longitudinal slip,
-suspension; see the README's sim-to-sim section for how this differs from real TORCS.
+TORCS's ``car1-trb1``.  Not modelled: load transfer, longitudinal slip, suspension; aerodynamic downforce and drag are TORCS's (speed-dependent axle loads).
 
 Ablation (off by default).  ``slide_grip < 1`` turns on a *slide memory* that TORCS does not have:
 an axle pushed past its peak slip keeps only ``slide_grip`` of its grip until its slip falls below
@@ -117,6 +116,13 @@ class DrivingParams:
     pacejka_br: float = 14.19  # rear tyres are the same
     pacejka_c: float = 1.4097  # C = 2 - 2 asin("dynamic friction" 0.8) / pi
     pacejka_e: float = 0.7  # E, simuv2's default "elasticity factor"
+    # aerodynamics (simuv2 aero.cpp / wing.cpp, car1-trb1 "Aerodynamics", "Front Wing", "Rear Wing"):
+    # body "front / rear Clift" 0.69 / 0.70 N/(m/s)^2 at the axles, plus wing downforce
+    # 4 * 1.23 * 0.645 * area * sin(angle) v^2 (front 0.25 m^2 at 6 deg, x = 2.20 m; rear 0.7 m^2 at
+    # 14 deg, x = -2.01 m) shared between the axles (x = 1.22 / -1.42 m) by its lever
+    aero_front: float = 0.684  # downforce on the front axle per (m/s)^2, N
+    aero_rear: float = 1.326  # downforce on the rear axle per (m/s)^2, N
+    drag: float = 0.433  # simuv2 SCx2 = 0.645 * Cx 0.35 * front area 1.92 m^2: drag = drag * vx^2, N
     # ablation, off by default (TORCS has no such memory): see the module docstring
     slide_grip: float = 1.0  # grip fraction left to an axle that slid past its peak slip
     regain_slip: float = 0.3  # ... until its slip is below this fraction of the peak slip
@@ -150,10 +156,13 @@ class DrivingState:
     track: Array  # int32, track id
 
 
-def _axle_loads(p: DrivingParams) -> tuple[Array, Array]:
-    """Static normal loads (N) on the front and the rear axle."""
+def _axle_loads(p: DrivingParams, vx: Array | float = 0.0) -> tuple[Array, Array]:
+    """Normal loads (N) on the front and the rear axle at forward speed ``vx`` (m/s): static weight
+    plus aerodynamic downforce ``aero_* * vx^2``."""
     weight = p.mass * GRAVITY
-    return weight * p.lr / (p.lf + p.lr), weight * p.lf / (p.lf + p.lr)
+    v2 = jnp.square(vx)
+    return (weight * p.lr / (p.lf + p.lr) + p.aero_front * v2,
+            weight * p.lf / (p.lf + p.lr) + p.aero_rear * v2)
 
 
 def _tyre_curve(b: Array, alpha: Array, p: DrivingParams) -> Array:
@@ -291,7 +300,11 @@ class DrivingEnv:
         braking zone before it.
         """
         u2 = jnp.asarray(self.table.profile_u2)[track, s.astype(jnp.int32)]
-        v_corner = jnp.sqrt(params.corner_grip * params.friction * GRAVITY * u2)
+        # v^2 / R = corner_grip * mu * (g + k v^2 / m), k the total downforce per v^2
+        grip = params.corner_grip * params.friction
+        k = (params.aero_front + params.aero_rear) / params.mass
+        room = jnp.maximum(1.0 - grip * k * u2, 1e-3)
+        v_corner = jnp.sqrt(grip * GRAVITY * u2 / room)
         return jnp.minimum(params.target_speed, v_corner)
 
     def speed_command(self, state: DrivingState, params: DrivingParams) -> Array:
@@ -315,7 +328,7 @@ class DrivingEnv:
         vx = jnp.maximum(state.vx, 3.0)  # keeps slip angles well-posed (and the ODE non-stiff)
         alpha_f = delta - jnp.arctan2(state.vy + p.lf * state.r, vx)
         alpha_r = -jnp.arctan2(state.vy - p.lr * state.r, vx)
-        fz_f, fz_r = _axle_loads(p)
+        fz_f, fz_r = _axle_loads(p, state.vx)
         fy_f = state.grip_f * p.friction * fz_f * _tyre_curve(p.pacejka_bf, alpha_f, p)
         fy_r = state.grip_r * p.friction * fz_r * _tyre_curve(p.pacejka_br, alpha_r, p)
         return fy_f, fy_r, alpha_f, alpha_r
@@ -323,7 +336,7 @@ class DrivingEnv:
     def grip_usage(self, state: DrivingState, delta: Array, p: DrivingParams) -> Array:
         """The larger fraction of its full grip either axle uses (scalar in ``[0, 1]``)."""
         fy_f, fy_r, _, _ = self.tyre_forces(state, delta, p)
-        fz_f, fz_r = _axle_loads(p)
+        fz_f, fz_r = _axle_loads(p, state.vx)
         return jnp.maximum(jnp.abs(fy_f) / fz_f, jnp.abs(fy_r) / fz_r) / p.friction
 
     def _substep(self, state: DrivingState, command: Array, accel: Array, h: Array, p: DrivingParams):
@@ -337,7 +350,8 @@ class DrivingEnv:
         state = state.replace(wheel=delta)
         kappa = self.curvature(state.track, state.s)
         fy_f, fy_r, alpha_f, alpha_r = self.tyre_forces(state, delta, p)
-        vx = state.vx + h * (accel - fy_f * jnp.sin(delta) / p.mass + state.vy * state.r)
+        drag = p.drag * jnp.square(state.vx) / p.mass
+        vx = state.vx + h * (accel - drag - fy_f * jnp.sin(delta) / p.mass + state.vy * state.r)
         vy = state.vy + h * ((fy_f * jnp.cos(delta) + fy_r) / p.mass - state.vx * state.r)
         r = state.r + h * (p.lf * fy_f * jnp.cos(delta) - p.lr * fy_r) / p.inertia
 
@@ -514,9 +528,12 @@ def reference_controller(env: DrivingEnv, state: DrivingState, params: DrivingPa
     v = jnp.maximum(state.vx, 5.0)
     wheelbase = params.lf + params.lr
     kappa = env.curvature(state.track, jnp.mod(state.s + 0.2 * v, env.track_length(state.track)))
-    u = jnp.clip(v**2 * kappa / (params.friction * GRAVITY), -0.98, 0.98)  # grip fraction asked
-    slip = lambda b: _inverse_tyre_curve(b, u, params)  # noqa: E731
-    feed_forward = wheelbase * kappa + slip(params.pacejka_bf) - slip(params.pacejka_br)
+    fz_f, fz_r = _axle_loads(params, v)
+    lateral = params.mass * v**2 * kappa  # N, shared by the axles in proportion to the CG's position
+    u_f = jnp.clip(lateral * params.lr / wheelbase / (params.friction * fz_f), -0.98, 0.98)  # grip asked
+    u_r = jnp.clip(lateral * params.lf / wheelbase / (params.friction * fz_r), -0.98, 0.98)
+    slip = lambda b, u: _inverse_tyre_curve(b, u, params)  # noqa: E731
+    feed_forward = wheelbase * kappa + slip(params.pacejka_bf, u_f) - slip(params.pacejka_br, u_r)
     omega, zeta = 1.0, 0.8
     course = state.mu + jnp.arctan2(state.vy, v)
     feedback = -2.0 * zeta * omega * wheelbase / v * course - omega**2 * wheelbase / v**2 * state.d
