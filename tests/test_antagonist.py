@@ -1,4 +1,4 @@
-"""The Antagonist attack (cpjax/attacks/antagonist.py) on tiny fake envs with hand-made victims."""
+"""The Antagonist attack (cpjax/attacks/antagonist/) on tiny fake envs with hand-made victims."""
 
 from __future__ import annotations
 
@@ -312,15 +312,16 @@ def test_scheduler_through_episode_driver_counts_like_the_attack_env(cliff):
     m0, _ = drive(cliff, ant, ap, budget=0)
     np.testing.assert_array_equal(m0.attacked, 0)
     np.testing.assert_allclose(m0.ret, float(CLIFF_STEPS))
-    # without the counting wrapper the driver passes the attack count itself (wants_attack_count):
-    # the plain env gives the same attacks and returns as the counted one
+    # the driver passes the attack count itself (wants_attack_count): evaluate is the plain driver
+    # on the victim's own env, no wrapper and no second forward pass of the antagonist per step
+    assert ant.wants_attack_count
     run = jax.jit(make_episode_fn(EpisodeConfig(max_steps=CLIFF_STEPS, force=True), env, victim, ant, None))
     bp = AttackParams(scheduler=jax.tree.map(lambda x: jnp.broadcast_to(x, (keys.shape[0],) + x.shape), ap),
                       perturb=jnp.zeros((keys.shape[0],)), budget=jnp.full((keys.shape[0],), budget, jnp.int32))
     m_plain, _ = run(keys, env.default_params, None, bp)
     np.testing.assert_array_equal(np.asarray(m_plain.attacked), np.asarray(m.attacked))
     np.testing.assert_allclose(np.asarray(m_plain.ret), np.asarray(m.ret), rtol=1e-6)
-    with pytest.raises(TypeError, match="AttackCounter"):
+    with pytest.raises(TypeError, match="attacked="):
         ant.decide(ap, keys[0], None, jnp.zeros((env.obs_dim,)), jnp.int32(0), None)
 
 
