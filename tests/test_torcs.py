@@ -242,3 +242,32 @@ def test_host_learner_fits_and_freezes_the_actor_in_critic_warmup(tmp_path):
     np.testing.assert_allclose(
         policy.output(params, obs), learner.act(moved.actor_params, obs), rtol=1e-6
     )
+
+
+def test_anchor_holds_the_actor_near_its_start():
+    from cpjax.agents.ddpg.host import make_host_learner
+    from cpjax.agents.ddpg.train import DDPGConfig
+
+    cfg = DDPGConfig(actor_hidden=(16,), critic_hidden=(16,), batch_size=32, buffer_size=64,
+                     actor_lr=1e-2)  # fmt: skip
+    rng = np.random.default_rng(0)
+    chunk = {
+        "obs": rng.standard_normal((64, 23)).astype(np.float32),
+        "action": rng.uniform(-1, 1, (64, 1)).astype(np.float32),
+        "reward": rng.standard_normal(64).astype(np.float32),
+        "next_obs": rng.standard_normal((64, 23)).astype(np.float32),
+        "terminated": np.zeros(64, bool),
+    }
+    drift = {}
+    for weight in (0.0, 100.0):
+        learner = make_host_learner(cfg, 23, 1, chunk=64, anchor_weight=weight)
+        state = start = learner.init(jax.random.key(0))
+        for _ in range(5):
+            state, _ = learner.learn(state, chunk, np.bool_(True))
+        moved = learner.act(state.actor_params, chunk["obs"]) - learner.act(
+            start.actor_params, chunk["obs"]
+        )
+        drift[weight] = float(np.abs(moved).mean())
+    assert drift[100.0] < 0.5 * drift[0.0], drift
+    with pytest.raises(ValueError, match="anchor_weight must be >= 0, got -1"):
+        make_host_learner(cfg, 23, 1, anchor_weight=-1.0)

@@ -36,12 +36,15 @@ class TorcsVictimConfig:
     total_steps: int = field(default=200_000, metadata={"help": "env steps of fine-tuning"})
     critic_warmup: int = field(default=20_000, metadata={"help": "critic-only gradient steps"})
     actor_lr: float = field(default=3e-5, metadata={"help": "actor learning rate"})
+    anchor_weight: float = field(
+        default=0.4, metadata={"help": "hold the actor near the warm start (0: plain DDPG)"}
+    )
     critic_lr: float = field(default=1e-3, metadata={"help": "critic learning rate"})
     noise_std: float = field(default=0.1, metadata={"help": "Gaussian exploration noise"})
     batch_size: int = field(default=256, metadata={"help": "minibatch"})
     buffer_size: int = field(default=200_000, metadata={"help": "replay transitions"})
     chunk: int = field(default=250, metadata={"help": "transitions per jitted learn call"})
-    select_every: int = field(default=25_000, metadata={"help": "env steps between selections"})
+    select_every: int = field(default=10_000, metadata={"help": "env steps between selections"})
     select_seeds: int = field(default=5, metadata={"help": "races per selection"})
     eval_seeds: int = field(default=20, metadata={"help": "evaluation races"})
     warm_start: str = field(
@@ -97,17 +100,23 @@ def run(cfg: TorcsVictimConfig, command: str = "") -> dict:
     env = TorcsEnv(tracks=cfg.tracks, frame_skip=cfg.frame_skip)
     params = env.default_params.replace(max_steps=cfg.max_steps)
     warm_params, warm_manifest = None, None
+    warm_sha = _sha256(cfg.warm_start)  # now: the file may be retrained while this runs
     if cfg.warm_start:
         _, warm_params, warm_manifest = zoo.load_victim(cfg.warm_start, DrivingEnv())
     ddpg = _ddpg_config(cfg, warm_manifest)
-    learner = make_host_learner(ddpg, env.obs_dim, env.action_space.act_dim, cfg.chunk)
+    learner = make_host_learner(
+        ddpg, env.obs_dim, env.action_space.act_dim, cfg.chunk, cfg.anchor_weight
+    )
+    eval_env = TorcsEnv(tracks=cfg.tracks, frame_skip=cfg.frame_skip)  # training keeps its race
     state = learner.init(jax.random.key(cfg.seed), warm_params)
 
     def select(actor_params) -> dict:
-        return evaluate_host(env, params, learner.act, actor_params, cfg.select_seeds, SELECT_KEY0)
+        return evaluate_host(
+            eval_env, params, learner.act, actor_params, cfg.select_seeds, SELECT_KEY0
+        )
 
     t0 = time.time()
-    zero_shot = evaluate_host(env, params, learner.act, state.actor_params, cfg.eval_seeds)
+    zero_shot = evaluate_host(eval_env, params, learner.act, state.actor_params, cfg.eval_seeds)
     _log({"zero_shot": _brief(zero_shot)})
     best = {"score": _select_score(select(state.actor_params)), "env_steps": 0}
     best_params = state.actor_params
@@ -131,7 +140,7 @@ def run(cfg: TorcsVictimConfig, command: str = "") -> dict:
         seed=cfg.seed, max_minutes=cfg.max_minutes, on_chunk=on_chunk,
     )  # fmt: skip
     train_wall = time.time() - t0
-    natural = evaluate_host(env, params, learner.act, best_params, cfg.eval_seeds)
+    natural = evaluate_host(eval_env, params, learner.act, best_params, cfg.eval_seeds)
     _log({"natural": _brief(natural), "chosen_env_steps": best["env_steps"]})
     Path(cfg.out).parent.mkdir(parents=True, exist_ok=True)
     zoo.save_victim(
@@ -140,12 +149,13 @@ def run(cfg: TorcsVictimConfig, command: str = "") -> dict:
         natural=natural, zero_shot=zero_shot, chosen_env_steps=best["env_steps"],
         env_steps=int(history[-1]["env_steps"]) if history else 0, train_wall_s=train_wall,
         torcs={"tracks": list(cfg.tracks), "frame_skip": cfg.frame_skip, "max_steps": cfg.max_steps,
-               "warm_start": cfg.warm_start, "warm_start_sha256": _sha256(cfg.warm_start),
+               "warm_start": cfg.warm_start, "warm_start_sha256": warm_sha,
                "select_seeds": cfg.select_seeds,
-               "critic_warmup": cfg.critic_warmup},
+               "critic_warmup": cfg.critic_warmup, "anchor_weight": cfg.anchor_weight},
         command=command, history_tail=history[-3:],
     )  # fmt: skip
     env.close()
+    eval_env.close()
     return {"out": cfg.out, "natural": _brief(natural), "zero_shot": _brief(zero_shot)}
 
 

@@ -55,6 +55,7 @@ class HostDDPGState:
 
     actor_params: Params
     critic_params: Params  # stacked [1, ...] as in the jitted trainer
+    anchor_params: Params  # the initial actor (what ``anchor_weight`` holds the actor near)
     target_actor_params: Params
     target_critic_params: Params
     actor_opt_state: Any
@@ -75,7 +76,9 @@ class HostLearner(NamedTuple):
     learn: Callable[[HostDDPGState, dict, jax.Array], tuple[HostDDPGState, dict]]
 
 
-def make_host_learner(cfg: DDPGConfig, obs_dim: int, act_dim: int, chunk: int = 250) -> HostLearner:
+def make_host_learner(
+    cfg: DDPGConfig, obs_dim: int, act_dim: int, chunk: int = 250, anchor_weight: float = 0.0
+) -> HostLearner:
     """DDPG's jitted pieces for a host-driven env.
 
     Args:
@@ -83,13 +86,18 @@ def make_host_learner(cfg: DDPGConfig, obs_dim: int, act_dim: int, chunk: int = 
         used; ``td3=True`` is refused).
       obs_dim, act_dim: the env's observation and action sizes.
       chunk: transitions collected per ``learn`` call (static).
+      anchor_weight: 0 for plain DDPG.  Above 0, fine-tuning is held near the initial actor (the
+        warm start) as in TD3+BC: the actor minimises ``-Q / mean|Q| + anchor_weight *
+        mean((a - a_init)^2)``, ``a_init`` the initial actor's action on the same states.
     Raises:
-      ValueError: for ``td3=True`` or ``chunk < 1``.
+      ValueError: for ``td3=True``, ``chunk < 1`` or ``anchor_weight < 0``.
     """
     if cfg.td3:
         raise ValueError("make_host_learner implements plain DDPG; got td3=True")
     if chunk < 1:
         raise ValueError(f"chunk must be >= 1 transitions, got {chunk}")
+    if anchor_weight < 0:
+        raise ValueError(f"anchor_weight must be >= 0, got {anchor_weight}")
     nets = make_ddpg_networks(act_dim, cfg.actor_hidden, cfg.critic_hidden, cfg.activation, 1)
     actor_tx, critic_tx = optax.adam(cfg.actor_lr), optax.adam(cfg.critic_lr)
     example = {
@@ -108,6 +116,7 @@ def make_host_learner(cfg: DDPGConfig, obs_dim: int, act_dim: int, chunk: int = 
         return HostDDPGState(
             actor_params=actor_params,
             critic_params=critic_params,
+            anchor_params=actor_params,
             target_actor_params=actor_params,
             target_critic_params=critic_params,
             actor_opt_state=actor_tx.init(actor_params),
@@ -127,9 +136,15 @@ def make_host_learner(cfg: DDPGConfig, obs_dim: int, act_dim: int, chunk: int = 
         q = nets.q_values(critic_params, batch["obs"], batch["action"])[0]
         return jnp.mean((q - y) ** 2), q.mean()
 
-    def actor_loss(actor_params, critic_params, obs):
+    def actor_loss(actor_params, critic_params, anchor_params, obs):
         critic0 = jax.tree_util.tree_map(lambda x: x[0], critic_params)
-        return -jnp.mean(nets.critic.apply(critic0, obs, nets.action(actor_params, obs)))
+        action = nets.action(actor_params, obs)
+        q = nets.critic.apply(critic0, obs, action)
+        if anchor_weight == 0.0:
+            return -jnp.mean(q)
+        drift = jnp.mean(jnp.sum((action - nets.action(anchor_params, obs)) ** 2, axis=-1))
+        scale = jax.lax.stop_gradient(jnp.mean(jnp.abs(q)) + 1e-6)
+        return -jnp.mean(q) / scale + anchor_weight * drift
 
     def grad_step(state: HostDDPGState, key: PRNGKey, train_actor: jax.Array):
         batch = replay_sample(state.buffer, key, cfg.batch_size)
@@ -139,7 +154,7 @@ def make_host_learner(cfg: DDPGConfig, obs_dim: int, act_dim: int, chunk: int = 
         c_upd, c_opt = critic_tx.update(c_grads, state.critic_opt_state, state.critic_params)
         critic_params = optax.apply_updates(state.critic_params, c_upd)
         a_loss, a_grads = jax.value_and_grad(actor_loss)(
-            state.actor_params, critic_params, batch["obs"]
+            state.actor_params, critic_params, state.anchor_params, batch["obs"]
         )
         a_upd, a_opt = actor_tx.update(a_grads, state.actor_opt_state, state.actor_params)
         keep = lambda new, old: jax.tree_util.tree_map(
