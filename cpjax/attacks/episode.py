@@ -118,7 +118,8 @@ def make_episode_fn(
     Jit the returned function once and call it for every sweep value: nothing is recompiled.
     ``trace`` is ``None`` unless ``cfg.record``; then a dict of ``[T, B]`` arrays: ``obs``
     ``[T, B, obs_dim]``, ``attacked``, ``score`` (the scheduler's criterion), ``reward``, ``alive``,
-    ``action`` (taken by the victim).
+    ``action`` (taken by the victim), ``target`` (the plan's action) and ``state`` (the env state
+    before the step, for plots of where the attack happened).
     """
     if perturbation is None and not cfg.force:
         raise ValueError("a perturbation is required unless cfg.force=True (impose the target action)")
@@ -215,7 +216,7 @@ def make_episode_fn(
             if cfg.record:
                 trace = {
                     "obs": c.obs, "attacked": attacking, "score": dec.score, "reward": reward,
-                    "alive": alive, "action": action,
+                    "alive": alive, "action": action, "target": target, "state": c.env_state,
                 }
             return new, trace
 

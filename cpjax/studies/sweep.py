@@ -240,7 +240,26 @@ def run_sweep(cfg: SweepConfig) -> dict:
     bar.close()
     result = save(final=True)
     plot_sweep(result, out / "sweep.png")
+    if hasattr(setup.env, "table"):  # the driving envs: the attack on the track map
+        plot_attacked_episode(result, setup, cfg, knob, out / "episode.png")
     return result
+
+
+def plot_attacked_episode(result: dict, setup, cfg: SweepConfig, knob, path: Path) -> None:
+    """The largest budget's chosen Δ on one test seed (the first it crashed, else the first)."""
+    from cpjax.studies.episode_plots import plot_driving_episode, record_episode
+
+    b = max(result["budgets"], key=int)
+    res = result["budgets"][b]
+    crashed = [r["seed"] for r in res["test"] if r["crashed"]]
+    seed = crashed[0] if crashed else res["test"][0]["seed"]
+    force = cfg.perturbation == "force"
+    args = (setup.env, setup.env_params, setup.policy, setup.victim_params, setup.scheduler, setup.perturbation,
+            setup.perturb_hyper, knob(res["chosen"]), int(b), seed, cfg.max_steps, force)
+    attacked, clean = record_episode(*args), record_episode(*args, unattacked=True)
+    plot_driving_episode(setup.env, attacked, clean, path,
+                         title=f"CP (N={cfg.n}, M={cfg.m}, {cfg.predictor}) Δ={res['chosen']}, budget {b}, test seed {seed}: "
+                               f"return {attacked['return']:.0f} vs {clean['return']:.0f} unattacked")
 
 
 def _device() -> str:
