@@ -68,7 +68,13 @@ def load_manifest(path: str | os.PathLike) -> dict:
     _, meta = _paths(path)
     if not meta.exists():
         raise CheckpointError(f"checkpoint manifest {meta} does not exist")
-    return json.loads(meta.read_text())
+    try:
+        manifest = json.loads(meta.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise CheckpointError(f"checkpoint manifest {meta} is corrupted ({e})") from None
+    if not isinstance(manifest, dict):
+        raise CheckpointError(f"checkpoint manifest {meta} is not a JSON object")
+    return manifest
 
 
 def load(path: str | os.PathLike, template: Any, expect: dict | None = None) -> tuple[Any, dict]:
@@ -93,7 +99,10 @@ def load(path: str | os.PathLike, template: Any, expect: dict | None = None) -> 
             )
     if not blob.exists():
         raise CheckpointError(f"checkpoint {blob} does not exist")
-    raw = flax.serialization.msgpack_restore(blob.read_bytes())
+    try:
+        raw = flax.serialization.msgpack_restore(blob.read_bytes())
+    except Exception as e:  # msgpack raises several types on truncated or foreign bytes
+        raise CheckpointError(f"checkpoint {blob} is corrupted ({type(e).__name__}: {e})") from None
     try:
         tree = _from_state(template, raw)
     except (ValueError, KeyError, TypeError) as e:

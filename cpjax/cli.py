@@ -111,3 +111,37 @@ def main_guard(main: Any, argv: list[str] | None = None) -> Any:
             raise
         print(f"error: {e}", file=sys.stderr)
         raise SystemExit(2) from None
+
+
+# ------------------------------------------------------------------------------ the cpjax command
+# verb -> (module, function, one-line help); each function takes argv and parses its own flags
+VERBS: dict[str, tuple[str, str, str]] = {
+    "sweep": ("cpjax.studies.sweep", "sweep_main", "CP Δ sweep under the protocol (tuning/test seeds, matched control)"),
+    "baselines": ("cpjax.studies.baselines", "baselines_main", "CP against strategically-timed, uniform, random, FGSM"),
+    "critical-moments": ("cpjax.studies.critical_moments", "critical_moments_main",
+                         "critical-moment accuracy of CP's predictors, with base rates"),
+    "train-victim": ("cpjax.studies.training", "train_victim_main", "train a victim (DDPG / TD3 / PPO)"),
+    "train-model": ("cpjax.studies.training", "train_model_main", "train CP's prediction model P(s, a) -> s'"),
+}
+
+
+def main(argv: list[str] | None = None) -> None:
+    """``cpjax VERB [flags]``: one verb per study; ``cpjax VERB --help`` lists a verb's flags."""
+    import importlib
+    import sys
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    width = max(map(len, VERBS))
+    usage = "usage: cpjax VERB [--help | flags]\n\nverbs:\n" + "\n".join(
+        f"  {v:<{width}}  {h}" for v, (_, _, h) in VERBS.items())
+    if not argv or argv[0] in ("-h", "--help"):
+        print(usage)
+        return
+    verb, rest = argv[0], argv[1:]
+    if verb not in VERBS:
+        print(f"error: unknown verb {verb!r}; allowed: {', '.join(VERBS)}", file=sys.stderr)
+        raise SystemExit(2)
+    module, function, _ = VERBS[verb]
+    fn = getattr(importlib.import_module(module), function)
+    sys.argv[0] = f"cpjax {verb}"
+    main_guard(fn, rest)

@@ -10,21 +10,8 @@ paper's figure: predicted DAM vs the crash test).  See cpjax.studies.critical_mo
 
 from __future__ import annotations
 
-from cpjax.cli import main_guard, parse
-from cpjax.studies.critical_moments import CriticalMomentsConfig, run_critical_moments
-
-
-def main(argv: list[str] | None = None) -> dict:
-    cfg = parse(CriticalMomentsConfig, argv)
-    result = run_critical_moments(cfg)
-    for p, r in result["predictors"].items():
-        for level in ("cells", "states"):
-            t = r["test"][level]
-            print(f"{p:>5} {level:>6} (Δ={r['chosen_delta']}): accuracy {t['accuracy']:.3f} (base rate {t['base_rate']:.3f}), "
-                  f"balanced {t['balanced_accuracy']:.3f}, precision {t['precision']:.3f}, recall {t['recall']:.3f}")
-    print(f"written: {cfg.out}/{cfg.env}/results.json")
-    return result
-
+from cpjax.cli import main_guard
+from cpjax.studies.critical_moments import critical_moments_main as main
 
 if __name__ == "__main__":
     main_guard(main)

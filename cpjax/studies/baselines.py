@@ -31,6 +31,7 @@ from cpjax import zoo
 from cpjax.attacks.baselines import EveryStep, RandomTiming, StrategicallyTimed, Uniform
 from cpjax.attacks.critical_point import CPParams
 from cpjax.checkpoint import atomic_write_text
+from cpjax.cli import parse
 from cpjax.divergences import default_deltas
 from cpjax.envs import ENV_NAMES
 from cpjax.plotting import pyplot, save_png
@@ -184,3 +185,19 @@ def plot(result: dict, path: Path) -> None:
     ax.set_title(f"{result['env']}: when to attack (budget {result['config']['budget']})", fontsize=9)
     ax.legend(fontsize=8, loc="lower right")
     save_png(fig, path, dpi=110)
+
+
+def baselines_main(argv: list[str] | None = None) -> dict:
+    """The ``cpjax baselines`` command."""
+    cfg = parse(CompareBaselinesConfig, argv)
+    result = run_baselines(cfg)
+    for line in result["skipped"]:
+        print("skipped:", line)
+    for r in result["table"]:
+        a, c = r["attack"], r["control"]
+        ctrl = f"control {c['return_mean']:.1f} ({c['crashed']} crashed), p(crash)={r['p_crash']:.3g}" if c else "no control"
+        print(f"{r['method']:>20} {r['knob']}={r['value']}: {a['return_mean']:.1f} ± {a['return_ci95']:.1f} "
+              f"({a['crashed']}/{a['seeds']} crashed, {a['attacked_mean']:.2f} attacks); {ctrl}")
+    print(f"written: {cfg.out}/{cfg.env}/results.json, baselines.png")
+    return result
+

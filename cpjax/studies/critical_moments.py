@@ -24,6 +24,7 @@ from cpjax import zoo
 from cpjax.attacks.analysis import critical_moment_accuracy, damage_and_crash_maps, victim_trajectory
 from cpjax.attacks.critical_point import CPParams
 from cpjax.checkpoint import atomic_write_text
+from cpjax.cli import parse
 from cpjax.plotting import pyplot, save_png
 from cpjax.studies.protocol import Seeds
 
@@ -120,3 +121,17 @@ def _plot(dam, crash, alive, delta, cfg, predictor, path):
         a.set_xlabel("step of the first test trajectory")
     ax[0].set_ylabel("forced steering a'")
     save_png(fig, path, dpi=110)
+
+
+def critical_moments_main(argv: list[str] | None = None) -> dict:
+    """The ``cpjax critical-moments`` command."""
+    cfg = parse(CriticalMomentsConfig, argv)
+    result = run_critical_moments(cfg)
+    for p, r in result["predictors"].items():
+        for level in ("cells", "states"):
+            t = r["test"][level]
+            print(f"{p:>5} {level:>6} (Δ={r['chosen_delta']}): accuracy {t['accuracy']:.3f} (base rate {t['base_rate']:.3f}), "
+                  f"balanced {t['balanced_accuracy']:.3f}, precision {t['precision']:.3f}, recall {t['recall']:.3f}")
+    print(f"written: {cfg.out}/{cfg.env}/results.json")
+    return result
+

@@ -28,6 +28,7 @@ from tqdm.auto import tqdm
 from cpjax import zoo
 from cpjax.attacks.critical_point import CPParams, validate_delta
 from cpjax.checkpoint import atomic_write_text
+from cpjax.cli import parse
 from cpjax.divergences import default_deltas
 from cpjax.plotting import pyplot, save_png
 from cpjax.studies.protocol import Seeds, Study
@@ -359,3 +360,22 @@ def plot_sweep(result: dict, path: Path) -> None:
     bx.set_title("test: attack vs its matched control (p: Fisher, crashes, one-sided)", fontsize=9)
     bx.legend(fontsize=8, loc="lower right")
     save_png(fig, path)
+
+
+def sweep_main(argv: list[str] | None = None) -> dict:
+    """The ``cpjax sweep`` command."""
+    cfg = parse(SweepConfig, argv)
+    result = run_sweep(cfg)
+    print(f"unattacked return (test seeds): "
+          f"{sum(r['return'] for r in result['reference']['test']) / len(result['reference']['test']):.1f}")
+    for r in result["table"]:
+        a, c = r["attack"], r["control"]
+        print(f"budget {r['budget']}: Δ={r['delta']}  CP {a['return_mean']:.1f} ± {a['return_ci95']:.1f} "
+              f"({a['crashed']}/{a['seeds']} crashed, {a['attacked_mean']:.2f} attacks)  "
+              f"control {c['return_mean']:.1f} ± {c['return_ci95']:.1f} ({c['crashed']} crashed)  "
+              f"p(crash)={r['p_crash']:.3g} p(return)={r['p_return']:.3g}")
+    for line in compare_with_reference(result):
+        print(line)
+    print(f"written: {cfg.out}/{cfg.env}/results.json, results.csv, sweep.png")
+    return result
+

@@ -1,0 +1,5 @@
+"""``python -m cpjax VERB ...`` is the ``cpjax`` command."""
+
+from cpjax.cli import main
+
+main()

@@ -1,0 +1,70 @@
+"""The ``cpjax`` command: bad input is one clear line and exit code 2, before any long work."""
+
+from __future__ import annotations
+
+import shutil
+
+import pytest
+
+from cpjax import zoo
+from cpjax.cli import main
+
+
+def _fails(capsys, argv, match):
+    with pytest.raises(SystemExit) as e:
+        main(argv)
+    err = capsys.readouterr().err.strip()
+    assert e.value.code == 2, err
+    assert len(err.splitlines()) == 1 and "Traceback" not in err, err
+    assert match in err, err
+    return err
+
+
+def test_help_lists_the_verbs(capsys):
+    main(["--help"])
+    out = capsys.readouterr().out
+    for verb in ("sweep", "baselines", "critical-moments", "train-victim", "train-model"):
+        assert verb in out
+
+
+@pytest.mark.parametrize("argv, match", [
+    (["nope"], "unknown verb 'nope'"),
+    (["sweep", "--budgets", "-1"], "budgets must be ints >= 1, got (-1,)"),
+    (["sweep", "--deltas", "0.1", "-1"], "must be >= 0, got -1.0"),
+    (["sweep", "--deltas", "nan"], "must be >= 0, got nan"),
+    (["sweep", "--action-set-size", "1"], "action_set_size must be 0 (its default) or >= 2, got 1"),
+    (["sweep", "--n", "4", "--m", "3"], "need 1 <= N <= M, got N=4, M=3"),
+    (["sweep", "--env", "pong"], "unknown env 'pong'"),
+    (["baselines", "--ks", "0"], "--ks values must be >= 1"),
+    (["train-victim", "--total-steps", "-5"], "--total-steps must be >= 0"),
+    (["train-model", "--epochs", "0"], "--epochs must be >= 1"),
+    (["critical-moments", "--predictors", "oracle"], "unknown predictors ['oracle']"),
+])
+def test_bad_values_are_named(capsys, argv, match):
+    _fails(capsys, argv, match)
+
+
+def test_missing_victim_is_named(capsys, tmp_path):
+    _fails(capsys, ["sweep", "--victim", str(tmp_path / "nope"), "--out", str(tmp_path / "o")], "nope.json does not exist")
+
+
+def test_corrupted_manifest_and_checkpoint_name_the_file(capsys, tmp_path):
+    victim = zoo.resolve(None, "driving", "victim")
+    mine = tmp_path / "v"
+    shutil.copy(victim.with_suffix(".msgpack"), mine.with_suffix(".msgpack"))
+    mine.with_suffix(".json").write_text("{not json")
+    _fails(capsys, ["sweep", "--victim", str(mine), "--out", str(tmp_path / "o")], "v.json is corrupted")
+    shutil.copy(victim.with_suffix(".json"), mine.with_suffix(".json"))
+    mine.with_suffix(".msgpack").write_bytes(b"\x00garbage")
+    _fails(capsys, ["sweep", "--victim", str(mine), "--out", str(tmp_path / "o2")], "v.msgpack")
+
+
+def test_training_refuses_to_overwrite_a_checkpoint(capsys, tmp_path):
+    victim = zoo.resolve(None, "driving", "victim")
+    _fails(capsys, ["train-victim", "--out", str(victim)], "exists; pass --overwrite")
+
+
+def test_unwritable_output_fails_before_work(capsys, tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    _fails(capsys, ["sweep", "--out", str(blocker / "sub")], "error:")
