@@ -41,15 +41,28 @@ def resolve(path: str | Path | None, env_name: str, kind: str) -> Path:
 
 
 # ------------------------------------------------------------------------------------- victims
-def _trainer(algo: str, config: dict, env: Env):
+def _victim_policy(algo: str, config: dict, env: Env) -> Policy:
+    """The exported victim's ``NetworkPolicy``, rebuilt from its training config (networks only: no
+    trainer, no env, no replay buffer).  The same module as ``export_policy`` of that trainer."""
+    from cpjax.agents.networks import NetworkPolicy
+
     if algo == "ppo":
-        from cpjax.agents.ppo.train import PPOConfig, make_train
+        from cpjax.agents.ppo.networks import VictimActor, make_ppo_networks
+        from cpjax.agents.ppo.train import PPOConfig
 
-        return make_train(_from_dict(PPOConfig, config), env)
+        cfg = _from_dict(PPOConfig, config)
+        nets = make_ppo_networks(env.action_space, cfg.actor_hidden, cfg.critic_hidden, cfg.activation)
+        return NetworkPolicy(VictimActor(actor=nets.actor, normalize=cfg.normalize_obs), env.action_space)
     if algo in ("ddpg", "td3"):
-        from cpjax.agents.ddpg.train import DDPGConfig, make_train
+        from cpjax.agents.ddpg.networks import make_ddpg_networks
+        from cpjax.agents.ddpg.train import DDPGConfig
 
-        return make_train(_from_dict(DDPGConfig, config), env)
+        if env.action_space.discrete:
+            raise CheckpointError(f"a {algo} victim needs a continuous action space, env {env.name!r} has {env.action_space!r}")
+        cfg = _from_dict(DDPGConfig, config)
+        nets = make_ddpg_networks(env.action_space.act_dim, cfg.actor_hidden, cfg.critic_hidden, cfg.activation,
+                                  2 if cfg.td3 else 1)
+        return NetworkPolicy(nets.actor, env.action_space)
     raise CheckpointError(f"unknown victim algorithm {algo!r}; allowed: ppo, ddpg, td3")
 
 
@@ -60,14 +73,6 @@ def _from_dict(cls, d: dict):
         if k in fields:
             kw[k] = tuple(v) if isinstance(v, list) else v
     return cls(**kw)
-
-
-def _export(algo: str, trainer, state):
-    if algo == "ppo":
-        from cpjax.agents.ppo.train import export_policy
-    else:
-        from cpjax.agents.ddpg.train import export_policy
-    return export_policy(trainer, state)
 
 
 def save_victim(path: str | Path, algo: str, config: Any, env: Env, params: Params, **manifest: Any) -> None:
@@ -90,8 +95,9 @@ def load_victim(path: str | Path, env: Env) -> tuple[Policy, Params, dict]:
         raise CheckpointError(f"{path} is not a victim checkpoint (kind={manifest.get('kind')!r})")
     if manifest.get("env") != env.name:
         raise CheckpointError(f"victim {path} was trained on env={manifest.get('env')!r}, not env={env.name!r}")
-    trainer = _trainer(manifest["algo"], manifest["config"], env)
-    policy, template = _export(manifest["algo"], trainer, trainer.init(jax.random.key(0)))
+    policy = _victim_policy(manifest["algo"], manifest["config"], env)
+    # the parameter template from the network's init alone, never evaluated (jax.eval_shape)
+    template = jax.eval_shape(lambda key: policy.init(key, env.obs_dim), jax.random.key(0))
     params, _ = checkpoint.load(path, template)
     return policy, params, manifest
 
