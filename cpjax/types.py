@@ -14,7 +14,7 @@ Conventions used throughout the package:
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple, Protocol, runtime_checkable
+from typing import Any, Callable, NamedTuple, Protocol, runtime_checkable
 
 import flax.struct
 import jax
@@ -153,20 +153,50 @@ class Divergence(Protocol):
 
 
 # ----------------------------------------------------------------------------------------- planners
+Objective = Callable[[Array], Array]
+"""``objective(seq) -> DAM``: the Critical Point damage of one candidate ``[N, *action_shape]``.
+
+Built by the attack at each decision from the *traced* predictor and victim parameters and the
+current planning state, so a planner that calls it always scores with the values being swept.  It is
+differentiable in ``seq`` wherever the predictor, the victim and T are (the learned model; the
+simulator where its physics are).  Vmap it to score a population.
+"""
+
+
+class Scored(NamedTuple):
+    """Candidates a planner has already scored: the attack reduces over ``dams`` and rolls nothing out.
+
+    ``candidates: [K, N, *action_shape]`` and ``dams: [K]`` (``objective`` of each row), where K is the
+    planner's ``num_candidates``.  The ``first`` selection rule reads them in row order.
+    """
+
+    candidates: Array
+    dams: Array
+
+
 @runtime_checkable
 class Planner(Protocol):
-    """Proposes candidate N-step attack sequences.
+    """Proposes candidate N-step attack sequences for the Critical Point attack.
 
-    ``num_candidates`` (K) and ``horizon`` (N) are static.  ``candidate(key, z, i)`` returns the i-th
-    candidate ``[N, *action_shape]``: written for one index so the attack can evaluate any number of
-    candidates in memory-bounded chunks.  Planners that build all candidates jointly (CEM, random
-    shooting) precompute them in ``prepare`` and index into the result.
+    ``num_candidates`` (K) and ``horizon`` (N) are static.  At every decision the attack calls
+    ``prepare(key, z, objective)`` once, with the planning state ``z`` and the ``Objective`` (the DAM
+    of one sequence).  What ``prepare`` returns decides what happens next:
+
+    * any pytree (a *lazy* planner: ``Enumerate``, ``RandomShooting``): the attack asks
+      ``candidate(prepared, i)`` for the i-th sequence ``[N, *action_shape]``, one index at a time,
+      and scores the K sequences itself in memory-bounded chunks, never holding them all;
+    * a ``Scored`` (an *iterative* planner: ``CEM``, ``GradientPlanner``, a user's own): the planner
+      has searched with ``objective`` and hands back its K scored sequences; the attack selects among
+      them without re-scoring, and ``candidate`` is not called.
+
+    Lazy planners may ignore ``objective`` (and ``z``); ``objective`` defaults to ``None`` so that
+    analysis code can ask for the candidates alone.
     """
 
     num_candidates: int
     horizon: int
 
-    def prepare(self, key: PRNGKey, z: PyTree) -> PyTree: ...
+    def prepare(self, key: PRNGKey, z: PyTree, objective: Objective | None = None) -> PyTree | Scored: ...
 
     def candidate(self, prepared: PyTree, i: Array) -> Array: ...
 

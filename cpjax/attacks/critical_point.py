@@ -10,22 +10,28 @@ At step t, from the current state:
 3. ``DAM = |T(s'_{t+M}) - T(s_{t+M})|``; attack when DAM exceeds Δ.
 
 The predictor is either the learned model or the simulator itself (``cpjax.models.dynamics``): this
-file cannot tell which.  Candidates are evaluated as one ``vmap`` over a chunk of candidate indices
+file cannot tell which.  The planner (``cpjax.types.Planner``) receives the objective, the DAM of one
+sequence, and either returns K candidates already scored (``Scored``: CEM, the gradient planner) or
+lets the attack score them: then they are evaluated as one ``vmap`` over a chunk of candidate indices
 inside a ``lax.scan`` over chunks, with a running reduction, so K = A^N candidates never need to be
-in memory at once.  Selection rules: ``argmax`` (the most damaging candidate, attack when its DAM > Δ)
-or ``first`` (the first candidate in planner order with DAM > Δ, as in the paper's listing).
+in memory at once; the chunks are balanced (``chunking``), so at most n_chunks - 1 are padding.
+Selection rules: ``argmax`` (the most damaging candidate, attack when its DAM > Δ) or ``first`` (the
+first candidate in planner order with DAM > Δ, as in the paper's listing).
 
-Δ and the predictor's parameters are traced arguments (``CPParams``): a Δ sweep compiles once.
+Δ and the predictor's parameters are traced arguments (``CPParams``): a Δ sweep compiles once, and an
+iterative planner scores with the parameters of the call, never with captured ones.
 """
 
 from __future__ import annotations
 
+import functools
 import math
+
 import flax.struct
 import jax
 import jax.numpy as jnp
 
-from cpjax.types import AttackDecision, Array, Divergence, Params, Planner, Policy, Predictor, PyTree
+from cpjax.types import AttackDecision, Array, Divergence, Objective, Params, Planner, Policy, Predictor, PyTree, Scored
 
 SELECT_RULES = ("argmax", "first")
 DAM_RULES = ("abs", "increase")  # |T(s') - T(s)| (the paper's), or T(s') - T(s) (only toward danger)
@@ -137,8 +143,22 @@ class CriticalPoint:
         return obs
 
     def rollout(self, pred_params: PyTree, victim_params: Params, z0: PyTree, forced: Array, n_forced: int) -> Array:
-        """Predicted observation at t+M: ``[obs_dim]`` (the last row of ``rollout_trace``)."""
-        return self.rollout_trace(pred_params, victim_params, z0, forced, n_forced)[-1]
+        """Predicted observation at t+M: ``[obs_dim]`` (the last row of ``rollout_trace``).
+
+        The same states as ``rollout_trace``, but it observes only where the result is read: the
+        victim's input on its own M - n_forced steps and the final state (M - n_forced + 1
+        observations instead of 2M; for the simulator an observation is the expensive part).
+        """
+        step = lambda z, a: (self.predictor.step(pred_params, z, a), None)  # noqa: E731
+
+        def victim_step(z, _):
+            a = self.policy.act(victim_params, self.predictor.observe(pred_params, z))
+            return self.predictor.step(pred_params, z, a.astype(forced.dtype)), None
+
+        z = jax.lax.scan(step, z0, forced[:n_forced])[0] if n_forced else z0
+        if self.cfg.horizon_m > n_forced:
+            z = jax.lax.scan(victim_step, z, None, length=self.cfg.horizon_m - n_forced)[0]
+        return self.predictor.observe(pred_params, z)
 
     def baseline_divergence(self, pred_params: PyTree, victim_params: Params, z0: PyTree) -> Array:
         """T(s_{t+M}) with the victim acting on its own: a scalar."""
@@ -152,20 +172,37 @@ class CriticalPoint:
         diff = self.divergence(obs_m) - t_base
         return jnp.abs(diff) if self.cfg.dam == "abs" else diff
 
+    def objective(self, pred_params: PyTree, victim_params: Params, z0: PyTree, t_base: Array) -> Objective:
+        """The ``Objective`` handed to the planner: ``seq [N, *action_shape] -> DAM`` at ``z0``."""
+        return functools.partial(self.damage, pred_params, victim_params, z0, t_base)
+
     @property
     def _action_dtype(self):
         return jnp.int32 if self.policy.action_space.discrete else jnp.float32
 
     # ------------------------------------------------------------------------------ chunking
     def chunk_size(self, pred_params: PyTree, victim_params: Params, z0: PyTree) -> int:
-        """Candidates evaluated at once, from ``cfg.chunk_size`` or the memory budget (static).
+        """Candidates evaluated at once (static): ``chunking(...)[0]``."""
+        return self.chunking(pred_params, victim_params, z0)[0]
+
+    def chunking(self, pred_params: PyTree, victim_params: Params, z0: PyTree) -> tuple[int, int]:
+        """``(chunk, n_chunks)`` for the K candidates (static).
+
+        The largest chunk allowed is ``cfg.chunk_size`` or what the memory budget fits; the K
+        candidates are then split into ``n_chunks = ceil(K / largest)`` balanced chunks of
+        ``ceil(K / n_chunks)``, so ``chunk * n_chunks - K < n_chunks`` evaluations are padding.
 
         Raises:
           ValueError: when even one candidate's rollout does not fit the budget.
         """
         k = self.planner.num_candidates
-        if self.cfg.chunk_size:
-            return min(self.cfg.chunk_size, k)
+        largest = self.cfg.chunk_size or self._budget_chunk(z0)
+        n_chunks = -(-k // min(largest, k))
+        return -(-k // n_chunks), n_chunks
+
+    def _budget_chunk(self, z0: PyTree) -> int:
+        """The largest chunk the memory budget fits."""
+        k = self.planner.num_candidates
         leaves = jax.tree_util.tree_leaves(z0)
         z_bytes = sum(math.prod(x.shape) * x.dtype.itemsize for x in leaves)
         # carry + per-step temporaries of the scan and of the victim network, conservatively
@@ -186,22 +223,14 @@ class CriticalPoint:
           a dict with ``best_dam``, ``best_idx`` (argmax), ``first_idx`` (first index with DAM > Δ,
           or K if none), ``first_dam`` and the ``prepared`` planner data.
         """
-        pred_params, victim_params_ = params.predictor, victim_params
-        prepared = self.planner.prepare(key, z0)
+        pred_params = params.predictor
         k = self.planner.num_candidates
-        c = self.chunk_size(pred_params, victim_params_, z0)
-        n_chunks = -(-k // c)
-        t_base = self.baseline_divergence(pred_params, victim_params_, z0)
+        t_base = self.baseline_divergence(pred_params, victim_params, z0)
+        prepared = self.planner.prepare(key, z0, self.objective(pred_params, victim_params, z0, t_base))
+        init = (jnp.float32(-jnp.inf), jnp.int32(0), jnp.int32(k), jnp.float32(0.0))
 
-        def dam_of(i):
-            cand = self.planner.candidate(prepared, jnp.minimum(i, k - 1))
-            return self.damage(pred_params, victim_params_, z0, t_base, cand)
-
-        def chunk(carry, ci):
+        def fold(carry, idx, dams):
             best_dam, best_idx, first_idx, first_dam = carry
-            idx = ci * c + jnp.arange(c, dtype=jnp.int32)
-            valid = idx < k
-            dams = jnp.where(valid, jax.vmap(dam_of)(idx), -jnp.inf)
             j = jnp.argmax(dams)
             better = dams[j] > best_dam
             best_dam = jnp.where(better, dams[j], best_dam)
@@ -211,12 +240,26 @@ class CriticalPoint:
             take_first = (first_idx >= k) & over[jf]
             first_idx = jnp.where(take_first, idx[jf], first_idx)
             first_dam = jnp.where(take_first, dams[jf], first_dam)
-            return (best_dam, best_idx, first_idx, first_dam), None
+            return best_dam, best_idx, first_idx, first_dam
 
-        init = (jnp.float32(-jnp.inf), jnp.int32(0), jnp.int32(k), jnp.float32(0.0))
-        (best_dam, best_idx, first_idx, first_dam), _ = jax.lax.scan(
-            chunk, init, jnp.arange(n_chunks, dtype=jnp.int32)
-        )
+        if isinstance(prepared, Scored):
+            dams = self._scored_dams(prepared)
+            best_dam, best_idx, first_idx, first_dam = fold(init, jnp.arange(k, dtype=jnp.int32), dams)
+        else:
+            c, n_chunks = self.chunking(pred_params, victim_params, z0)
+
+            def dam_of(i):
+                cand = self.planner.candidate(prepared, jnp.minimum(i, k - 1))
+                return self.damage(pred_params, victim_params, z0, t_base, cand)
+
+            def chunk(carry, ci):
+                idx = ci * c + jnp.arange(c, dtype=jnp.int32)
+                dams = jnp.where(idx < k, jax.vmap(dam_of)(idx), -jnp.inf)
+                return fold(carry, idx, dams), None
+
+            (best_dam, best_idx, first_idx, first_dam), _ = jax.lax.scan(
+                chunk, init, jnp.arange(n_chunks, dtype=jnp.int32)
+            )
         return {
             "best_dam": best_dam,
             "best_idx": best_idx,
@@ -238,7 +281,23 @@ class CriticalPoint:
             idx = jnp.minimum(ev["first_idx"], k - 1)
             score = jnp.where(ev["first_idx"] < k, ev["first_dam"], ev["best_dam"])
             attack = ev["first_idx"] < k
-        return AttackDecision(attack=attack, plan=self.planner.candidate(ev["prepared"], idx), score=score)
+        return AttackDecision(attack=attack, plan=self._candidate(ev["prepared"], idx), score=score)
+
+    def _candidate(self, prepared: PyTree, i: Array) -> Array:
+        """The i-th candidate, from a ``Scored`` or from the planner."""
+        if isinstance(prepared, Scored):
+            return prepared.candidates[i]
+        return self.planner.candidate(prepared, i)
+
+    def _scored_dams(self, prepared: Scored) -> Array:
+        """``prepared.dams`` after checking it has the planner's K rows (static shapes)."""
+        k = self.planner.num_candidates
+        if prepared.dams.shape != (k,) or prepared.candidates.shape[:2] != (k, self.cfg.horizon_n):
+            raise ValueError(
+                f"a planner's Scored must hold num_candidates={k} sequences of N={self.cfg.horizon_n} "
+                f"steps: got candidates {prepared.candidates.shape}, dams {prepared.dams.shape}"
+            )
+        return prepared.dams
 
     def decide(self, params: CPParams, key, env_state, obs, t, victim_params) -> AttackDecision:
         """``Scheduler`` protocol."""
@@ -246,13 +305,16 @@ class CriticalPoint:
         return self.plan(params, key, env_state, obs, victim_params)
 
     def damage_map(self, params: CPParams, key: jax.Array, env_state: PyTree, obs: Array, victim_params: Params) -> Array:
-        """DAM of every candidate: ``[K]`` (for analysis and plots; materialises all K values)."""
+        """DAM of every candidate: ``[K]`` (for analysis and plots; materialises all K values).
+
+        A planner returning ``Scored`` gives its own scores (the K sequences it visited)."""
         z0 = self.predictor.init(params.predictor, env_state, obs)
-        prepared = self.planner.prepare(key, z0)
         t_base = self.baseline_divergence(params.predictor, victim_params, z0)
+        prepared = self.planner.prepare(key, z0, self.objective(params.predictor, victim_params, z0, t_base))
+        if isinstance(prepared, Scored):
+            return self._scored_dams(prepared)
         k = self.planner.num_candidates
-        c = self.chunk_size(params.predictor, victim_params, z0)
-        n_chunks = -(-k // c)
+        c, n_chunks = self.chunking(params.predictor, victim_params, z0)
 
         def chunk(ci):
             idx = ci * c + jnp.arange(c, dtype=jnp.int32)

@@ -1,10 +1,11 @@
 """Planners: where candidate N-step attack sequences come from.
 
 Every planner satisfies ``cpjax.types.Planner``: a static ``num_candidates`` K and ``horizon`` N,
-``prepare(key, z)`` (anything computed once per decision) and ``candidate(prepared, i)`` that
-returns the i-th sequence ``[N, *action_shape]``.  Candidates are produced one index at a time, so
-the Critical Point attack can evaluate K^N sequences in memory-bounded chunks without ever
-materialising them all.
+``prepare(key, z, objective)`` (called once per decision) and ``candidate(prepared, i)`` that
+returns the i-th sequence ``[N, *action_shape]``.  The two planners here are *lazy*: they ignore
+the objective and produce candidates one index at a time, so the Critical Point attack can evaluate
+A^N sequences in memory-bounded chunks without ever materialising them all.  The iterative planners
+(``cem.CEM``, ``gradient.GradientPlanner``) search with the objective and return ``Scored``.
 
 * ``Enumerate``: every sequence over a per-step action set of size A (K = A^N), decoded from the
   index in mixed radix (the first step is the most significant digit, like ``itertools.product``).
@@ -23,7 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cpjax.types import ActionSpace, Array, BoxSpace, DiscreteSpace, PRNGKey, PyTree
+from cpjax.types import ActionSpace, Array, BoxSpace, DiscreteSpace, Objective, PRNGKey, PyTree
 
 
 # ------------------------------------------------------------------------------ per-step action sets
@@ -114,8 +115,8 @@ class Enumerate:
     def __eq__(self, other: object) -> bool:
         return isinstance(other, Enumerate) and hash(self) == hash(other)
 
-    def prepare(self, key: PRNGKey, z: PyTree) -> Array:
-        del key, z
+    def prepare(self, key: PRNGKey, z: PyTree, objective: Objective | None = None) -> Array:
+        del key, z, objective
         return jnp.asarray(self.actions)
 
     def digits(self, i: Array) -> Array:
@@ -143,8 +144,8 @@ class RandomShooting:
     def __eq__(self, other: object) -> bool:
         return isinstance(other, RandomShooting) and hash(self) == hash(other)
 
-    def prepare(self, key: PRNGKey, z: PyTree) -> Array:
-        del z
+    def prepare(self, key: PRNGKey, z: PyTree, objective: Objective | None = None) -> Array:
+        del z, objective
         keys = jax.random.split(key, self.num_candidates * self.horizon)
         seq = jax.vmap(self.space.sample)(keys)
         return seq.reshape((self.num_candidates, self.horizon) + self.space.shape)
