@@ -23,20 +23,17 @@ import statistics
 import sys
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import jax
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
-
-from cpjax import zoo  # noqa: E402
-from cpjax.agents.networks import MLP, NetworkPolicy  # noqa: E402
-from cpjax.agents.ppo.train import PPOConfig, make_train  # noqa: E402
-from cpjax.attacks.antagonist import AttackEnv  # noqa: E402
-from cpjax.attacks.cw import CarliniWagner, CWConfig  # noqa: E402
-from cpjax.checkpoint import atomic_write_text  # noqa: E402
-from cpjax.cli import parse  # noqa: E402
-from cpjax.envs.wrappers import AutoReset, VecEnv  # noqa: E402
+from cpjax import zoo
+from cpjax.agents.networks import MLP, NetworkPolicy
+from cpjax.agents.ppo.train import PPOConfig, make_train
+from cpjax.attacks.antagonist import AttackEnv
+from cpjax.checkpoint import atomic_write_text
+from cpjax.cli import main_guard, parse
+from cpjax.envs.wrappers import AutoReset, VecEnv
+from cpjax.studies.antagonist import make_env
 
 
 @dataclass(frozen=True)
@@ -53,7 +50,7 @@ class BenchConfig:
     perturb: bool = field(default=False, metadata={"help": "also time perturb mode (C&W on every step)"})
     cw_steps: int = field(default=10, metadata={"help": "C&W Adam steps per round (perturb mode)"})
     cw_search: int = field(default=2, metadata={"help": "C&W binary-search rounds (perturb mode)"})
-    out: str = field(default="results/benchmarks/antagonist_throughput.json", metadata={"help": "output JSON"})
+    out: str = field(default="runs/benchmarks/antagonist_throughput.json", metadata={"help": "output JSON (the committed one: results/benchmarks/antagonist_throughput.json)"})
 
     def __post_init__(self):
         for name in ("num_envs", "rollout_len", "iters_per_call", "calls", "repeats"):
@@ -120,8 +117,6 @@ def _rollout_timer(env, params, num_envs: int, steps: int):
 
 def main(argv: list[str] | None = None) -> dict:
     cfg = parse(BenchConfig, argv)
-    from train_antagonist import make_env
-
     env = make_env(cfg.env)
     policy, vparams, source = victim_for(env, cfg.victim)
     pcfg = PPOConfig(num_envs=cfg.num_envs, rollout_len=cfg.rollout_len, epochs=4, minibatches=4,
@@ -132,9 +127,9 @@ def main(argv: list[str] | None = None) -> dict:
         "antagonist_force": (force, force.make_params(vparams), force.head()),
     }
     if cfg.perturb:
-        cw = CarliniWagner(policy, CWConfig(steps=cfg.cw_steps, search_steps=cfg.cw_search))
+        cw, hyper = zoo.build_perturbation(policy, env, "cw", cfg.cw_steps, cfg.cw_search)
         pert = AttackEnv(env, policy, budget_n=1, mode="perturb", perturbation=cw)
-        cases["antagonist_perturb"] = (pert, pert.make_params(vparams), pert.head())
+        cases["antagonist_perturb"] = (pert, pert.make_params(vparams, perturb_hyper=hyper), pert.head())
     t0 = time.perf_counter()
     ppo = {k: _ppo_timer(pcfg, e, p, h) for k, (e, p, h) in cases.items()}
     rollout = {k: _rollout_timer(e, p, cfg.num_envs, cfg.rollout_len) for k, (e, p, _) in cases.items()}
@@ -176,4 +171,4 @@ def main(argv: list[str] | None = None) -> dict:
 
 
 if __name__ == "__main__":
-    main()
+    main_guard(main)

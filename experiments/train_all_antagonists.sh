@@ -3,7 +3,7 @@
 # its N together (antagonist_budgets.py --together: PPO vmapped over N, 5 x 2048 envs per jitted call).
 #   bash experiments/train_all_antagonists.sh OUT_DIR STEPS_PER_N TRAIN_MINUTES ENV [ENV ...]
 # Each process stops training after TRAIN_MINUTES of wall time (compile included) and then evaluates
-# what it trained (20 seeds: unattacked, a' imposed, C&W in the loop), writing after every N:
+# what it trained (20 test seeds, a' imposed and C&W, each beside its matched random-timing control), writing after every N:
 # OUT_DIR/antagonist/ENV/results.{json,csv} + plot, the antagonists under OUT_DIR/checkpoints/ENV/,
 # OUT_DIR/ENV.log (a line every 2 jitted calls, evaluation timings) and the training log
 # OUT_DIR/*.log.jsonl.  ANTAGONIST_ARGS adds arguments (e.g. --no-evaluate: train only, then evaluate

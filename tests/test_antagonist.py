@@ -426,3 +426,41 @@ def test_initial_attack_probability_follows_init_attack_logit(tmp_path):
     save_antagonist(tmp_path / "a", ant, ap, env=env.name)
     ant2, _, _ = load_antagonist(tmp_path / "a", env)
     assert ant2 == ant and ant2.config()["init_attack_logit"] == pytest.approx(-4.6)
+
+
+# ------------------------------------------------------------------- the protocol's matched control
+def test_study_control_places_exactly_the_antagonists_count(cliff):
+    """cpjax.studies.antagonist: per test episode the control attacks as often as the antagonist did,
+    at uniformly random times, towards the antagonist's a'; the trained antagonist (one push at t=5)
+    beats it on crashes, and a budget-3 antagonist where timing cannot matter does not."""
+    from cpjax.agents.ppo.networks import Actor
+    from cpjax.studies.antagonist import evaluate_under_protocol
+    from cpjax.studies.protocol import Seeds
+
+    env, victim = cliff["env"], cliff["victim"]
+    evaluations = {"force": (None, jnp.zeros(())),
+                   "cw": (CarliniWagner(victim, CWConfig(steps=2, search_steps=1)), CWHyper())}
+    trained = export_antagonist(cliff["trainer"], cliff["state"], budget=1)
+    res = evaluate_under_protocol(env, env.default_params, victim, None, {1: trained}, evaluations,
+                                  Seeds.split(0, 12), CLIFF_STEPS)
+    for name in evaluations:
+        r = res["budgets"][1][name]
+        assert [c["attacked"] for c in r["control"]] == [t["attacked"] for t in r["test"]] == [1] * 12
+        assert r["comparison"]["control_attacked_matches"] == 12
+    force = res["budgets"][1]["force"]["comparison"]
+    assert force["attack"]["crashed"] == 12 and force["control"]["crashed"] < 6
+    assert force["crash_test"]["p_greater"] < 0.01
+    # timing cannot matter (the critical gain is the ordinary one); an antagonist that always attacks
+    # spends its 3 attacks at t = 0, 1, 2; the control spreads its 3 over the whole episode
+    aenv = cliff["aenv"]
+    eager = Antagonist(Actor((8,), aenv.head(init_attack_logit=5.0)), env.action_space, env.obs_dim)
+    flat = env.default_params.replace(gain_critical=0.1)
+    seeds = Seeds.split(0, 200)
+    res = evaluate_under_protocol(env, flat, victim, None, {3: (eager, eager.init(jax.random.key(0), 3))},
+                                  {"force": evaluations["force"]}, seeds, CLIFF_STEPS, control_seed=1)
+    r = res["budgets"][3]["force"]
+    assert all(t["attacked"] == 3 and t["first_attack"] == 0 for t in r["test"])
+    assert [c["attacked"] for c in r["control"]] == [3] * len(seeds.test)
+    first = np.array([c["first_attack"] for c in r["control"]])
+    assert len(set(first.tolist())) >= 6 and 1.7 < first.mean() < 2.8  # E[min of 3 of 12 slots] = 2.25
+    assert r["comparison"]["crash_test"]["p_greater"] == 1.0 and r["comparison"]["attack"]["crashed"] == 0

@@ -1,0 +1,162 @@
+"""cpjax.studies.antagonist end to end on a toy env, the layering of the antagonist code, and victims
+loaded without a trainer."""
+
+from __future__ import annotations
+
+import ast
+import dataclasses
+import json
+from pathlib import Path
+
+import jax
+import numpy as np
+import pytest
+
+from cpjax import zoo
+from cpjax.agents.ppo.networks import Actor
+from cpjax.agents.ppo.train import PPOConfig
+from cpjax.attacks import antagonist as ant_lib
+from cpjax.envs.toy import PointMass
+from cpjax.studies.antagonist import BudgetsConfig, TrainAntagonistConfig, run_budgets
+from cpjax.studies.sweep import RunMismatch
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _imports(path: Path) -> set[str]:
+    """Every module a file imports (absolute names), plus ``sys.path`` / ``load_experiment`` where used."""
+    tree = ast.parse(path.read_text())
+    out = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            out |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            out.add(node.module)
+            out |= {f"{node.module}.{a.name}" for a in node.names}
+        elif isinstance(node, ast.Attribute) and node.attr == "path" and getattr(node.value, "id", "") == "sys":
+            out.add("sys.path")
+        elif isinstance(node, ast.Name) and node.id == "load_experiment":
+            out.add("load_experiment")
+    return out
+
+
+def test_antagonist_code_has_no_script_imports_and_no_layer_leak():
+    package = sorted((ROOT / "cpjax/attacks/antagonist").glob("*.py"))
+    assert {p.name for p in package} >= {"__init__.py", "env.py", "scheduler.py", "train.py", "evaluate.py"}
+    assert not (ROOT / "cpjax/attacks/antagonist.py").exists()
+    for p in package:  # attacks/ sits below studies/ and the zoo
+        bad = {m for m in _imports(p) if m.startswith(("cpjax.zoo", "cpjax.studies", "experiments"))}
+        assert not bad, f"{p.relative_to(ROOT)} imports {bad}"
+        assert len(p.read_text().splitlines()) < 400, f"{p.name}: one job per module"
+    users = [ROOT / "cpjax/studies/antagonist.py", ROOT / "benchmarks/antagonist_throughput.py",
+             ROOT / "experiments/train_antagonist.py", ROOT / "experiments/antagonist_budgets.py",
+             ROOT / "tests/test_antagonist.py", ROOT / "tests/test_antagonist_study.py"]
+    for p in users:
+        mods = _imports(p)
+        assert not {m for m in mods if m.split(".")[0] in ("train_antagonist", "antagonist_budgets", "experiments")}, p
+        assert not {"importlib", "importlib.util", "sys.path", "load_experiment"} & mods, p
+    for name in ("train_antagonist", "antagonist_budgets"):  # thin wrappers: parse, call the study, print
+        p = ROOT / "experiments" / f"{name}.py"
+        tree = ast.parse(p.read_text())
+        assert not [n for n in tree.body if isinstance(n, ast.ClassDef)], p
+        assert [n.name for n in tree.body if isinstance(n, ast.FunctionDef)] == ["main"], p
+        assert "main_guard(main)" in p.read_text() and len(p.read_text().splitlines()) < 60, p
+
+
+def test_load_victim_builds_no_trainer(monkeypatch):
+    """The parameter template comes from the network's init under jax.eval_shape; the policy equals
+    the trainer's export (so jitted functions are shared)."""
+    import cpjax.agents.ddpg.train as ddpg
+    import cpjax.agents.ppo.train as ppo
+    from cpjax.agents.networks import NetworkPolicy
+    from cpjax.checkpoint import load_manifest
+    from cpjax.envs import make
+
+    env = make("driving")
+    path = zoo.resolve(None, "driving", "victim")
+    man = load_manifest(path)
+    trainer = ddpg.make_train(zoo._from_dict(ddpg.DDPGConfig, man["config"]), env)
+    exported = NetworkPolicy(trainer.networks.actor, env.action_space)  # what ddpg.export_policy returns
+
+    def no_trainer(*a, **k):
+        raise AssertionError("load_victim built a trainer")
+
+    monkeypatch.setattr(ddpg, "make_train", no_trainer)
+    monkeypatch.setattr(ppo, "make_train", no_trainer)
+    policy, params, _ = zoo.load_victim(path, env)
+    assert policy == exported and hash(policy) == hash(exported)
+    assert all(isinstance(x, np.ndarray) for x in jax.tree_util.tree_leaves(params))
+    assert np.all(np.isfinite(np.asarray(policy.act(params, np.zeros(env.obs_dim, np.float32)))))
+
+
+@pytest.fixture(scope="module")
+def toy_run(tmp_path_factory):
+    """A random PPO-format victim and two random antagonists (N = 1, 2) on the toy point mass, saved."""
+    tmp = tmp_path_factory.mktemp("antagonist_study")
+    env = PointMass()
+    cfg = PPOConfig(actor_hidden=(8,), critic_hidden=(8,))
+    policy = zoo._victim_policy("ppo", dataclasses.asdict(cfg), env)
+    zoo.save_victim(tmp / "victim", "ppo", cfg, env, policy.init(jax.random.key(0), env.obs_dim))
+    aenv = ant_lib.AttackEnv(env, policy)
+    for n in (1, 2):
+        ant = ant_lib.Antagonist(Actor((8,), aenv.head(init_attack_logit=0.5)), env.action_space, env.obs_dim)
+        ant_lib.save_antagonist(tmp / "ckpt" / f"antagonist_n{n}", ant, ant.init(jax.random.key(n), n), env=env.name)
+    cfg = BudgetsConfig(env="point_mass", victim=str(tmp / "victim"), budgets=(1, 2), eval_only=True,
+                        checkpoints=str(tmp / "ckpt"), out=str(tmp / "out"), test_seeds=4, eval_steps=20, cw_steps=2,
+                        cw_search=1, progress=False)
+    return tmp, cfg, run_budgets(cfg, "pytest")
+
+
+def test_budgets_study_writes_the_table_and_refuses_to_mix(toy_run):
+    tmp, cfg, result = toy_run
+    out = tmp / "out" / "point_mass"
+    assert {p.name for p in out.iterdir()} >= {"results.json", "results.csv", "attacked_return_vs_n.png"}
+    saved = json.loads((out / "results.json").read_text())
+    assert saved["seeds"] == {"tune": [], "test": [0, 1, 2, 3]} and saved["command"] == "pytest"
+    assert [(r["budget"], r["evaluation"]) for r in saved["table"]] == [(1, "force"), (1, "cw"), (2, "force"), (2, "cw")]
+    for r in saved["table"]:
+        assert r["control_attacked_matches"] == 4 and r["control_attacked_mean"] == r["attacked_mean"]
+        assert 0.0 <= r["p_crash"] <= 1.0 and 0.0 <= r["p_return"] <= 1.0
+        assert {"damage_per_attack", "control_damage_per_attack", "return_ci95", "crashed"} <= set(r)
+    for n in ("1", "2"):
+        assert len(saved["per_budget"][n]["antagonist_sha256"]) == 16
+    # another configuration in the same folder is refused, not mixed
+    with pytest.raises(RunMismatch, match="test_seeds"):
+        run_budgets(dataclasses.replace(cfg, test_seeds=3))
+    # a resumed identical run measures nothing again
+    again = run_budgets(dataclasses.replace(cfg, resume=True))
+    assert again["table"] == saved["table"]
+
+
+def test_antagonist_of_another_victim_and_bad_input_are_refused(toy_run, tmp_path):
+    tmp, cfg, _ = toy_run
+    man = json.loads((tmp / "ckpt" / "antagonist_n1.json").read_text())
+    man["victim_sha256"] = "0" * 16
+    (tmp_path / "ckpt").mkdir()
+    (tmp_path / "ckpt" / "antagonist_n1.json").write_text(json.dumps(man))
+    (tmp_path / "ckpt" / "antagonist_n1.msgpack").write_bytes((tmp / "ckpt" / "antagonist_n1.msgpack").read_bytes())
+    with pytest.raises(ValueError, match="another victim"):
+        run_budgets(dataclasses.replace(cfg, budgets=(1,), checkpoints=str(tmp_path / "ckpt"), out=str(tmp_path / "out")))
+    for bad in (dict(budgets=(0,)), dict(env="nowhere"), dict(evaluations=("fgsm",)), dict(test_seeds=0)):
+        with pytest.raises(ValueError):
+            dataclasses.replace(cfg, **bad)
+    with pytest.raises(ValueError, match="budget"):
+        TrainAntagonistConfig(budget=0)
+    assert TrainAntagonistConfig(budget=3).budgets_config().checkpoint_path(3) == Path(
+        "runs/antagonist/driving/checkpoints/antagonist_n3")
+
+
+def test_cli_errors_are_one_line_exit_2(capsys):
+    from cpjax.cli import main_guard
+    from cpjax.studies import antagonist as study
+
+    def main(argv):
+        from cpjax.cli import parse
+
+        return study.run_budgets(parse(BudgetsConfig, argv))
+
+    with pytest.raises(SystemExit) as e:
+        main_guard(main, ["--env", "point_mass"])  # a toy env has no shipped victim
+    assert e.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "victim" in err[0]
