@@ -296,7 +296,10 @@ def load_trained(prep: Prepared, n: int, path: Path) -> Trained:
     if int(params.budget) != n:
         raise ValueError(f"{path} holds an antagonist for N={int(params.budget)}, not N={n}")
     trained_on = manifest.get("victim_sha256")
-    if trained_on is not None and trained_on != prep.victim_sha256:
+    if trained_on is None:
+        print(f"note: {path} does not record the victim it was trained against (trained before victim hashes "
+              f"were recorded); assumed: {prep.victim_path}", flush=True)
+    elif trained_on != prep.victim_sha256:
         raise ValueError(f"{path} was trained against another victim (sha256 {trained_on}, this one "
                          f"{prep.victim_sha256}): retrain it, or pass the victim it was trained on with --victim")
     manifest = {k: v for k, v in manifest.items() if k not in ("kind", "antagonist", "evaluation")}
