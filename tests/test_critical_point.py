@@ -171,3 +171,15 @@ def test_one_sided_dam_counts_only_damage_toward_danger():
     np.testing.assert_allclose(d_inc, [-10.0, 10.0], rtol=1e-6)
     with pytest.raises(ValueError, match="unknown DAM rule 'both'"):
         CPConfig(dam="both").validate()
+
+
+def test_episode_accepts_unbatched_parameters_and_no_perturbation_in_force_mode(cliff):
+    env, policy, cp = cliff
+    run = jax.jit(make_episode_fn(EpisodeConfig(max_steps=12, force=True), env, policy, cp, None))
+    keys = jax.vmap(jax.random.key)(jnp.arange(3))
+    one = AttackParams(scheduler=CPParams(jnp.float32(5.0), env.default_params), budget=jnp.int32(1))
+    m1, _ = run(keys, env.default_params, None, one)
+    batched = jax.tree.map(lambda x: jnp.broadcast_to(jnp.asarray(x), (3,) + jnp.shape(x)), one)
+    m2, _ = run(keys, env.default_params, None, batched)
+    chex.assert_trees_all_equal(m1, m2)
+    assert np.asarray(m1.crashed).all() and (np.asarray(m1.first_attack) == CRITICAL_T).all()

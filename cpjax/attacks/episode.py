@@ -34,11 +34,13 @@ class EpisodeConfig:
 
 @flax.struct.dataclass
 class AttackParams:
-    """Traced parameters of one attacked episode (give them a leading [B] axis for a batch)."""
+    """Traced parameters of attacked episodes: unbatched (one value for every episode of the batch)
+    or with a leading ``[B]`` axis on every leaf (one value per episode); ``run`` tells them apart by
+    the shape of ``budget``.  ``perturb`` is not needed in force mode."""
 
     scheduler: PyTree  # e.g. CPParams(delta, predictor params)
-    perturb: PyTree  # e.g. CWHyper
     budget: Array  # int32: maximum number of attacked steps in the episode
+    perturb: PyTree = None  # e.g. CWHyper; None in force mode
 
 
 @flax.struct.dataclass
@@ -114,7 +116,8 @@ def make_episode_fn(
 ):
     """Builds ``run(keys [B], env_params, victim_params, attack_params [B]) -> (EpisodeMetrics [B], trace)``.
 
-    ``attack_params`` leaves carry a leading batch axis (broadcast a sweep value with ``jnp.full``).
+    ``attack_params`` is unbatched (one value for all B episodes) or carries a leading batch axis on
+    every leaf (one value per episode).
     Jit the returned function once and call it for every sweep value: nothing is recompiled.
     ``trace`` is ``None`` unless ``cfg.record``; then a dict of ``[T, B]`` arrays: ``obs``
     ``[T, B, obs_dim]``, ``attacked``, ``score`` (the scheduler's criterion), ``reward``, ``alive``,
@@ -139,6 +142,8 @@ def make_episode_fn(
 
     def run(keys: Array, env_params: PyTree, victim_params: Params, params: AttackParams):
         b = keys.shape[0]
+        if jnp.ndim(params.budget) == 0:  # unbatched: the same parameters for every episode
+            params = jax.tree.map(lambda x: jnp.broadcast_to(jnp.asarray(x), (b,) + jnp.shape(x)), params)
         k_init, k_run = jax.vmap(lambda k: tuple(jax.random.split(k)))(keys)
         carry = jax.vmap(lambda k: _init(env, env_params, scheduler, policy, k))(k_init)
         step_keys = jax.vmap(lambda k: jax.random.split(k, cfg.max_steps))(k_run).swapaxes(0, 1)
