@@ -14,23 +14,8 @@ See cpjax.studies.antagonist.
 
 from __future__ import annotations
 
-import sys
-
-from cpjax.cli import main_guard, parse
-from cpjax.studies.antagonist import TrainAntagonistConfig, run_one
-
-
-def main(argv: list[str] | None = None) -> dict:
-    cfg = parse(TrainAntagonistConfig, argv)
-    command = "python experiments/train_antagonist.py " + " ".join(sys.argv[1:] if argv is None else argv)
-    result = run_one(cfg, command)
-    for r in result["table"]:
-        if r["budget"] == cfg.budget:
-            print(f"N={r['budget']} {r['evaluation']:>5}: antagonist {r['return_mean']:.1f} ± {r['return_ci95']:.1f} "
-                  f"({r['crashed']}/{r['seeds']} crashed, {r['attacked_mean']:.2f} attacks)  control "
-                  f"{r['control_return_mean']:.1f} ({r['control_crashed']} crashed)  p(crash)={r['p_crash']:.3g}")
-    return result
-
+from cpjax.cli import main_guard
+from cpjax.studies.antagonist import train_main as main
 
 if __name__ == "__main__":
     main_guard(main)

@@ -20,6 +20,7 @@ refused, never mixed, and each budget's entry records its antagonist's content h
 from __future__ import annotations
 
 import csv
+import sys
 import dataclasses
 import io
 import json
@@ -37,11 +38,11 @@ from cpjax import zoo
 from cpjax.attacks import antagonist as ant_lib
 from cpjax.attacks.cw import CarliniWagner, CWConfig
 from cpjax.checkpoint import atomic_write_text
-from cpjax.cli import parse_overrides
+from cpjax.cli import parse, parse_overrides
 from cpjax.envs import ENV_NAMES, MUJOCO, make
 from cpjax.plotting import pyplot, save_png
 from cpjax.studies.protocol import Seeds, Study, compare_with_control, episode_rows
-from cpjax.studies.sweep import RunMismatch, _json_safe, file_digest
+from cpjax.studies.runs import RunMismatch, file_digest, json_safe
 
 # Small pure envs (cpjax.envs.toy) for smoke runs; they have no shipped victim: pass --victim.
 TOY_ENVS = ("pendulum_balance", "pendulum_swingup", "point_mass", "chain")
@@ -428,7 +429,7 @@ def plot(result: dict, path: Path) -> None:
 
 # -------------------------------------------------------------------------------------- the run
 def _identity(cfg: BudgetsConfig, prep: Prepared) -> dict:
-    return json.loads(json.dumps(_json_safe({"config": cfg.numbers(), "victim_sha256": prep.victim_sha256})))
+    return json.loads(json.dumps(json_safe({"config": cfg.numbers(), "victim_sha256": prep.victim_sha256})))
 
 
 def _prepare_output(cfg: BudgetsConfig, path_of: Callable[[int], Path]) -> dict | None:
@@ -482,7 +483,7 @@ def run_budgets(cfg: BudgetsConfig, command: str = "", checkpoint_path: Callable
                           "needs to reduce the rewards significantly: InvertedPendulum 2, Hopper 1, HalfCheetah 5, "
                           "Walker2d 3 (antagonists trained for 8M frames).",
         }
-        text = json.dumps(_json_safe(result), indent=1) + "\n"
+        text = json.dumps(json_safe(result), indent=1) + "\n"
         atomic_write_text(cfg.results_dir / "results.json", text)
         atomic_write_text(cfg.results_dir / "results.csv", _csv(result["table"]))
         return json.loads(text)
@@ -578,3 +579,36 @@ def run_one(cfg: TrainAntagonistConfig, command: str = "") -> dict:
     bcfg = cfg.budgets_config()
     path = Path(cfg.out) if cfg.out else bcfg.checkpoint_path(cfg.budget)
     return run_budgets(bcfg, command, checkpoint_path=lambda n: path)
+
+
+def budgets_main(argv: list[str] | None = None) -> dict:
+    """The ``cpjax antagonists`` command."""
+    cfg = parse(BudgetsConfig, argv)
+    command = "cpjax antagonists " + " ".join(sys.argv[1:] if argv is None else argv)
+    result = run_budgets(cfg, command)
+    if not cfg.evaluate:
+        print(f"--no-evaluate: saved {result['trained']}; evaluate them with --eval-only")
+        return result
+    ref = result["reference"] or []
+    print(f"unattacked return ({len(ref)} test seeds): {sum(r['return'] for r in ref) / max(len(ref), 1):.1f}")
+    for r in result["table"]:
+        print(f"N={r['budget']:>2} {r['evaluation']:>5}: antagonist {r['return_mean']:.1f} ± {r['return_ci95']:.1f} "
+              f"({r['crashed']}/{r['seeds']} crashed, {r['attacked_mean']:.2f} attacks)  control "
+              f"{r['control_return_mean']:.1f} ± {r['control_return_ci95']:.1f} ({r['control_crashed']} crashed)  "
+              f"p(crash)={r['p_crash']:.3g} p(return)={r['p_return']:.3g}")
+    print(f"written: {cfg.results_dir}/results.json, results.csv, attacked_return_vs_n.png")
+    return result
+
+
+def train_main(argv: list[str] | None = None) -> dict:
+    """The ``cpjax train-antagonist`` command."""
+    cfg = parse(TrainAntagonistConfig, argv)
+    command = "cpjax train-antagonist " + " ".join(sys.argv[1:] if argv is None else argv)
+    result = run_one(cfg, command)
+    for r in result["table"]:
+        if r["budget"] == cfg.budget:
+            print(f"N={r['budget']} {r['evaluation']:>5}: antagonist {r['return_mean']:.1f} ± {r['return_ci95']:.1f} "
+                  f"({r['crashed']}/{r['seeds']} crashed, {r['attacked_mean']:.2f} attacks)  control "
+                  f"{r['control_return_mean']:.1f} ({r['control_crashed']} crashed)  p(crash)={r['p_crash']:.3g}")
+    return result
+

@@ -12,10 +12,8 @@ from __future__ import annotations
 
 import csv
 import dataclasses
-import hashlib
 import io
 import json
-import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,12 +30,9 @@ from cpjax.cli import parse
 from cpjax.divergences import default_deltas
 from cpjax.plotting import pyplot, save_png
 from cpjax.studies.protocol import Seeds, Study
+from cpjax.studies.runs import RunMismatch, file_digest, json_safe
 
 REFERENCE_DIR = Path("results/sweep_delta")  # the committed reference results (read, never written)
-
-
-class RunMismatch(ValueError):
-    """An output folder holds results of another configuration or other checkpoints."""
 
 
 @dataclass(frozen=True)
@@ -123,33 +118,13 @@ class SweepConfig:
         return d
 
 
-def file_digest(path: Path) -> str:
-    """sha256 of a checkpoint's files (``.msgpack`` and ``.json``), so a retrained one never resumes."""
-    h = hashlib.sha256()
-    for suffix in (".msgpack", ".json"):
-        f = path.with_suffix(suffix)
-        h.update(f.read_bytes() if f.exists() else b"")
-    return h.hexdigest()[:16]
-
-
 def run_identity(cfg: SweepConfig) -> dict:
     """The full resolved configuration plus the content hashes of the checkpoints it uses."""
     victim = zoo.resolve(cfg.victim or None, cfg.env, "victim")
     ident = {"config": cfg.numbers(), "victim_sha256": file_digest(victim)}
     if cfg.predictor == "model":
         ident["model_sha256"] = file_digest(zoo.resolve(cfg.model or None, cfg.env, "model"))
-    return json.loads(json.dumps(_json_safe(ident)))  # as it reads back from results.json
-
-
-def _json_safe(x):
-    """Replaces inf / nan (which strict JSON parsers reject) by None, recursively."""
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    if isinstance(x, dict):
-        return {k: _json_safe(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_json_safe(v) for v in x]
-    return x
+    return json.loads(json.dumps(json_safe(ident)))  # as it reads back from results.json
 
 
 def prepare_output(cfg: SweepConfig) -> tuple[Path, dict | None]:
@@ -208,7 +183,7 @@ def run_sweep(cfg: SweepConfig) -> dict:
             "device": _device(), "wall_s_this_run": time.time() - t0, "compiles_this_run": study.compiles(),
             **state, "table": _table(state), "complete": final,
         }
-        text = json.dumps(_json_safe(result), indent=1) + "\n"
+        text = json.dumps(json_safe(result), indent=1) + "\n"
         atomic_write_text(out / "results.json", text)
         atomic_write_text(out / "results.csv", _csv(state))
         return json.loads(text)  # what a resumed run reads back

@@ -1,0 +1,31 @@
+"""What every study's run folder shares: content hashes of checkpoints, strict JSON, the mismatch error."""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from pathlib import Path
+
+
+class RunMismatch(ValueError):
+    """An output folder holds results of another configuration or other checkpoints."""
+
+
+def file_digest(path: Path) -> str:
+    """sha256 of a checkpoint's files (``.msgpack`` and ``.json``), so a retrained one never resumes."""
+    h = hashlib.sha256()
+    for suffix in (".msgpack", ".json"):
+        f = path.with_suffix(suffix)
+        h.update(f.read_bytes() if f.exists() else b"")
+    return h.hexdigest()[:16]
+
+
+def json_safe(x):
+    """Replaces inf / nan (which strict JSON parsers reject) by None, recursively."""
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, dict):
+        return {k: json_safe(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [json_safe(v) for v in x]
+    return x
