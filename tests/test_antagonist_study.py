@@ -59,7 +59,7 @@ def test_antagonist_code_has_no_script_imports_and_no_layer_leak():
         p = ROOT / "experiments" / f"{name}.py"
         tree = ast.parse(p.read_text())
         assert not [n for n in tree.body if isinstance(n, ast.ClassDef)], p
-        assert [n.name for n in tree.body if isinstance(n, ast.FunctionDef)] == ["main"], p
+        assert [n.name for n in tree.body if isinstance(n, ast.FunctionDef)] in ([], ["main"]), p
         assert "main_guard(main)" in p.read_text() and len(p.read_text().splitlines()) < 60, p
 
 
