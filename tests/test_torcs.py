@@ -10,7 +10,9 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import time
+from pathlib import Path
 
 import jax
 import numpy as np
@@ -152,7 +154,7 @@ def test_no_orphan_when_python_dies(tmp_path):
         "from cpjax.envs.torcs import TorcsEnv\n"
         "env = TorcsEnv(tracks=('g-track-1',))\n"
         "env.reset(jax.random.key(0), env.default_params.replace(warmup_low=1.0, warmup_high=1.0))\n"
-        "print(env._race.proc.pid, flush=True)\n"
+        "print(env._race.proc.pid, os.getpid(), flush=True)\n"
         "os.kill(os.getpid(), 9)\n"
     )
     out = subprocess.run(
@@ -163,6 +165,10 @@ def test_no_orphan_when_python_dies(tmp_path):
     while time.time() < deadline and _alive(pid):
         time.sleep(0.05)
     assert not _alive(pid), f"TORCS (pid {pid}) outlived its killed Python driver"
+    stale = list(Path(tempfile.gettempdir()).glob(f"cpjax-torcs-{out.stdout.split()[1]}-*"))
+    assert stale, "the killed driver's private dir should be left behind ..."
+    TorcsEnv(tracks=("g-track-1",)).close()
+    assert not any(p.exists() for p in stale), "... and swept by the next env"
 
 
 def _alive(pid: int) -> bool:

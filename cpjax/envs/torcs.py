@@ -53,6 +53,7 @@ from cpjax.types import BoxSpace, DiscreteSpace, PRNGKey, StepResult
 SYSTEM_LIB = Path("/usr/lib/x86_64-linux-gnu/torcs")  # torcs-bin, lib/, modules/ (Debian)
 SYSTEM_DATA = Path("/usr/share/games/torcs")  # tracks, cars, config
 ROBOT = "cpjax_bridge"
+WORKDIR_PREFIX = "cpjax-torcs-"  # private dirs: <tmp>/cpjax-torcs-<pid>-<random>
 INSTALL_HINT = "run `bash torcs/install.sh` (Debian's torcs package plus our robot)"
 
 # TORCS' own road tracks, each checked here to start and to be lapped by the robot's autopilot.
@@ -403,7 +404,8 @@ class TorcsEnv:
             self.name = "torcs-discrete"
             self.action_space = DiscreteSpace(self.discrete_actions)
             self.steer_levels = np.linspace(-1.0, 1.0, self.discrete_actions)
-        self._workdir = Path(tempfile.mkdtemp(prefix="cpjax-torcs-"))
+        _sweep_stale_workdirs()
+        self._workdir = Path(tempfile.mkdtemp(prefix=f"{WORKDIR_PREFIX}{os.getpid()}-"))
         self._race: _Race | None = None
         self._episode = 0
         self._t = 0
@@ -560,6 +562,20 @@ class TorcsEnv:
                 f"TORCS cannot be forked: step() needs the newest state (episode {self._episode}, "
                 f"t {self._t}), got episode {state.episode}, t {state.t}; replay from reset instead"
             )
+
+
+def _sweep_stale_workdirs() -> None:
+    """Remove the private dirs of envs whose process died without cleaning up (e.g. SIGKILL)."""
+    for path in Path(tempfile.gettempdir()).glob(f"{WORKDIR_PREFIX}*-*"):
+        pid = path.name[len(WORKDIR_PREFIX) :].split("-", 1)[0]
+        if not pid.isdigit():
+            continue
+        try:
+            os.kill(int(pid), 0)
+        except ProcessLookupError:
+            shutil.rmtree(path, ignore_errors=True)
+        except PermissionError:  # alive, someone else's
+            pass
 
 
 def _cleanup(workdir: Path) -> None:
