@@ -5,7 +5,7 @@
     python experiments/train_torcs_victim.py --total-steps 5000 --eval-seeds 2 --out /tmp/v
 
 Saves cpjax/checkpoints/torcs/victim_ddpg.{msgpack,json} (load with
-cpjax.agents.ddpg.host.load_host_victim); the logic is in cpjax.studies.torcs_victim.
+cpjax.zoo.load_victim(path, TorcsEnv())); the logic is in cpjax.studies.torcs_victim.
 """
 
 from __future__ import annotations

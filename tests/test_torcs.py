@@ -28,6 +28,7 @@ from cpjax.envs.torcs import (
     missing_install,
     observation,
 )
+from cpjax.types import BoxSpace
 
 MISSING = missing_install()
 needs_torcs = pytest.mark.skipif(MISSING is not None, reason=MISSING or "")
@@ -213,7 +214,7 @@ def test_numpy_actor_matches_the_network():
 
 def test_host_learner_fits_and_freezes_the_actor_in_critic_warmup(tmp_path):
     from cpjax import zoo
-    from cpjax.agents.ddpg.host import load_host_victim, make_host_learner
+    from cpjax.agents.ddpg.host import make_host_learner
     from cpjax.agents.ddpg.train import DDPGConfig
 
     cfg = DDPGConfig(actor_hidden=(16, 16), critic_hidden=(32, 32), batch_size=32, buffer_size=256)
@@ -237,13 +238,13 @@ def test_host_learner_fits_and_freezes_the_actor_in_critic_warmup(tmp_path):
                                   frozen.actor_params)  # fmt: skip
     assert max(jax.tree_util.tree_leaves(diff)) > 0.0
 
-    class FakeTorcs:  # what save_victim reads from an env
-        name = "torcs"
+    class FakeTorcs:  # what save_victim / load_victim read from an env
+        name, obs_dim, action_space = "torcs", 23, BoxSpace(act_dim=1)
 
     zoo.save_victim(
         tmp_path / "v", "ddpg", cfg, FakeTorcs(), moved.actor_params, obs_dim=23, act_dim=1
     )
-    policy, params, _ = load_host_victim(tmp_path / "v")
+    policy, params, _ = zoo.load_victim(tmp_path / "v", FakeTorcs())
     obs = chunk["obs"][0]
     np.testing.assert_allclose(
         policy.output(params, obs), learner.act(moved.actor_params, obs), rtol=1e-6

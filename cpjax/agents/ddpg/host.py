@@ -16,13 +16,14 @@ Usage::
     state = learner.init(jax.random.key(0), warm_actor_params)
     state, history = train_host(learner, state, env, env_params, total_steps=200_000)
     stats = evaluate_host(env, env_params, learner.act, state.actor_params, seeds=20)
+
+The saved victim (``cpjax.zoo.save_victim``) loads with ``cpjax.zoo.load_victim(path, env)``.
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from pathlib import Path
 from typing import Any, NamedTuple
 
 import flax.struct
@@ -31,12 +32,10 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from cpjax import checkpoint
 from cpjax.agents.ddpg.networks import DDPGNetworks, make_ddpg_networks
 from cpjax.agents.ddpg.train import DDPGConfig
-from cpjax.agents.networks import NetworkPolicy
 from cpjax.agents.replay import ReplayBuffer, replay_add, replay_init, replay_sample
-from cpjax.types import BoxSpace, Env, Params, PRNGKey, PyTree
+from cpjax.types import Env, Params, PRNGKey, PyTree
 
 __all__ = [
     "HostDDPGState",
@@ -45,7 +44,6 @@ __all__ = [
     "train_host",
     "numpy_actor",
     "evaluate_host",
-    "load_host_victim",
 ]
 
 
@@ -353,29 +351,3 @@ def evaluate_host(
         "progress_mean": float(np.mean(progress)),
         "returns": [float(r) for r in rets],
     }
-
-
-# ---------------------------------------------------------------------------------- checkpoints
-def load_host_victim(
-    path: str | Path, env_name: str = "torcs"
-) -> tuple[NetworkPolicy, Params, dict]:
-    """Load a DDPG victim saved by ``zoo.save_victim`` (with ``obs_dim``, ``act_dim``), no trainer.
-
-    ``zoo.load_victim`` builds the jitted trainer (which traces the env); a TORCS victim needs only
-    its actor, rebuilt from the manifest's config.
-
-    Returns:
-      ``(policy, params, manifest)``; ``policy`` satisfies ``cpjax.types.Policy`` (a ``BoxSpace``).
-    Raises:
-      cpjax.checkpoint.CheckpointError: not a DDPG victim of ``env_name``, or mismatched arrays.
-    """
-    manifest = checkpoint.load_manifest(path)
-    expect = {"kind": "victim", "algo": "ddpg", "env": env_name}
-    c, act_dim, obs_dim = manifest["config"], int(manifest["act_dim"]), int(manifest["obs_dim"])
-    nets = make_ddpg_networks(
-        act_dim, tuple(c["actor_hidden"]), tuple(c["critic_hidden"]), c["activation"], 1
-    )
-    template = jax.eval_shape(lambda: nets.init_actor(jax.random.key(0), obs_dim))
-    template = jax.tree_util.tree_map(lambda s: np.zeros(s.shape, s.dtype), template)
-    params, manifest = checkpoint.load(path, template, expect)
-    return NetworkPolicy(nets.actor, BoxSpace(act_dim=act_dim)), params, manifest
