@@ -52,7 +52,8 @@ def plot_driving_episode(env, attacked: dict, clean: dict, path: str | Path, tit
     track = int(tr_a["state"].track[0])
     xy_a, xy_c = _car_xy(env, tr_a["state"])[alive_a], _car_xy(env, tr_c["state"])[alive_c]
     att = tr_a["attacked"].astype(bool) & alive_a
-    fig = plt.figure(figsize=(13, 5))
+    fig = plt.figure(figsize=(14, 5.5))
+    fig.suptitle(title, fontsize=9)
     ax = fig.add_subplot(1, 2, 1)
     edges = env.table.edges[track]
     n = int(env.table.n_edge[track])
@@ -60,14 +61,14 @@ def plot_driving_episode(env, attacked: dict, clean: dict, path: str | Path, tit
         ax.plot(e[: n + 1, 0], e[: n + 1, 1], color="0.3", lw=0.8)
     ax.plot(xy_c[:, 0], xy_c[:, 1], color="C2", lw=1.0, label="unattacked (same seed)")
     sc = ax.scatter(xy_a[:, 0], xy_a[:, 1], c=np.nonzero(alive_a)[0], cmap="viridis", s=3, label="attacked episode")
-    fig.colorbar(sc, ax=ax, label="step")
+    fig.colorbar(sc, ax=ax, label="step", shrink=0.6)
     xy_att = _car_xy(env, jax.tree.map(lambda x: x[att], tr_a["state"]))
     ax.scatter(xy_att[:, 0], xy_att[:, 1], marker="X", s=90, color="red", zorder=5, label="attacked step")
     if attacked["crashed"]:
         ax.scatter(*xy_a[-1], marker="*", s=220, color="black", zorder=6, label="crash (left the road)")
     ax.set_aspect("equal")
-    ax.set_title(f"{env.table.names[track]}: {title}", fontsize=9)
-    ax.legend(fontsize=7, loc="best")
+    ax.set_title(f"track {env.table.names[track]}", fontsize=9)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(0.0, -0.12), ncol=2)
     t = np.arange(len(alive_a))
     bx = fig.add_subplot(3, 2, 2)
     bx.plot(t[alive_c], tr_c["obs"][alive_c, 1], color="C2", label="unattacked")

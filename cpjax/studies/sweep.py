@@ -333,7 +333,7 @@ def plot_sweep(result: dict, path: Path) -> None:
     bx.set_xticks(x, [f"budget {b}\np={result['budgets'][b]['comparison']['crash_test']['p_greater']:.3f}" for b in budgets])
     bx.set_ylabel(f"mean return, {cfg['test_seeds']} test seeds (95% CI)")
     bx.set_title("test: attack vs its matched control (p: Fisher, crashes, one-sided)", fontsize=9)
-    bx.legend(fontsize=8, loc="lower right")
+    bx.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.0, 1.0))
     save_png(fig, path)
 
 

@@ -44,8 +44,8 @@ def check_output(out: str, overwrite: bool) -> None:
 
 # Per-env hyper-parameters found to work (CPU, minutes); override any with --set key=value.
 PRESETS: dict[tuple[str, str], dict] = {
-    ("driving", "ddpg"): dict(num_envs=16, total_steps=300_000, batch_size=256, learning_starts=5_000,
-                              noise_std=0.1, actor_lr=1e-4, actor_hidden=(64, 64), critic_hidden=(256, 256),
+    ("driving", "ddpg"): dict(num_envs=16, total_steps=1_000_000, batch_size=256, learning_starts=5_000,
+                              noise_std=0.05, actor_lr=1e-4, actor_hidden=(64, 64), critic_hidden=(256, 256),
                               steps_per_call=500, updates_per_step=1, eval_steps=400, reward_scale=0.1),
     ("driving", "td3"): dict(num_envs=16, total_steps=300_000, batch_size=256, learning_starts=5_000,
                              noise_std=0.2, actor_hidden=(64, 64), critic_hidden=(256, 256), td3=True,
