@@ -21,7 +21,13 @@ from cpjax.types import Planner, Scored
 
 from fakes import CRITICAL_T, CliffEnv, ZeroPolicy, divergence_x
 
-jax.config.update("jax_debug_key_reuse", True)
+
+
+@pytest.fixture(autouse=True)
+def _key_reuse_checked():
+    """Keys are split, never reused: checked in this module only (the flag is global)."""
+    with jax.debug_key_reuse(True):
+        yield
 
 ENV = CliffEnv()
 POLICY = ZeroPolicy(ENV.action_space)
