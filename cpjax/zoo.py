@@ -102,6 +102,61 @@ def load_victim(path: str | Path, env: Env) -> tuple[Policy, Params, dict]:
     return policy, params, manifest
 
 
+_FACTORY = __import__("re").compile(r"^[A-Za-z_][\w.]*:[A-Za-z_]\w*$")
+
+
+def is_factory(spec: str | Path | None) -> bool:
+    """``module:function`` (bring your own victim) rather than a checkpoint path."""
+    return bool(spec) and bool(_FACTORY.match(str(spec))) and not Path(str(spec)).with_suffix(".json").exists()
+
+
+def _import_factory(spec: str):
+    import importlib
+    import sys
+
+    module, _, name = str(spec).partition(":")
+    if "" not in sys.path and str(Path.cwd()) not in sys.path:  # a user's module in the working directory
+        sys.path.append(str(Path.cwd()))
+    try:
+        mod = importlib.import_module(module)
+    except ImportError as e:
+        raise ValueError(f"--victim {spec}: cannot import module {module!r} ({e})") from None
+    if not callable(getattr(mod, name, None)):
+        raise ValueError(f"--victim {spec}: module {module!r} has no function {name!r}")
+    return mod, getattr(mod, name)
+
+
+def load_any_victim(spec: str | Path | None, env_name: str, env: Env) -> tuple[Policy, Params, dict]:
+    """A victim from a checkpoint path (default: the shipped one) or a ``module:factory`` spec.
+
+    A factory is called as ``factory(env) -> (policy, params)``; ``policy`` must satisfy
+    ``cpjax.types.Policy`` for ``env``'s action space (see ``examples/byo_victim.py``).
+    """
+    if not is_factory(spec):
+        return load_victim(resolve(spec, env_name, "victim"), env)
+    _, factory = _import_factory(str(spec))
+    policy, params = factory(env)
+    if not isinstance(policy, Policy):
+        raise ValueError(f"--victim {spec}: the factory's policy has no output/act methods (cpjax.types.Policy)")
+    if policy.action_space != env.action_space:
+        raise ValueError(f"--victim {spec}: the policy's action space {policy.action_space!r} is not env "
+                         f"{env.name!r}'s {env.action_space!r}")
+    return policy, params, {"kind": "victim", "env": env.name, "factory": str(spec)}
+
+
+def victim_digest(spec: str | Path | None, env_name: str) -> str:
+    """Content hash of the victim a run uses: its checkpoint files, or a factory's module source."""
+    import hashlib
+
+    from cpjax.studies.runs import file_digest
+
+    if not is_factory(spec):
+        return file_digest(resolve(spec, env_name, "victim"))
+    mod, _ = _import_factory(str(spec))
+    source = Path(mod.__file__).read_bytes() if getattr(mod, "__file__", None) else b""
+    return hashlib.sha256(source + str(spec).encode()).hexdigest()[:16]
+
+
 # ------------------------------------------------------------------------------------ models
 def save_model(path: str | Path, model: LearnedModel, params: ModelParams, env: Env, **manifest: Any) -> None:
     checkpoint.save(path, params, {"kind": "model", "env": env.name, "model": model.config(), **manifest})
@@ -191,7 +246,7 @@ def build_cp_attack(
 
     env = make(env_name, **(env_kwargs or {}))
     env_params = env.default_params
-    policy, vparams, vman = load_victim(resolve(victim, env_name, "victim"), env)
+    policy, vparams, vman = load_any_victim(victim, env_name, env)
     if predictor == "model":
         lm, mparams, mman = load_model(resolve(model, env_name, "model"), env)
         pred, pred_params = lm, mparams

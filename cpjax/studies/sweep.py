@@ -40,7 +40,7 @@ class SweepConfig:
     """Sweep the Critical Point threshold Δ on a shipped victim: tuned on tuning seeds, reported on test seeds."""
 
     env: str = field(default="driving", metadata={"help": "environment name (cpjax.envs.ENV_NAMES)"})
-    victim: str = field(default="", metadata={"help": "victim checkpoint (default: the shipped one for --env)"})
+    victim: str = field(default="", metadata={"help": "victim checkpoint, or module:factory returning (policy, params) (default: the shipped one for --env)"})
     model: str = field(default="", metadata={"help": "prediction model checkpoint (default: shipped)"})
     predictor: Literal["model", "sim"] = field(default="model", metadata={"help": "learned model or the true simulator"})
     n: int = field(default=1, metadata={"help": "attack steps N"})
@@ -120,8 +120,7 @@ class SweepConfig:
 
 def run_identity(cfg: SweepConfig) -> dict:
     """The full resolved configuration plus the content hashes of the checkpoints it uses."""
-    victim = zoo.resolve(cfg.victim or None, cfg.env, "victim")
-    ident = {"config": cfg.numbers(), "victim_sha256": file_digest(victim)}
+    ident = {"config": cfg.numbers(), "victim_sha256": zoo.victim_digest(cfg.victim or None, cfg.env)}
     if cfg.predictor == "model":
         ident["model_sha256"] = file_digest(zoo.resolve(cfg.model or None, cfg.env, "model"))
     return json.loads(json.dumps(json_safe(ident)))  # as it reads back from results.json
