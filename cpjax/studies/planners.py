@@ -20,7 +20,6 @@ import numpy as np
 
 from cpjax import zoo
 from cpjax.attacks.critical_point import CPConfig, CPParams, CriticalPoint
-from cpjax.models.dynamics import SimulatorPredictor
 from cpjax.planners.cem import CEM
 from cpjax.planners.enumerate import Enumerate, RandomShooting, grid_actions, steering_grid
 from cpjax.planners.gradient import GradientPlanner
