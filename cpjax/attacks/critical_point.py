@@ -14,7 +14,7 @@ file cannot tell which.  The planner (``cpjax.types.Planner``) receives the obje
 sequence, and either returns K candidates already scored (``Scored``: CEM, the gradient planner) or
 lets the attack score them: then they are evaluated as one ``vmap`` over a chunk of candidate indices
 inside a ``lax.scan`` over chunks, with a running reduction, so K = A^N candidates never need to be
-in memory at once; the chunks are balanced (``chunking``), so at most n_chunks - 1 are padding.
+in memory at once; the chunks are balanced (``chunking``), so at most n_chunks - 1 evaluations are padding.
 Selection rules: ``argmax`` (the most damaging candidate, attack when its DAM > Δ) or ``first`` (the
 first candidate in planner order with DAM > Δ, as in the paper's listing).
 
@@ -217,7 +217,7 @@ class CriticalPoint:
 
     # ------------------------------------------------------------------------------ decisions
     def evaluate(self, params: CPParams, key: jax.Array, z0: PyTree, victim_params: Params) -> dict:
-        """Scores every candidate with a running reduction over chunks.
+        """Scores every candidate with a running reduction over chunks (or reduces a planner's ``Scored``).
 
         Returns:
           a dict with ``best_dam``, ``best_idx`` (argmax), ``first_idx`` (first index with DAM > Δ,
