@@ -355,6 +355,7 @@ class TorcsEnv:
     """
 
     name = "torcs"
+    jittable = False  # steps a process: drivers (cpjax.studies.host_episode) call it eagerly
     obs_dim = OBS_DIM
     obs_low = OBS_LOW
     obs_high = OBS_HIGH

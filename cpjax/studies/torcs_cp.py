@@ -1,0 +1,357 @@
+"""The paper's TORCS experiments on the real TORCS: CP (N = 1, M = 3, 201 steering targets, C&W on
+the DDPG actor, T = |trackPos|) under the protocol, and the crash test of the paper's figure.
+
+* **Sweep.**  For each budget, Δ is chosen on tuning seeds and reported on test seeds beside the
+  matched random-timing control (``HostStudy`` = ``protocol.Study`` in a Python loop: TORCS cannot be
+  jitted or forked, so the predictor is the model learned from TORCS transitions,
+  ``cpjax.studies.torcs_model``).  The Δ grid, unless given, is read off the *unattacked* tuning
+  episodes: quantiles of the per-step best DAM (so Δ fires at a chosen fraction of steps; the
+  DAM scale depends on the frame skip, 0.02 s vs 0.1 s steps, and is nowhere near the paper's
+  0.82 at 0.02 s).  Results are written atomically after every Δ; a re-run resumes.
+* **Crash test.**  One deterministic start (test seed 0) is replayed from reset for every
+  (attack time, steering target) of a subsampled grid: the target is imposed for one env step,
+  then the victim drives on for ``crash_horizon_s``; the crash map is compared with the model's
+  ``DAM > Δ`` on the unattacked trajectory (``cpjax.attacks.analysis.confusion``).
+
+``main(argv)`` is the CLI (``experiments/sweep_delta.py --env torcs`` dispatches here).  Results:
+``<out>/fs<k>/results.json``, ``crash_test.json``, ``sweep.png``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from cpjax import zoo
+from cpjax.attacks.analysis import confusion
+from cpjax.attacks.critical_point import CPConfig, CPParams, CriticalPoint, validate_delta
+from cpjax.attacks.episode import EpisodeConfig
+from cpjax.checkpoint import atomic_write_text
+from cpjax.cli import parse
+from cpjax.divergences import get_divergence
+from cpjax.planners.enumerate import Enumerate, action_set
+from cpjax.studies.host_episode import HostEpisode, HostStudy
+from cpjax.studies.protocol import Seeds
+from cpjax.studies.runs import json_safe
+
+VICTIM = "cpjax/checkpoints/torcs/victim_ddpg"
+MODELS = {1: "cpjax/checkpoints/torcs/model", 5: "cpjax/checkpoints/torcs/model_fs5"}
+EPISODE_S = 20.0  # default episode length, simulated seconds
+
+
+@dataclass(frozen=True)
+class TorcsCPConfig:
+    """CP on the real TORCS under the protocol (Δ tuned on tuning seeds, test seeds beside the matched control)."""
+
+    frame_skip: int = field(default=1, metadata={"help": "robot calls (0.02 s) per env step; 1 = the paper's"})
+    n: int = field(default=1, metadata={"help": "attack steps N"})
+    m: int = field(default=3, metadata={"help": "look-ahead M >= N"})
+    deltas: tuple[float, ...] = field(default=(), metadata={"help": "Δ grid (empty: quantiles of the unattacked DAM)"})
+    delta_quantiles: tuple[float, ...] = field(
+        default=(0.9, 0.98, 0.995, 0.999, 0.9999), metadata={"help": "the grid's DAM quantiles (tuning seeds)"})
+    tune_seeds: int = field(default=10, metadata={"help": "tuning races (keys 10000..)"})
+    test_seeds: int = field(default=10, metadata={"help": "test races (keys 0..)"})
+    budgets: tuple[int, ...] = field(default=(1, 2, 3, 5, 10), metadata={"help": "attack budgets"})
+    max_steps: int = field(default=0, metadata={"help": f"env steps per race (0: {EPISODE_S:.0f} s)"})
+    perturbation: Literal["cw", "force"] = field(default="cw", metadata={"help": "C&W on the observation, or force"})
+    cw_steps: int = field(default=60, metadata={"help": "C&W inner Adam steps"})
+    cw_search: int = field(default=4, metadata={"help": "C&W binary-search steps"})
+    model: str = field(default="", metadata={"help": "prediction model (default: the shipped one for the frame skip)"})
+    victim: str = field(default=VICTIM, metadata={"help": "TORCS victim"})
+    crash_test: bool = field(default=True, metadata={"help": "run the crash test after the sweep"})
+    crash_times: int = field(default=40, metadata={"help": "attack times in the crash test (evenly spaced)"})
+    crash_targets: int = field(default=9, metadata={"help": "steering targets in the crash test"})
+    crash_horizon_s: float = field(default=3.0, metadata={"help": "seconds driven after the attack"})
+    control_seed: int = field(default=0, metadata={"help": "seed of the control's attack times"})
+    out: str = field(default="results/torcs", metadata={"help": "output folder (fs<k>/ inside)"})
+    quick: bool = field(default=False, metadata={"help": "2 + 2 seeds, 2 budgets, 5 s races"})
+
+    def __post_init__(self):
+        if self.frame_skip < 1 or self.n < 1 or self.m < self.n:
+            raise ValueError(f"need frame_skip >= 1 and 1 <= N <= M, got {self.frame_skip}, {self.n}, {self.m}")
+        for d in self.deltas:
+            validate_delta(d)
+        if any(not 0 < q < 1 for q in self.delta_quantiles):
+            raise ValueError(f"delta_quantiles must be in (0, 1), got {self.delta_quantiles}")
+        if self.tune_seeds < 1 or self.test_seeds < 1 or not self.budgets or min(self.budgets) < 1:
+            raise ValueError("need tune_seeds, test_seeds >= 1 and budgets >= 1")
+
+    def effective(self) -> "TorcsCPConfig":
+        steps = self.max_steps or round(EPISODE_S / (0.02 * self.frame_skip))
+        cfg = dataclasses.replace(self, max_steps=steps, model=self.model or MODELS.get(self.frame_skip, ""))
+        if not cfg.model:
+            raise ValueError(f"no shipped TORCS model for frame_skip={self.frame_skip}; pass --model")
+        if self.quick:
+            cfg = dataclasses.replace(cfg, tune_seeds=2, test_seeds=2, budgets=self.budgets[:2],
+                                      max_steps=steps // 4, crash_times=4, crash_targets=3, quick=False)
+        return cfg
+
+
+class TorcsSetup:
+    """The TORCS env, victim, learned model, CP scheduler and perturbation of one config."""
+
+    def __init__(self, cfg: TorcsCPConfig):
+        from cpjax.envs.torcs import TorcsEnv
+        from cpjax.studies.torcs_model import load_torcs_model
+
+        self.env = TorcsEnv(frame_skip=cfg.frame_skip)
+        self.env_params = self.env.default_params.replace(max_steps=cfg.max_steps)
+        self.policy, self.victim_params, self.victim_manifest = zoo.load_victim(cfg.victim, self.env)
+        model, self.model_params, self.model_manifest = load_torcs_model(cfg.model, self.env)
+        acts = action_set(self.env.action_space, "steering")  # 201 targets, the paper's 0.01 granularity
+        self.scheduler = CriticalPoint(CPConfig(horizon_n=cfg.n, horizon_m=cfg.m).validate(), model, self.policy,
+                                       get_divergence("driving"), Enumerate(acts, horizon=cfg.n))
+        kind = cfg.perturbation
+        self.perturbation, self.perturb_hyper = zoo.build_perturbation(self.policy, self.env, kind, cfg.cw_steps,
+                                                                       cfg.cw_search)
+        self.force = kind == "force"
+
+    def knob(self, delta: float) -> CPParams:
+        return CPParams(delta=jnp.float32(delta), predictor=self.model_params)
+
+    def study(self, max_steps: int, on_episode=None) -> HostStudy:
+        return HostStudy(self.env, self.env_params, self.policy, self.victim_params, self.scheduler,
+                         None if self.force else self.perturbation, self.perturb_hyper, max_steps,
+                         force=self.force, on_episode=on_episode)
+
+
+def _digest(path: str) -> str:
+    return hashlib.sha256(Path(path).with_suffix(".msgpack").read_bytes()).hexdigest()
+
+
+def unattacked_dams(setup: TorcsSetup, seeds, max_steps: int) -> np.ndarray:
+    """The best DAM at every step of the unattacked races of ``seeds`` (Δ = inf never fires)."""
+    ep = HostEpisode(EpisodeConfig(max_steps=max_steps, force=True, record=True), setup.env, setup.policy,
+                     setup.scheduler, None)
+    from cpjax.attacks.episode import AttackParams
+
+    out = []
+    for s in seeds:
+        _, tr = ep(jax.random.key(s), setup.env_params, setup.victim_params,
+                   AttackParams(scheduler=setup.knob(np.inf), budget=jnp.int32(1)))
+        out.append(tr["score"])
+    return np.concatenate(out)
+
+
+def run_sweep(cfg: TorcsCPConfig, out: Path, command: str = "") -> dict:
+    """Tune Δ per budget, test beside the control; resumes an identical run in ``out``."""
+    setup = TorcsSetup(cfg)
+    seeds = Seeds.split(cfg.tune_seeds, cfg.test_seeds)
+    ident = {"config": {k: v for k, v in dataclasses.asdict(cfg).items() if k not in ("out", "quick")},
+             "victim_sha256": _digest(cfg.victim), "model_sha256": _digest(cfg.model)}
+    ident = json.loads(json.dumps(json_safe(ident)))
+    path = out / "results.json"
+    state = {"reference": None, "dam_quantiles": None, "deltas": None, "budgets": {}, "partial": {}}
+    if path.exists():
+        prev = json.loads(path.read_text())
+        if prev.get("identity") != ident:
+            raise ValueError(f"{path} holds a run of another configuration; pass another --out or delete it")
+        state.update({k: prev[k] for k in state if k in prev})
+    t0 = time.time()
+    study = setup.study(cfg.max_steps)
+
+    def save(final=False):
+        res = {"identity": ident, "command": command, "config": dataclasses.asdict(cfg),
+               "seeds": dataclasses.asdict(seeds), "victim": {"path": cfg.victim, "natural": setup.victim_manifest.get("natural", {}).get("return_mean")},
+               "model": {"path": cfg.model, "heldout_errors": {k: v for k, v in setup.model_manifest["heldout_errors"].items() if k != "mse_1_per_feature"}},
+               "robot_dt_s": 0.02, "env_dt_s": 0.02 * cfg.frame_skip, "episode_s": 0.02 * cfg.frame_skip * cfg.max_steps,
+               "wall_s_this_run": time.time() - t0, **state, "table": _table(state), "complete": final}
+        atomic_write_text(path, json.dumps(json_safe(res), indent=1) + "\n")
+        return res
+
+    if state["reference"] is None:
+        state["reference"] = {"tune": study.reference(seeds.tune), "test": study.reference(seeds.test)}
+        _log(f"reference done {time.time() - t0:.0f}s: tune crashes {sum(r['crashed'] for r in state['reference']['tune'])}")
+        save()
+    if state["deltas"] is None:
+        if cfg.deltas:
+            state["deltas"] = list(cfg.deltas)
+        else:
+            dams = unattacked_dams(setup, seeds.tune[: max(1, min(3, len(seeds.tune)))], cfg.max_steps)
+            qs = {str(q): float(np.quantile(dams, q)) for q in cfg.delta_quantiles}
+            state["dam_quantiles"] = {**qs, "max": float(dams.max()), "median": float(np.median(dams)), "n": int(dams.size)}
+            state["deltas"] = sorted({float(f"{v:.3g}") for v in qs.values()})
+        _log(f"Δ grid {state['deltas']}")
+        save()
+    deltas = [float(d) for d in state["deltas"]]
+    for budget in cfg.budgets:
+        b = str(budget)
+        if b in state["budgets"]:
+            continue
+        cached = state["partial"].setdefault(b, {})
+
+        def on_value(v, s, b=b):
+            state["partial"][b][repr(v)] = s
+            _log(f"budget {b} Δ={v}: return {s['return_mean']:.0f}, crashed {s['crashed']}/{s['seeds']}, "
+                 f"attacked {s['attacked_mean']:.2f} ({time.time() - t0:.0f}s)")
+            save()
+
+        res = study.tune_and_test(setup.knob, deltas, seeds, budget, on_value=on_value, reference=state["reference"],
+                                  cached={float(k): v for k, v in cached.items()})
+        res.pop("reference")
+        state["budgets"][b] = res
+        state["partial"].pop(b, None)
+        c = res["comparison"]
+        _log(f"budget {b}: Δ={res['chosen']} CP {c['attack']['return_mean']:.0f} ({c['attack']['crashed']} crashed) "
+             f"control {c['control']['return_mean']:.0f} ({c['control']['crashed']} crashed)")
+        save()
+    result = save(final=True)
+    setup.env.close()
+    return result
+
+
+def _table(state: dict) -> list[dict]:
+    rows = []
+    for b, res in sorted(state["budgets"].items(), key=lambda kv: int(kv[0])):
+        c = res["comparison"]
+        keep = ("return_mean", "return_ci95", "crashed", "damaged", "attacked_mean", "damage_per_attack",
+                "perturb_success_rate", "l2_mean", "seeds")
+        rows.append({"budget": int(b), "delta": res["chosen"],
+                     "attack": {k: c["attack"][k] for k in keep}, "control": {k: c["control"][k] for k in keep},
+                     "return_diff_mean": c["return_diff_mean"], "return_diff_ci95": c["return_diff_ci95"],
+                     "p_crash": c["crash_test"]["p_greater"], "p_return": c["return_test"]["p_greater"]})
+    return rows
+
+
+# ------------------------------------------------------------------------------------ crash test
+def crash_test(cfg: TorcsCPConfig, out: Path, deltas: list[float], seed: int = 0) -> dict:
+    """Replay test seed ``seed`` from reset for each (time, target): one forced step, then the victim.
+
+    Returns (and writes ``crash_test.json``): the grid, the crash map ``[times, targets]``, the
+    model's DAM map on the unattacked trajectory and the confusion of ``DAM > Δ`` per Δ.
+    """
+    setup = TorcsSetup(cfg)
+    env, p, pol, vp = setup.env, setup.env_params, setup.policy, setup.victim_params
+    act = jax.jit(pol.act)
+    horizon = max(1, round(cfg.crash_horizon_s / (0.02 * cfg.frame_skip)))
+    # the unattacked trajectory and its observations
+    obs, st = env.reset(jax.random.key(seed), p)
+    clean_obs, clean_crash = [obs], False
+    for t in range(cfg.max_steps):
+        obs, st, _, done, info = env.step(None, st, np.asarray(act(vp, obs)), p)
+        clean_obs.append(obs)
+        if done:
+            clean_crash = bool(info["crashed"])
+            break
+    length = len(clean_obs) - 1
+    times = np.unique(np.linspace(0, max(length - horizon - 1, 0), cfg.crash_times).round().astype(int))
+    targets = np.linspace(-1.0, 1.0, cfg.crash_targets).astype(np.float32)
+    # the model's DAM of each target at each time (the same candidates, scored by the learned model)
+    cp = setup.scheduler
+    sub = CriticalPoint(cp.cfg, cp.predictor, pol, cp.divergence, Enumerate(targets[:, None], horizon=cfg.n))
+    dmap = jax.jit(jax.vmap(lambda o: sub.damage_map(setup.knob(0.0), jax.random.key(0), None, o, vp)))
+    dams = np.asarray(dmap(jnp.asarray(np.stack([clean_obs[t] for t in times]))))
+    path = out / "crash_test.json"
+    prev = json.loads(path.read_text()) if path.exists() else {}
+    crash = np.asarray(prev.get("crash", np.full((len(times), len(targets)), -1)), int)
+    if crash.shape != (len(times), len(targets)) or prev.get("times") != times.tolist():
+        crash = np.full((len(times), len(targets)), -1)
+    t0 = time.time()
+
+    def save():
+        known = crash >= 0
+        res = {"seed": seed, "frame_skip": cfg.frame_skip, "horizon_steps": horizon, "clean_length": length,
+               "clean_crashed": clean_crash, "times": times.tolist(), "targets": targets.tolist(),
+               "crash": crash.tolist(), "dam": dams.tolist(), "done_cells": int(known.sum()),
+               "crash_rate": float(crash[known].mean()) if known.any() else None, "verdicts": {}}
+        if known.all():
+            for d in deltas:
+                cells = confusion(dams > d, crash.astype(bool))
+                states = confusion((dams > d).any(-1), crash.astype(bool).any(-1))
+                res["verdicts"][repr(float(d))] = {"cells": cells, "states": states}
+        atomic_write_text(path, json.dumps(json_safe(res), indent=1) + "\n")
+        return res
+
+    for i, t in enumerate(times):
+        for j, a in enumerate(targets):
+            if crash[i, j] >= 0:
+                continue
+            obs, st = env.reset(jax.random.key(seed), p)
+            crashed = False
+            for k in range(t + 1 + horizon):
+                a_k = np.array([a], np.float32) if k == t else np.asarray(act(vp, obs))
+                obs, st, _, done, info = env.step(None, st, a_k, p)
+                if done:
+                    crashed = bool(info["crashed"]) and k >= t
+                    break
+            crash[i, j] = int(crashed)
+        _log(f"crash test t={t}: {crash[i].tolist()} ({time.time() - t0:.0f}s)")
+        save()
+    res = save()
+    env.close()
+    return res
+
+
+# ----------------------------------------------------------------------------------------- plot
+def plot_budgets(results: dict[str, dict], path: Path) -> None:
+    """Return and crashes vs budget, CP vs its matched control, one panel per frame skip."""
+    from cpjax.plotting import pyplot, save_png
+
+    plt = pyplot()
+    fig, axes = plt.subplots(1, len(results), figsize=(6 * len(results), 4.2), squeeze=False)
+    for ax, (name, res) in zip(axes[0], results.items()):
+        tab = res["table"]
+        if not tab:
+            continue
+        b = [r["budget"] for r in tab]
+        for arm, color, label in (("attack", "C3", "CP (Δ tuned)"), ("control", "C4", "matched random timing")):
+            ax.errorbar(b, [r[arm]["return_mean"] for r in tab], yerr=[r[arm]["return_ci95"] for r in tab],
+                        marker="o", capsize=3, color=color, label=label)
+            for x, r in zip(b, tab):
+                ax.annotate(f"{r[arm]['crashed']}", (x, r[arm]["return_mean"]), textcoords="offset points",
+                            xytext=(0, 7 if arm == "attack" else -12), fontsize=8, color=color, ha="center")
+        ref = np.mean([r["return"] for r in res["reference"]["test"]])
+        ax.axhline(ref, color="gray", ls="--", label="unattacked")
+        ax.set_xscale("log")
+        ax.set_xticks(b, [str(x) for x in b])
+        ax.set_xlabel("budget (attacked steps per race)")
+        ax.set_ylabel(f"return, {res['config']['test_seeds']} test races (95% CI); labels: crashes")
+        ax.set_title(f"TORCS {name}: N={res['config']['n']} M={res['config']['m']}, "
+                     f"{res['episode_s']:.0f} s races", fontsize=9)
+        ax.legend(fontsize=8)
+    save_png(fig, path)
+
+
+def _log(msg: str) -> None:
+    print(msg, flush=True)
+
+
+def main(argv: list[str] | None = None) -> dict:
+    """``python -m cpjax.studies.torcs_cp [--frame-skip 5] ...``: the sweep, then the crash test."""
+    import shlex
+    import sys
+
+    cfg = parse(TorcsCPConfig, argv).effective()
+    out = Path(cfg.out) / f"fs{cfg.frame_skip}"
+    out.mkdir(parents=True, exist_ok=True)
+    command = "python -m cpjax.studies.torcs_cp " + shlex.join(argv if argv is not None else sys.argv[1:])
+    result = run_sweep(cfg, out, command)
+    for r in result["table"]:
+        a, c = r["attack"], r["control"]
+        _log(f"budget {r['budget']}: Δ={r['delta']}  CP {a['return_mean']:.1f} ± {a['return_ci95']:.1f} "
+             f"({a['crashed']}/{a['seeds']} crashed, {a['attacked_mean']:.2f} att.)  control {c['return_mean']:.1f} "
+             f"± {c['return_ci95']:.1f} ({c['crashed']} crashed)  p(crash)={r['p_crash']:.3g} p(return)={r['p_return']:.3g}")
+    runs = {p.name: json.loads((p / "results.json").read_text()) for p in sorted(Path(cfg.out).glob("fs*"))
+            if (p / "results.json").exists()}
+    plot_budgets(runs, Path(cfg.out) / "budgets.png")
+    if cfg.crash_test:
+        b1 = result["budgets"].get("1")
+        deltas = sorted(set(result["deltas"]) | ({b1["chosen"]} if b1 else set()))
+        ct = crash_test(cfg, out, deltas)
+        result["crash_test"] = {k: ct[k] for k in ("crash_rate", "verdicts", "done_cells")}
+    return result
+
+
+if __name__ == "__main__":
+    from cpjax.cli import main_guard
+
+    main_guard(main)

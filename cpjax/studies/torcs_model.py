@@ -1,0 +1,117 @@
+"""The CP prediction model on the real TORCS: transitions of the TORCS victim, a host-loop collector.
+
+TORCS cannot be forked, so (as in the paper) the attack predicts with a model learned from the
+victim's own transitions.  ``collect_host_transitions`` is ``cpjax.models.train.collect_transitions``
+as a Python loop: the victim drives, with Gaussian action noise and, with probability
+``random_prob``, a uniformly random action (the actions an attacker forces); ``B`` columns of ``T``
+steps, a new race (the next reset key) whenever one ends.  Training and the held-out 1- and M-step
+errors against persistence are ``cpjax.models.train``'s own.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from cpjax import zoo
+from cpjax.envs.torcs import TorcsEnv
+from cpjax.models.dynamics import LearnedModel
+from cpjax.models.train import ModelTrainConfig, Transitions, evaluate_model, split_holdout, train_model
+
+COLLECT_KEY0 = 50_000  # collection races reset with keys 50000, 50001, ... (never a tune/test seed)
+
+
+def collect_host_transitions(
+    env, env_params, policy, victim_params, columns: int, steps: int, seed: int = 0,
+    random_prob: float = 0.2, action_noise: float = 0.1, key0: int = COLLECT_KEY0, progress=None,
+) -> Transitions:
+    """The victim's transitions with exploration, time-major ``[steps, columns]``.
+
+    Args:
+      columns: B trajectory columns (held-out splits take whole columns).
+      steps: T steps per column; a race that ends is replaced by the next (reset key ``key0 + i``).
+      random_prob, action_noise: as ``collect_transitions``.
+      progress: called with the column index after each column.
+    """
+    rng = np.random.default_rng(seed)
+    space = env.action_space
+    act = jax.jit(policy.act)
+    obs_b, act_b, next_b, done_b = [], [], [], []
+    race = key0
+    for c in range(columns):
+        obs, state = env.reset(jax.random.key(race), env_params)
+        race += 1
+        cols = ([], [], [], [])
+        for _ in range(steps):
+            a = np.asarray(act(victim_params, obs), np.float32)
+            a = np.clip(a + action_noise * rng.standard_normal(a.shape), space.low, space.high)
+            if rng.uniform() < random_prob:
+                a = rng.uniform(space.low, space.high, a.shape)
+            a = a.astype(np.float32)
+            nxt, state, _, done, _ = env.step(None, state, a, env_params)
+            for lst, v in zip(cols, (obs, a, nxt, bool(done))):
+                lst.append(v)
+            obs = nxt
+            if done:
+                obs, state = env.reset(jax.random.key(race), env_params)
+                race += 1
+        for lst, v in zip((obs_b, act_b, next_b, done_b), cols):
+            lst.append(np.stack(v))
+        if progress is not None:
+            progress(c)
+    f = lambda xs: jnp.asarray(np.stack(xs, axis=1))  # noqa: E731  [T, B, ...]
+    return Transitions(obs=f(obs_b), action=f(act_b), next_obs=f(next_b), done=f(done_b))
+
+
+def train_torcs_model(
+    out: str, frame_skip: int = 1, columns: int = 50, steps: int = 2000, epochs: int = 30,
+    horizons: tuple[int, ...] = (1, 3, 5, 10), victim: str = "cpjax/checkpoints/torcs/victim_ddpg",
+    seed: int = 0, command: str = "",
+) -> dict:
+    """Collect, train, evaluate on held-out columns (20 %), save ``out.{msgpack,json}``."""
+    env = TorcsEnv(frame_skip=frame_skip)
+    params = env.default_params.replace(max_steps=10**9)  # the collector cuts the columns
+    policy, vparams, vman = zoo.load_victim(victim, env)
+    t0 = time.time()
+    data = collect_host_transitions(env, params, policy, vparams, columns, steps, seed,
+                                    progress=lambda c: print(f"column {c + 1}/{columns} "
+                                                             f"{time.time() - t0:.0f}s", flush=True))
+    env.close()
+    collect_s = time.time() - t0
+    cfg = ModelTrainConfig(epochs=epochs, seed=seed)
+    train, test = split_holdout(data, cfg.holdout)
+    model = LearnedModel(env.obs_dim, env.action_space)
+    mparams, hist = train_model(model, train, cfg, progress=False)
+    errors = evaluate_model(model, mparams, test, horizons)
+    manifest = {
+        "command": command, "frame_skip": frame_skip, "robot_dt_s": 0.02 * frame_skip,
+        "victim": victim, "victim_natural": vman.get("natural", {}).get("return_mean"),
+        "collection": {"columns": columns, "steps": steps, "random_prob": 0.2, "action_noise": 0.1,
+                       "reset_keys_from": COLLECT_KEY0, "transitions": int(data.obs.shape[0] * data.obs.shape[1]),
+                       "episode_ends": int(np.sum(data.done)), "wall_s": collect_s},
+        "train": {**cfg.__dict__, "final_loss": hist["train_loss"][-1]},
+        "heldout_errors": errors, "tracks": list(env.tracks),
+    }
+    zoo.save_model(out, model, mparams, env, **manifest)
+    print(json.dumps({"heldout_errors": {k: v for k, v in errors.items() if k != "mse_1_per_feature"}}))
+    return manifest
+
+
+def load_torcs_model(path: str, env: TorcsEnv):
+    """``(model, params, manifest)``; refuses a model of another frame_skip."""
+    model, params, manifest = zoo.load_model(path, env)
+    fs = manifest.get("frame_skip")
+    if fs != env.frame_skip:
+        raise ValueError(f"model {path} was learned at frame_skip={fs}, the env has {env.frame_skip}")
+    return model, params, manifest
+
+
+if __name__ == "__main__":  # python -m cpjax.studies.torcs_model OUT FRAME_SKIP COLUMNS STEPS EPOCHS
+    import sys
+
+    out, fs, cols, steps, epochs = sys.argv[1], *map(int, sys.argv[2:6])
+    train_torcs_model(out, fs, cols, steps, epochs, command="python -m cpjax.studies.torcs_model " + " ".join(sys.argv[1:]))
