@@ -96,10 +96,11 @@ def _planners(n):
     return {
         "cem": CEM(SPACE, n, population=16, elites=4, iterations=4),
         "gradient": GradientPlanner(SPACE, n, restarts=4, steps=10),
+        "gradient-forward": GradientPlanner(SPACE, n, restarts=4, steps=10, grad="forward"),
     }
 
 
-@pytest.mark.parametrize("name", ["cem", "gradient"])
+@pytest.mark.parametrize("name", ["cem", "gradient", "gradient-forward"])
 @pytest.mark.parametrize("n,t,optimum", [(1, CRITICAL_T, 10.0), (2, CRITICAL_T - 1, 10.1)])
 def test_iterative_planners_find_the_known_optimum(name, n, t, optimum):
     """Cliff env: DAM = |sum gain_t a_t|; the optimum is full lock, same sign, at the critical step."""
@@ -111,7 +112,7 @@ def test_iterative_planners_find_the_known_optimum(name, n, t, optimum):
     assert float(dec.score) == pytest.approx(optimum, rel=2e-3)
     plan = np.asarray(dec.plan)[:, 0]
     assert abs(plan[-1]) > 0.99 and np.all(np.abs(plan) <= 1.0)
-    assert planner.num_candidates == {"cem": 64, "gradient": 44}[name]
+    assert planner.num_candidates == {"cem": 64, "gradient": 44, "gradient-forward": 44}[name]
 
 
 def test_gradient_planner_through_the_learned_model():
@@ -128,6 +129,7 @@ def test_gradient_planner_through_the_learned_model():
     f = cp.objective(mp, None, obs, t_base)
     x = jnp.array([[0.3], [-0.2]])
     g = jax.grad(f)(x)
+    np.testing.assert_allclose(np.asarray(jax.jacfwd(f)(x)), np.asarray(g), rtol=1e-4, atol=1e-7)
     eps = 1e-3
     fd = np.array([(f(x.at[i, 0].add(eps)) - f(x.at[i, 0].add(-eps))) / (2 * eps) for i in range(2)])
     np.testing.assert_allclose(np.asarray(g)[:, 0], fd, rtol=2e-2, atol=1e-4)

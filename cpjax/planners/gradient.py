@@ -6,9 +6,11 @@ every step (``optax.projections.projection_box``).  Every iterate, the starts in
 scored (``Scored``): K = restarts * (steps + 1), so the attack picks the best point visited.
 
 The objective must be differentiable in the sequence: the learned model always is; the simulator is
-where its physics are (``jax.grad`` through the env step; a NaN gradient is zeroed by
-``optax.zero_nans`` and the step skipped).  Cost: K forward rollouts of M steps plus
-restarts * steps backward passes (about twice a forward one each).
+where its physics are (a NaN gradient is zeroed by ``optax.zero_nans`` and the step skipped).
+``grad="reverse"`` (``jax.value_and_grad``) costs about two forward rollouts per step;
+``grad="forward"`` (``jax.jacfwd``: N * act_dim JVPs) is for predictors that reverse mode cannot
+differentiate, such as MJX, whose constraint solver is a ``lax.while_loop``, and is cheap because a
+sequence has few coordinates.  Cost: K forward rollouts of M steps plus the gradients.
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ class GradientPlanner:
       learning_rate: Adam's step size in half-widths of the box (ignored with ``optimizer``).
       optimizer: any optax ``GradientTransformation`` (default ``zero_nans`` then Adam); it
         receives the *negated* gradient, so it ascends.
+      grad: ``reverse`` (``jax.grad``) or ``forward`` (``jax.jacfwd``; for MJX).
     """
 
     def __init__(
@@ -41,11 +44,14 @@ class GradientPlanner:
         steps: int = 16,
         learning_rate: float = 0.2,
         optimizer: optax.GradientTransformation | None = None,
+        grad: str = "reverse",
     ):
         if not isinstance(space, BoxSpace):
             raise ValueError(f"the gradient planner needs a continuous box; got {type(space).__name__}")
         if horizon < 1 or restarts < 1 or steps < 1:
             raise ValueError(f"need horizon, restarts, steps >= 1; got {horizon}, {restarts}, {steps}")
+        if grad not in ("reverse", "forward"):
+            raise ValueError(f"unknown grad mode {grad!r}; allowed: reverse, forward")
         if optimizer is None and learning_rate <= 0:
             raise ValueError(f"learning_rate must be > 0, got {learning_rate}")
         self.space = space
@@ -53,6 +59,7 @@ class GradientPlanner:
         self.restarts = int(restarts)
         self.steps = int(steps)
         self.num_candidates = self.restarts * (self.steps + 1)
+        self.grad = grad
         half = (space.high - space.low) / 2.0
         self.optimizer = optimizer or optax.chain(optax.zero_nans(), optax.adam(learning_rate * half))
 
@@ -62,7 +69,10 @@ class GradientPlanner:
         if objective is None:
             raise ValueError("the gradient planner needs the attack's objective: prepare(key, z, objective)")
         shape = (self.horizon, self.space.act_dim)
-        value_and_grad = jax.value_and_grad(objective)
+        if self.grad == "reverse":
+            value_and_grad = jax.value_and_grad(objective)
+        else:
+            value_and_grad = lambda x: (objective(x), jax.jacfwd(objective)(x))  # noqa: E731
         low, high = self.space.low, self.space.high
 
         def climb(x0):

@@ -120,8 +120,10 @@ def compare_case(cfg: ComparePlannersConfig, env_name: str, predictor: str) -> l
     return rows
 
 
-def gradient_check(env_name: str, predictor: str, n: int = 2, m: int = 3, seed: int = 0, eps: float = 1e-3) -> dict:
-    """Is the DAM's gradient usable? jax.grad against central finite differences at one state."""
+def gradient_check(env_name: str, predictor: str, n: int = 2, m: int = 3, seed: int = 0, eps: float = 1e-3,
+                   mode: str = "reverse") -> dict:
+    """Is the DAM's gradient usable? ``jax.grad`` (or ``jax.jacfwd``) against central finite
+    differences at one state."""
     s = zoo.build_cp_attack(env_name, predictor=predictor, n=n, m=m, perturbation="force")
     cp = CriticalPoint(CPConfig(horizon_n=n, horizon_m=m), s.scheduler.predictor, s.policy, s.scheduler.divergence,
                        GradientPlanner(s.env.action_space, n))
@@ -131,12 +133,12 @@ def gradient_check(env_name: str, predictor: str, n: int = 2, m: int = 3, seed: 
     z0 = cp.predictor.init(pp, state, o)
     f = cp.objective(pp, s.victim_params, z0, cp.baseline_divergence(pp, s.victim_params, z0))
     x = jax.random.uniform(jax.random.key(seed), (n, s.env.action_space.act_dim), minval=-0.8, maxval=0.8)
-    g = np.asarray(jax.jit(jax.grad(f))(x)).ravel()
+    g = np.asarray(jax.jit(jax.grad(f) if mode == "reverse" else jax.jacfwd(f))(x)).ravel()
     fj = jax.jit(f)
     fd = np.array([(float(fj(x.ravel().at[i].add(eps).reshape(x.shape))) - float(fj(x.ravel().at[i].add(-eps).reshape(x.shape)))) / (2 * eps)
                    for i in range(x.size)])
     err = float(np.linalg.norm(g - fd) / max(np.linalg.norm(fd), 1e-12))
-    return {"env": env_name, "predictor": predictor, "n": n, "m": m, "grad": g.tolist(), "finite_difference": fd.tolist(),
+    return {"env": env_name, "predictor": predictor, "n": n, "m": m, "mode": mode, "grad": g.tolist(), "finite_difference": fd.tolist(),
             "relative_error": err, "finite": bool(np.all(np.isfinite(g)))}
 
 
