@@ -81,3 +81,15 @@ def test_sweep_defaults_follow_the_env():
     assert default_deltas("Walker2d-v4") == DELTA_GRIDS["walker2d"]
     with pytest.raises(ValueError, match="no default Δ grid for env 'pong'"):
         default_deltas("pong")
+
+
+def test_compare_with_the_committed_reference(tmp_path):
+    from cpjax.studies.sweep import compare_with_reference
+
+    ref = run_sweep(_cfg(tmp_path / "ref", budgets=(1, 2), deltas=(1.0,)))
+    mine = run_sweep(_cfg(tmp_path / "mine", budgets=(1,), deltas=(1.0,)))
+    lines = compare_with_reference(mine, tmp_path / "ref")
+    assert "same configuration" in lines[0] and len(lines) == 2
+    assert f"return {ref['table'][0]['attack']['return_mean']:.1f} (reference" in lines[1]
+    other = run_sweep(_cfg(tmp_path / "other", budgets=(1,), deltas=(1.0,), m=4))
+    assert "not comparable" in compare_with_reference(other, tmp_path / "ref")[0]

@@ -279,9 +279,10 @@ def compare_with_reference(result: dict, reference_dir: Path = REFERENCE_DIR) ->
     if not path.exists():
         return [f"no committed reference at {path}"]
     ref = json.loads(path.read_text())
-    if ref.get("identity") != result.get("identity"):
+    strip = lambda ident: {**ident, "config": {k: v for k, v in ident.get("config", {}).items() if k != "budgets"}}  # noqa: E731
+    if strip(ref.get("identity") or {}) != strip(result.get("identity") or {}):
         return [f"committed reference {path} is of another configuration or checkpoints: not comparable"]
-    lines = []
+    lines = [f"against the committed reference {path} (same configuration and checkpoints):"]
     ref_rows = {r["budget"]: r for r in ref.get("table", [])}
     for r in result["table"]:
         q = ref_rows.get(r["budget"])
