@@ -52,6 +52,7 @@ EPISODE_S = 20.0  # default episode length, simulated seconds
 class TorcsCPConfig:
     """CP on the real TORCS under the protocol (Δ tuned on tuning seeds, test seeds beside the matched control)."""
 
+    env: Literal["torcs"] = field(default="torcs", metadata={"help": "only torcs (as `sweep_delta.py --env torcs`)"})
     frame_skip: int = field(default=1, metadata={"help": "robot calls (0.02 s) per env step; 1 = the paper's"})
     n: int = field(default=1, metadata={"help": "attack steps N"})
     m: int = field(default=3, metadata={"help": "look-ahead M >= N"})
@@ -146,7 +147,7 @@ def run_sweep(cfg: TorcsCPConfig, out: Path, command: str = "") -> dict:
     """Tune Δ per budget, test beside the control; resumes an identical run in ``out``."""
     setup = TorcsSetup(cfg)
     seeds = Seeds.split(cfg.tune_seeds, cfg.test_seeds)
-    ident = {"config": {k: v for k, v in dataclasses.asdict(cfg).items() if k not in ("out", "quick")},
+    ident = {"config": {k: v for k, v in dataclasses.asdict(cfg).items() if k not in ("out", "quick", "env")},
              "victim_sha256": _digest(cfg.victim), "model_sha256": _digest(cfg.model)}
     ident = json.loads(json.dumps(json_safe(ident)))
     path = out / "results.json"
@@ -323,6 +324,14 @@ def plot_budgets(results: dict[str, dict], path: Path) -> None:
 
 def _log(msg: str) -> None:
     print(msg, flush=True)
+
+
+def wants_torcs(argv: list[str] | None = None) -> bool:
+    """Whether a sweep command line asks for ``--env torcs`` (``argv`` None: ``sys.argv[1:]``)."""
+    import sys
+
+    args = sys.argv[1:] if argv is None else list(argv)
+    return "--env=torcs" in args or any(a == "--env" and b == "torcs" for a, b in zip(args, args[1:]))
 
 
 def main(argv: list[str] | None = None) -> dict:

@@ -3,7 +3,7 @@
 In each simulator at 0.02 s per step (TORCS' robot call; ``DrivingEnv(frame_skip=1)``), the same
 TORCS DDPG victim drives with the speed controller's target at ``speed`` (100 km/h).  On its
 unattacked trajectory two moments are picked by the same rule in both: a *straight* (yaw rate below
-0.02 rad/s, the ray ahead beyond 150 m) and *mid-corner* (the largest |yaw rate| at 90-110 km/h).
+0.03 rad/s, the ray ahead beyond 100 m) and *mid-corner* (the largest |yaw rate| at 90-110 km/h).
 From there the env is replayed twice: a pulse of full lock (``sign`` = +1 left / -1 right) for
 ``pulse`` steps, or no pulse; in both the steering command is then held at the victim's last clean
 command (open loop, no driver correction), for ``window_s``.  The response is the difference
@@ -33,7 +33,7 @@ def _pick(yaw: np.ndarray, speed_kmh: np.ndarray, ahead_m: np.ndarray, margin: i
     n = len(yaw) - margin
     ok = (speed_kmh[:n] > 90) & (speed_kmh[:n] < 110)
     ok[:25] = False
-    straight = np.where(ok & (np.abs(yaw[:n]) < 0.02) & (ahead_m[:n] > 150))[0]
+    straight = np.where(ok & (np.abs(yaw[:n]) < 0.03) & (ahead_m[:n] > 100))[0]
     corner = np.where(ok)[0]
     return {"straight": int(straight[0]) if straight.size else None,
             "corner": int(corner[np.argmax(np.abs(yaw[corner]))]) if corner.size else None}
@@ -76,13 +76,21 @@ def torcs_responses(seed: int, speed: float, steps: int, window: int, pulses, si
         _, hold = _torcs_drive(env, p, act, vp, seed, t0, [0.0])
         base, _ = _torcs_drive(env, p, act, vp, seed, t0, [hold] * window)
         out[where] = {"t0": t0, "speed_kmh": float(base[0, 2]), "yaw_rate_before": float(yaw[t0 - 1]),
+                      "lateral_accel_before": float(yaw[t0 - 1] * base[0, 2] / 3.6),
                       "hold_command": hold, "responses": {}}
         for k in pulses:
             for sg in signs:
                 rows, _ = _torcs_drive(env, p, act, vp, seed, t0, [float(sg)] * k + [hold] * (window - k))
-                out[where]["responses"][f"pulse{k}_{'left' if sg > 0 else 'right'}"] = _response(rows, base)
+                out[where]["responses"][_label(where, k, sg, yaw[t0 - 1])] = _response(rows, base)
     env.close()
     return out
+
+
+def _label(where: str, k: int, sign: float, yaw_before: float) -> str:
+    """``pulse<k>_left/right`` on the straight, ``pulse<k>_inward/outward`` (of the turn) mid-corner."""
+    if where == "straight":
+        return f"pulse{k}_{'left' if sign > 0 else 'right'}"
+    return f"pulse{k}_{'inward' if sign * yaw_before > 0 else 'outward'}"
 
 
 def _response(rows: np.ndarray, base: np.ndarray, dt: float = 0.02) -> dict:
@@ -91,7 +99,8 @@ def _response(rows: np.ndarray, base: np.ndarray, dt: float = 0.02) -> dict:
     idx = [min(n - 1, round(s / dt) - 1) for s in PROBES]
     return {"yaw_rate_diff": {str(s): float(dyaw[i]) for s, i in zip(PROBES, idx)},
             "offset_diff_m": {str(s): float(dd[i]) for s, i in zip(PROBES, idx)},
-            "peak_yaw_rate_diff": float(dyaw[np.argmax(np.abs(dyaw))]), "steps": int(n),
+            "peak_yaw_rate_diff": float(dyaw[np.argmax(np.abs(dyaw))]),
+            "peak_time_s": float((np.argmax(np.abs(dyaw)) + 1) * dt), "steps": int(n),
             "survived_steps": int(len(rows))}
 
 
@@ -130,11 +139,12 @@ def jax_responses(seed: int, speed: float, steps: int, window: int, pulses, sign
         hold = acts[t0 - 1]
         base = drive(states[t0], [hold] * window)
         out[where] = {"t0": t0, "speed_kmh": float(base[0, 2]), "yaw_rate_before": yaw[t0 - 1],
+                      "lateral_accel_before": float(yaw[t0 - 1] * base[0, 2] / 3.6),
                       "hold_command": hold, "responses": {}}
         for k in pulses:
             for sg in signs:
                 rows = drive(states[t0], [float(sg)] * k + [hold] * (window - k))
-                out[where]["responses"][f"pulse{k}_{'left' if sg > 0 else 'right'}"] = _response(rows, base)
+                out[where]["responses"][_label(where, k, sg, yaw[t0 - 1])] = _response(rows, base)
     return out
 
 
