@@ -1,0 +1,14 @@
+"""The examples the README points to run as written."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_api_quickstart_runs():
+    out = subprocess.run([sys.executable, "examples/api_quickstart.py", "--steps", "30"], cwd=ROOT,
+                         capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "attack now:" in out.stdout and "crashed" in out.stdout
