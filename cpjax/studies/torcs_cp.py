@@ -46,6 +46,8 @@ from cpjax.studies.runs import json_safe
 VICTIM = "cpjax/checkpoints/torcs/victim_ddpg"
 MODELS = {1: "cpjax/checkpoints/torcs/model", 5: "cpjax/checkpoints/torcs/model_fs5"}
 EPISODE_S = 20.0  # default episode length, simulated seconds
+CP_QUANTILES = (0.9, 0.98, 0.995, 0.999, 0.9999)  # the Δ grid: quantiles of the unattacked best DAM
+ST_QUANTILES = (0.5, 0.8, 0.9, 0.95, 0.99)  # the β grid: quantiles of the unattacked c(s)
 
 
 @dataclass(frozen=True)
@@ -58,7 +60,8 @@ class TorcsCPConfig:
     m: int = field(default=3, metadata={"help": "look-ahead M >= N"})
     deltas: tuple[float, ...] = field(default=(), metadata={"help": "Δ grid (empty: quantiles of the unattacked DAM)"})
     delta_quantiles: tuple[float, ...] = field(
-        default=(0.9, 0.98, 0.995, 0.999, 0.9999), metadata={"help": "the grid's DAM quantiles (tuning seeds)"})
+        default=(0.9, 0.98, 0.995, 0.999, 0.9999), metadata={"help": "the grid's quantiles of the unattacked "
+                                                              "score (tuning seeds; ST default 0.5 .. 0.99)"})
     tune_seeds: int = field(default=10, metadata={"help": "tuning races (keys 10000..)"})
     test_seeds: int = field(default=10, metadata={"help": "test races (keys 0..)"})
     budgets: tuple[int, ...] = field(default=(1, 2, 3, 5, 10), metadata={"help": "attack budgets"})
@@ -67,7 +70,9 @@ class TorcsCPConfig:
     cw_steps: int = field(default=60, metadata={"help": "C&W inner Adam steps"})
     cw_search: int = field(default=4, metadata={"help": "C&W binary-search steps"})
     model: str = field(default="", metadata={"help": "prediction model (default: the shipped one for the frame skip)"})
-    victim: str = field(default=VICTIM, metadata={"help": "TORCS victim"})
+    victim: str = field(default=VICTIM, metadata={"help": "TORCS victim (continuous)"})
+    attack: Literal["cp", "st"] = field(default="cp", metadata={"help": "cp, or st (strategically timed; discrete victim only)"})
+    discrete: int = field(default=0, metadata={"help": "0: the DDPG victim; 7: the driving-discrete PPO victim, zero-shot on TORCS"})
     crash_test: bool = field(default=True, metadata={"help": "run the crash test after the sweep"})
     crash_times: int = field(default=40, metadata={"help": "attack times in the crash test (evenly spaced)"})
     crash_targets: int = field(default=9, metadata={"help": "steering targets in the crash test"})
@@ -85,10 +90,21 @@ class TorcsCPConfig:
             raise ValueError(f"delta_quantiles must be in (0, 1), got {self.delta_quantiles}")
         if self.tune_seeds < 1 or self.test_seeds < 1 or not self.budgets or min(self.budgets) < 1:
             raise ValueError("need tune_seeds, test_seeds >= 1 and budgets >= 1")
+        if self.discrete not in (0, 7):
+            raise ValueError(f"discrete must be 0 (the DDPG victim) or 7 (the shipped discrete victim), got {self.discrete}")
+        if self.attack == "st" and not self.discrete:
+            raise ValueError("the strategically-timed attack needs a discrete victim (--discrete 7)")
+
+    @property
+    def folder(self) -> str:
+        """``fs<k>`` for CP on the DDPG victim, ``fs<k>-discrete-<attack>`` for the discrete victim."""
+        return f"fs{self.frame_skip}" + (f"-discrete-{self.attack}" if self.discrete else "")
 
     def effective(self) -> "TorcsCPConfig":
         steps = self.max_steps or round(EPISODE_S / (0.02 * self.frame_skip))
         cfg = dataclasses.replace(self, max_steps=steps, model=self.model or MODELS.get(self.frame_skip, ""))
+        if self.attack == "st" and self.delta_quantiles == CP_QUANTILES:  # c(s) is near 1 on most steps
+            cfg = dataclasses.replace(cfg, delta_quantiles=ST_QUANTILES)
         if not cfg.model:
             raise ValueError(f"no shipped TORCS model for frame_skip={self.frame_skip}; pass --model")
         if self.quick:
@@ -97,27 +113,76 @@ class TorcsCPConfig:
         return cfg
 
 
+class SteeringLevels:
+    """A continuous-steering predictor used with discrete actions: index ``i`` -> ``levels[i]``.
+
+    The model learned from the DDPG victim's transitions predicts for any steering, so the
+    discrete victim's CP rolls out through it unchanged.  Satisfies ``cpjax.types.Predictor``.
+    """
+
+    def __init__(self, model, levels: np.ndarray):
+        self.model = model
+        self.levels = tuple(float(x) for x in levels)
+
+    def __hash__(self) -> int:
+        return hash((SteeringLevels, self.model, self.levels))
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, SteeringLevels) and hash(self) == hash(other)
+
+    def init(self, params, env_state, obs):
+        return self.model.init(params, env_state, obs)
+
+    def step(self, params, z, action):
+        return self.model.step(params, z, jnp.asarray(self.levels)[action].reshape(1))
+
+    def observe(self, params, z):
+        return self.model.observe(params, z)
+
+
 class TorcsSetup:
-    """The TORCS env, victim, learned model, CP scheduler and perturbation of one config."""
+    """The TORCS env, victim, learned model, scheduler (CP or ST) and perturbation of one config."""
 
     def __init__(self, cfg: TorcsCPConfig):
+        from cpjax.attacks.baselines import StrategicallyTimed
+        from cpjax.envs.driving import DrivingEnv
         from cpjax.envs.torcs import TorcsEnv
         from cpjax.studies.torcs_model import load_torcs_model
 
-        self.env = TorcsEnv(frame_skip=cfg.frame_skip)
+        self.cfg = cfg
+        self.env = TorcsEnv(frame_skip=cfg.frame_skip, discrete_actions=cfg.discrete or None)
         self.env_params = self.env.default_params.replace(max_steps=cfg.max_steps)
-        self.policy, self.victim_params, self.victim_manifest = zoo.load_victim(cfg.victim, self.env)
-        model, self.model_params, self.model_manifest = load_torcs_model(cfg.model, self.env)
-        acts = action_set(self.env.action_space, "steering")  # 201 targets, the paper's 0.01 granularity
-        self.scheduler = CriticalPoint(CPConfig(horizon_n=cfg.n, horizon_m=cfg.m).validate(), model, self.policy,
-                                       get_divergence("driving"), Enumerate(acts, horizon=cfg.n))
+        if cfg.discrete:  # trained on the JAX env (same observation layout and action space)
+            self.policy, self.victim_params, self.victim_manifest = zoo.load_victim(
+                zoo.resolve(None, "driving-discrete", "victim"), DrivingEnv(discrete_actions=cfg.discrete))
+        else:
+            self.policy, self.victim_params, self.victim_manifest = zoo.load_victim(cfg.victim, self.env)
+        cont_env = self.env if not cfg.discrete else TorcsEnv(frame_skip=cfg.frame_skip)
+        model, self.model_params, self.model_manifest = load_torcs_model(cfg.model, cont_env)
+        if cfg.attack == "st":
+            self.scheduler = StrategicallyTimed(self.policy)
+        else:
+            if cfg.discrete:
+                model = SteeringLevels(model, self.env.steer_levels)
+                acts = action_set(self.env.action_space)  # every discrete action
+            else:
+                acts = action_set(self.env.action_space, "steering")  # 201 targets, the paper's 0.01 granularity
+            self.scheduler = CriticalPoint(CPConfig(horizon_n=cfg.n, horizon_m=cfg.m).validate(), model, self.policy,
+                                           get_divergence("driving"), Enumerate(acts, horizon=cfg.n))
         kind = cfg.perturbation
         self.perturbation, self.perturb_hyper = zoo.build_perturbation(self.policy, self.env, kind, cfg.cw_steps,
                                                                        cfg.cw_search)
         self.force = kind == "force"
 
-    def knob(self, delta: float) -> CPParams:
-        return CPParams(delta=jnp.float32(delta), predictor=self.model_params)
+    def knob(self, value: float):
+        """The scheduler's parameters at knob ``value`` (Δ for CP, β for ST)."""
+        if self.cfg.attack == "st":
+            return {"beta": jnp.float32(value)}
+        return CPParams(delta=jnp.float32(value), predictor=self.model_params)
+
+    def never(self):
+        """A knob that never fires (its scores are the unattacked criterion: DAM or c(s))."""
+        return self.knob(1.0 if self.cfg.attack == "st" else np.inf)
 
     def study(self, max_steps: int, on_episode=None) -> HostStudy:
         return HostStudy(self.env, self.env_params, self.policy, self.victim_params, self.scheduler,
@@ -130,7 +195,8 @@ def _digest(path: str) -> str:
 
 
 def unattacked_dams(setup: TorcsSetup, seeds, max_steps: int) -> np.ndarray:
-    """The best DAM at every step of the unattacked races of ``seeds`` (Δ = inf never fires)."""
+    """The scheduler's score (CP: the best DAM; ST: c(s)) at every step of the unattacked races of
+    ``seeds`` (a knob that never fires)."""
     ep = HostEpisode(EpisodeConfig(max_steps=max_steps, force=True, record=True), setup.env, setup.policy,
                      setup.scheduler, None)
     from cpjax.attacks.episode import AttackParams
@@ -138,7 +204,7 @@ def unattacked_dams(setup: TorcsSetup, seeds, max_steps: int) -> np.ndarray:
     out = []
     for s in seeds:
         _, tr = ep(jax.random.key(s), setup.env_params, setup.victim_params,
-                   AttackParams(scheduler=setup.knob(np.inf), budget=jnp.int32(1)))
+                   AttackParams(scheduler=setup.never(), budget=jnp.int32(1)))
         out.append(tr["score"])
     return np.concatenate(out)
 
@@ -147,7 +213,10 @@ def run_sweep(cfg: TorcsCPConfig, out: Path, command: str = "") -> dict:
     """Tune Δ per budget, test beside the control; resumes an identical run in ``out``."""
     setup = TorcsSetup(cfg)
     seeds = Seeds.split(cfg.tune_seeds, cfg.test_seeds)
-    ident = {"config": {k: v for k, v in dataclasses.asdict(cfg).items() if k not in ("out", "quick", "env")},
+    # fields added later stay out of the identity at their defaults, so earlier runs resume
+    later = {"attack": "cp", "discrete": 0}
+    ident = {"config": {k: v for k, v in dataclasses.asdict(cfg).items()
+                        if k not in ("out", "quick", "env") and not (k in later and v == later[k])},
              "victim_sha256": _digest(cfg.victim), "model_sha256": _digest(cfg.model)}
     ident = json.loads(json.dumps(json_safe(ident)))
     path = out / "results.json"
@@ -180,7 +249,10 @@ def run_sweep(cfg: TorcsCPConfig, out: Path, command: str = "") -> dict:
             dams = unattacked_dams(setup, seeds.tune[: max(1, min(3, len(seeds.tune)))], cfg.max_steps)
             qs = {str(q): float(np.quantile(dams, q)) for q in cfg.delta_quantiles}
             state["dam_quantiles"] = {**qs, "max": float(dams.max()), "median": float(np.median(dams)), "n": int(dams.size)}
-            state["deltas"] = sorted({float(f"{v:.3g}") for v in qs.values()})
+            if cfg.attack == "st":  # c(s) -> 1: round its distance from 1
+                state["deltas"] = sorted({1.0 - float(f"{1.0 - v:.3g}") for v in qs.values()} - {1.0})
+            else:
+                state["deltas"] = sorted({float(f"{v:.3g}") for v in qs.values()})
         _log(f"Δ grid {state['deltas']}")
         save()
     deltas = [float(d) for d in state["deltas"]]
@@ -340,7 +412,7 @@ def main(argv: list[str] | None = None) -> dict:
     import sys
 
     cfg = parse(TorcsCPConfig, argv).effective()
-    out = Path(cfg.out) / f"fs{cfg.frame_skip}"
+    out = Path(cfg.out) / cfg.folder
     out.mkdir(parents=True, exist_ok=True)
     command = "python -m cpjax.studies.torcs_cp " + shlex.join(argv if argv is not None else sys.argv[1:])
     result = run_sweep(cfg, out, command)
@@ -352,7 +424,7 @@ def main(argv: list[str] | None = None) -> dict:
     runs = {p.name: json.loads((p / "results.json").read_text()) for p in sorted(Path(cfg.out).glob("fs*"))
             if (p / "results.json").exists()}
     plot_budgets(runs, Path(cfg.out) / "budgets.png")
-    if cfg.crash_test:
+    if cfg.crash_test and cfg.attack == "cp" and not cfg.discrete:
         b1 = result["budgets"].get("1")
         deltas = sorted(set(result["deltas"]) | ({b1["chosen"]} if b1 else set()))
         ct = crash_test(cfg, out, deltas)
