@@ -153,3 +153,8 @@ def test_a_known_critical_moment_beats_its_control_and_the_grid_compiles_once():
     assert all(n == 1 for n in study.compiles().values()), study.compiles()
     assert CRITICAL_T < 12
     assert isinstance(MatchedTiming(cp).gate(MatchedTiming.make_params({}, jnp.zeros(12, bool)), jnp.int32(3)), jax.Array)
+
+
+def test_monte_carlo_p_value_is_never_zero():
+    p = sign_flip_test(np.full(40, 5.0), n_resamples=999)["p_greater"]
+    assert p == pytest.approx(1 / 1000)

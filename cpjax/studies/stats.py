@@ -48,7 +48,8 @@ def fisher_exact(a_hits: int, a_n: int, b_hits: int, b_n: int) -> dict:
 def sign_flip_test(diff, n_resamples: int = 20000, seed: int = 0) -> dict:
     """Paired permutation test of ``mean(diff) > 0`` by flipping the signs of per-seed differences.
 
-    Exact (every sign pattern) for up to 16 pairs, Monte-Carlo with ``n_resamples`` otherwise.
+    Exact (every sign pattern) for up to 16 pairs, Monte-Carlo with ``n_resamples`` otherwise (then
+    ``p = (hits + 1) / (n_resamples + 1)``, never 0).
 
     Args:
       diff: [n] paired differences (e.g. control return minus attacked return, per seed).
@@ -65,8 +66,10 @@ def sign_flip_test(diff, n_resamples: int = 20000, seed: int = 0) -> dict:
         signs = np.random.default_rng(seed).choice([-1.0, 1.0], size=(n_resamples, d.size))
     means = (signs * d).mean(axis=1)
     tol = 1e-12 * max(1.0, abs(seen))
-    return {
-        "p_greater": float(np.mean(means >= seen - tol)),
-        "p_two_sided": float(np.mean(np.abs(means) >= abs(seen) - tol)),
-        "mean": float(seen),
-    }
+    hits_greater = np.sum(means >= seen - tol)
+    hits_two = np.sum(np.abs(means) >= abs(seen) - tol)
+    if d.size > 16:  # Monte-Carlo: the observed pattern counts as one resample, so p is never 0
+        p_greater, p_two = (hits_greater + 1) / (len(means) + 1), (hits_two + 1) / (len(means) + 1)
+    else:
+        p_greater, p_two = hits_greater / len(means), hits_two / len(means)
+    return {"p_greater": float(p_greater), "p_two_sided": float(p_two), "mean": float(seen)}
