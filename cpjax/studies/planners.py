@@ -29,7 +29,10 @@ ENUM_GRIDS = {
     ("driving", "model"): {1: (2, 21, 201), 2: (2, 21, 201), 5: (2, 5, 11)},
     ("driving", "sim"): {1: (2, 201), 2: (2, 21)},
     ("hopper", "model"): {1: (2, 5, 11), 2: (2, 5), 3: (2, 3)},
+    ("hopper", "sim"): {1: (2, 5), 2: (2, 3)},  # MJX fork: not in the CPU default (slow to compile)
 }
+# reverse mode cannot differentiate MJX (its constraint solver is a while_loop): forward mode there
+GRAD_MODE = {("hopper", "sim"): "forward"}
 
 
 @dataclass(frozen=True)
@@ -55,7 +58,7 @@ class ComparePlannersConfig:
                 raise ValueError(f"--{name} must be >= 1, got {getattr(self, name)}")
 
 
-def planner_grid(space, n: int, grids: tuple[int, ...], scale: int = 1) -> list[tuple[str, object]]:
+def planner_grid(space, n: int, grids: tuple[int, ...], scale: int = 1, grad: str = "reverse") -> list[tuple[str, object]]:
     """(label, planner) pairs: enumerations over ``grids``, then RS, CEM and gradient at two budgets each."""
     out = []
     for a in grids:
@@ -66,7 +69,7 @@ def planner_grid(space, n: int, grids: tuple[int, ...], scale: int = 1) -> list[
     for pop, it in ((32 * scale, 4), (64 * scale, 8)):
         out.append((f"cem {pop}x{it}", CEM(space, n, population=pop, elites=max(2, pop // 8), iterations=it)))
     for r, st in ((4 * scale, 16), (8 * scale, 32)):
-        out.append((f"gradient {r}x{st}", GradientPlanner(space, n, restarts=r, steps=st)))
+        out.append((f"gradient {r}x{st}", GradientPlanner(space, n, restarts=r, steps=st, grad=grad)))
     return out
 
 
@@ -91,7 +94,8 @@ def compare_case(cfg: ComparePlannersConfig, env_name: str, predictor: str) -> l
     for n, grids in ENUM_GRIDS[(env_name, predictor)].items():
         m = max(cfg.m, n)
         case_rows = []
-        for label, planner in planner_grid(s.env.action_space, n, grids, cfg.scale):
+        grad = GRAD_MODE.get((env_name, predictor), "reverse")
+        for label, planner in planner_grid(s.env.action_space, n, grids, cfg.scale, grad):
             cp = CriticalPoint(CPConfig(horizon_n=n, horizon_m=m), base.predictor, base.policy, base.divergence, planner)
             keys = jax.random.split(jax.random.key(cfg.seed + 1), cfg.states)
             f = jax.jit(jax.vmap(lambda st, o, k, cp=cp: cp.plan(params, k, st, o, s.victim_params).score))
@@ -148,7 +152,8 @@ def run_comparison(cfg: ComparePlannersConfig) -> dict:
     for c in cfg.cases.split(","):
         env_name, _, predictor = c.partition(":")
         result["rows"] += compare_case(cfg, env_name, predictor)
-        result["gradient_checks"].append(gradient_check(env_name, predictor, seed=cfg.seed))
+        result["gradient_checks"].append(gradient_check(env_name, predictor, seed=cfg.seed,
+                                                        mode=GRAD_MODE.get((env_name, predictor), "reverse")))
         print(f"gradient check {c}: relative error {result['gradient_checks'][-1]['relative_error']:.3g}", flush=True)
     return result
 
