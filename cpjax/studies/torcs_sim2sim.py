@@ -3,7 +3,8 @@
 In each simulator at 0.02 s per step (TORCS' robot call; ``DrivingEnv(frame_skip=1)``), the same
 TORCS DDPG victim drives with the speed controller's target at ``speed`` (100 km/h).  On its
 unattacked trajectory two moments are picked by the same rule in both: a *straight* (yaw rate below
-0.03 rad/s, the ray ahead beyond 100 m) and *mid-corner* (the largest |yaw rate| at 90-110 km/h).
+0.03 rad/s, the ray ahead beyond 100 m) and *mid-corner* (lateral acceleration closest to
+``CORNER_ACCEL`` = 9 m/s^2), both at 90-110 km/h.
 From there the env is replayed twice: a pulse of full lock (``sign`` = +1 left / -1 right) for
 ``pulse`` steps, or no pulse; in both the steering command is then held at the victim's last clean
 command (open loop, no driver correction), for ``window_s``.  The response is the difference
@@ -26,6 +27,7 @@ from cpjax.envs.torcs import S_SPEEDX, S_TRACKPOS, S_WIDTH, S_YAWRATE, TorcsEnv
 
 VICTIM = "cpjax/checkpoints/torcs/victim_ddpg"
 PROBES = (0.1, 0.2, 0.5, 1.0)  # s after the pulse starts
+CORNER_ACCEL = 9.0  # m/s^2: "mid-corner" is the step whose lateral acceleration is closest to this
 
 
 def _pick(yaw: np.ndarray, speed_kmh: np.ndarray, ahead_m: np.ndarray, margin: int) -> dict:
@@ -35,8 +37,9 @@ def _pick(yaw: np.ndarray, speed_kmh: np.ndarray, ahead_m: np.ndarray, margin: i
     ok[:25] = False
     straight = np.where(ok & (np.abs(yaw[:n]) < 0.03) & (ahead_m[:n] > 100))[0]
     corner = np.where(ok)[0]
+    lat = np.abs(yaw[corner]) * speed_kmh[corner] / 3.6  # lateral acceleration, m/s^2
     return {"straight": int(straight[0]) if straight.size else None,
-            "corner": int(corner[np.argmax(np.abs(yaw[corner]))]) if corner.size else None}
+            "corner": int(corner[np.argmin(np.abs(lat - CORNER_ACCEL))]) if corner.size else None}
 
 
 def _torcs_drive(env, p, act, vp, seed, t0, commands):
@@ -104,8 +107,49 @@ def _response(rows: np.ndarray, base: np.ndarray, dt: float = 0.02) -> dict:
             "survived_steps": int(len(rows))}
 
 
-def jax_responses(seed: int, speed: float, steps: int, window: int, pulses, signs, params_over: dict | None = None):
-    env = DrivingEnv(frame_skip=1)
+class SimuV2Tyres(DrivingEnv):
+    """What-if: ``DrivingEnv`` plus the two simuv2 tyre terms it lacks (``driving.py`` is unchanged).
+
+    * the skid factor (``wheel.cpp:257``): the force times ``1 + min(s, 1.5) * simSkidFactor[skill]``,
+      ``simSkidFactor = {0.40, 0.35, 0.3, 0, 0}`` (``categories.cpp:32``); TORCS 1.3.7 never assigns
+      ``skillLevel`` (only simuv2 reads it), so every car has 0.40;
+    * load sensitivity (``wheel.cpp:260``): ``mu * (lfMin + (lfMax - lfMin) exp(lfK Fz / opLoad))``
+      with the defaults lfMin 0.8, lfMax 1.6, opLoad = 1.2 * the static load (``wheel.cpp:49-51``),
+      ``lfK = ln((1 - lfMin) / (lfMax - lfMin))`` (``wheel.cpp:91``), per axle here;
+    and simuv2's slip ``s = sin(slip angle)`` (``wheel.cpp:237``) as the curve's argument.
+    """
+
+    skid_factor, lf_min, lf_max, op_load = 0.4, 0.8, 1.6, 1.2
+
+    def __hash__(self) -> int:
+        return hash((SimuV2Tyres, super().__hash__()))
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, SimuV2Tyres) and hash(self) == hash(other)
+
+    def tyre_forces(self, state, delta, p):
+        from cpjax.envs.driving import _axle_loads, _tyre_curve
+
+        vx = jnp.maximum(state.vx, 3.0)
+        alpha_f = delta - jnp.arctan2(state.vy + p.lf * state.r, vx)
+        alpha_r = -jnp.arctan2(state.vy - p.lr * state.r, vx)
+        fz_f, fz_r = _axle_loads(p, state.vx)
+        fz0_f, fz0_r = _axle_loads(p, 0.0)
+        lf_k = np.log((1.0 - self.lf_min) / (self.lf_max - self.lf_min))
+
+        def force(b, alpha, fz, fz0, grip):
+            slip = jnp.sin(alpha)
+            mu = p.friction * (self.lf_min + (self.lf_max - self.lf_min) * jnp.exp(lf_k * fz / (self.op_load * fz0)))
+            skid = 1.0 + self.skid_factor * jnp.minimum(jnp.abs(slip), 1.5)
+            return grip * mu * fz * _tyre_curve(b, slip, p) * skid
+
+        return (force(p.pacejka_bf, alpha_f, fz_f, fz0_f, state.grip_f),
+                force(p.pacejka_br, alpha_r, fz_r, fz0_r, state.grip_r), alpha_f, alpha_r)
+
+
+def jax_responses(seed: int, speed: float, steps: int, window: int, pulses, signs, params_over: dict | None = None,
+                  env: DrivingEnv | None = None):
+    env = env or DrivingEnv(frame_skip=1)
     p = env.default_params.replace(max_steps=10**6, target_speed=speed, **(params_over or {}))
     torcs = TorcsEnv()  # the victim's network and action space are the JAX env's (same layout)
     policy, vp, _ = zoo.load_victim(VICTIM, torcs)
@@ -148,6 +192,43 @@ def jax_responses(seed: int, speed: float, steps: int, window: int, pulses, sign
     return out
 
 
+RECOMMENDED_PARAMS = {"inertia": 1113.0}  # the one sourced fix that is a DrivingParams field (see the report)
+SIMUV2 = "torcs-1.3.7+dfsg/src/modules/simu/simuv2"
+RECOMMENDATIONS = [
+    {"constant": "DrivingParams.inertia", "now": 1437.0, "proposed": 1113.0, "unit": "kg m^2",
+     "source": f"{SIMUV2}/car.cpp:66-68: Iinv.z = 12 / (mass * (width^2 + k^2 * length^2)), k = 'mass repartition "
+               "coefficient' 0.62 (car1-trb1.xml), length 4.52 m, width 1.94 m: 1150 (1.94^2 + 0.3844 * 4.52^2) / 12. "
+               "The env has mass * k * (length^2 + width^2) / 12 (k not squared, applied to both terms)."},
+    {"constant": "new: skid factor on the tyre curve", "now": 0.0, "proposed": 0.4,
+     "source": f"{SIMUV2}/wheel.cpp:257: F = curve(s) * (1 + min(s, 1.5) * simSkidFactor[skillLevel]); "
+               f"{SIMUV2}/categories.cpp:32: simSkidFactor = {{0.40, 0.35, 0.3, 0, 0}}; skillLevel is never assigned in "
+               "the 1.3.7 source (grep: only simuv2 reads it), so 0 -> 0.40: past the curve's peak an axle keeps "
+               "~100-112 % of its peak force, not the 80 % the env's docstring states."},
+    {"constant": "new: tyre load sensitivity", "now": "none", "proposed": "mu * (0.8 + 0.8 * exp(ln(0.25) * Fz / (1.2 Fz_static)))",
+     "source": f"{SIMUV2}/wheel.cpp:49-51 (lfMin 0.8, lfMax 1.6, opLoad = 1.2 * weight0 defaults), :91 (lfK), :260; "
+               "x1.05 at the static load, x1.03 at 100 km/h with the downforce (per axle; TORCS applies it per wheel, "
+               "with the load transfer the env does not model)."},
+    {"constant": "tyre slip argument", "now": "slip angle alpha (rad)", "proposed": "sin(alpha)",
+     "source": f"{SIMUV2}/wheel.cpp:237 (sy = sin(sa)), :253-256 (Bx = mfB * min(s, 1.5))"},
+]
+
+
+def ratios(res: dict, jax_key: str = "jax") -> dict:
+    """TORCS / JAX of the straight-line responses (left and right averaged): peak yaw rate, offsets."""
+    out = {}
+    t, j = res["torcs"].get("straight"), res[jax_key].get("straight")
+    if not (t and j):
+        return out
+    for k in (1, 5):
+        def mean(w, f):
+            return 0.5 * sum(abs(f(w["responses"][f"pulse{k}_{d}"])) for d in ("left", "right"))
+        for name, f in (("peak_yaw_rate", lambda r: r["peak_yaw_rate_diff"]),
+                        ("offset_0.5s", lambda r: r["offset_diff_m"]["0.5"]),
+                        ("offset_1.0s", lambda r: r["offset_diff_m"]["1.0"])):
+            out[f"pulse{k}_{name}"] = mean(t, f) / max(mean(j, f), 1e-9)
+    return out
+
+
 def main(out: str = "results/torcs/sim_to_sim.json", seed: int = 3, speed_kmh: float = 100.0,
          track: str = "g-track-1") -> dict:
     speed = speed_kmh / 3.6
@@ -155,7 +236,15 @@ def main(out: str = "results/torcs/sim_to_sim.json", seed: int = 3, speed_kmh: f
     res = {"protocol": __doc__, "speed_target_kmh": speed_kmh, "dt_s": 0.02, "window_s": window * 0.02,
            "torcs": {"track": track, "seed": seed, **torcs_responses(seed, speed, steps, window, pulses, signs, track)},
            "jax": {"env": "DrivingEnv(frame_skip=1), default params", "seed": seed,
-                   **jax_responses(seed, speed, steps, window, pulses, signs)}}
+                   **jax_responses(seed, speed, steps, window, pulses, signs)},
+           "jax_recommended": {"env": f"DrivingEnv(frame_skip=1), params {RECOMMENDED_PARAMS}", "seed": seed,
+                               **jax_responses(seed, speed, steps, window, pulses, signs, RECOMMENDED_PARAMS)},
+           "jax_recommended_simuv2_tyres": {
+               "env": f"SimuV2Tyres(frame_skip=1) (what-if: skid factor 0.4, load sensitivity, s = sin(slip)), "
+                      f"params {RECOMMENDED_PARAMS}", "seed": seed,
+               **jax_responses(seed, speed, steps, window, pulses, signs, RECOMMENDED_PARAMS, SimuV2Tyres(frame_skip=1))}}
+    res["straight_ratio_torcs_over"] = {k: ratios(res, k) for k in ("jax", "jax_recommended", "jax_recommended_simuv2_tyres")}
+    res["recommendations"] = RECOMMENDATIONS
     atomic_write_text(out, json.dumps(res, indent=1) + "\n")
     return res
 
