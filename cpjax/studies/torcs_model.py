@@ -115,3 +115,39 @@ if __name__ == "__main__":  # python -m cpjax.studies.torcs_model OUT FRAME_SKIP
 
     out, fs, cols, steps, epochs = sys.argv[1], *map(int, sys.argv[2:6])
     train_torcs_model(out, fs, cols, steps, epochs, command="python -m cpjax.studies.torcs_model " + " ".join(sys.argv[1:]))
+
+
+def track_pos_errors(model_path: str, frame_skip: int, columns: int = 6, steps: int = 1000,
+                     horizons: tuple[int, ...] = (1, 3), key0: int = 60_000) -> dict:
+    """Held-out errors of the quantity CP reads, ``trackPos`` (fresh races, keys from ``key0``).
+
+    Returns per horizon: RMSE of the model's open-loop trackPos (through the real actions) and of
+    persistence, their ratio, and the same for the *change* caused by the action: the RMSE between
+    predicted and real ``trackPos(t+h) - trackPos(t)``, over the std of the real change.
+    """
+    env = TorcsEnv(frame_skip=frame_skip)
+    model, params, _ = load_torcs_model(model_path, env)
+    policy, vparams, _ = zoo.load_victim("cpjax/checkpoints/torcs/victim_ddpg", env)
+    data = collect_host_transitions(env, env.default_params.replace(max_steps=10**9), policy, vparams,
+                                    columns, steps, seed=1, key0=key0)
+    env.close()
+    step = jax.jit(jax.vmap(model.step, in_axes=(None, 0, 0)))
+    out = {"frame_skip": frame_skip, "transitions": int(columns * steps)}
+    obs, act, nxt, done = (np.asarray(x) for x in (data.obs, data.action, data.next_obs, data.done))
+    t_len = obs.shape[0]
+    for h in horizons:
+        pred, true, start, valid = [], [], [], []
+        for s in range(t_len - h + 1):
+            z = jnp.asarray(obs[s])
+            for i in range(h):
+                z = step(params, z, jnp.asarray(act[s + i]))
+            pred.append(np.asarray(z)[:, 1]); true.append(nxt[s + h - 1][:, 1]); start.append(obs[s][:, 1])
+            valid.append(~done[s:s + h - 1].any(0))
+        pred, true, start, valid = (np.stack(x)[np.stack(valid)] for x in (pred, true, start, valid))
+        rmse = float(np.sqrt(np.mean((pred - true) ** 2)))
+        persist = float(np.sqrt(np.mean((start - true) ** 2)))
+        change = true - start
+        out[f"h{h}"] = {"rmse": rmse, "persist_rmse": persist, "rel": rmse / max(persist, 1e-12),
+                        "change_std": float(change.std()),
+                        "change_rmse_over_std": float(np.sqrt(np.mean((pred - start - change) ** 2)) / max(change.std(), 1e-12))}
+    return out
