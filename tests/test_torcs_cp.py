@@ -49,3 +49,17 @@ def test_tiny_run_resumes(tmp_path):
     assert again["table"] == res["table"]
     with pytest.raises(ValueError, match="another configuration"):
         main(argv[:-2] + ["--cw-steps", "7", "--out", str(tmp_path)])
+
+
+def test_auc_and_pooling(tmp_path):
+    import numpy as np
+
+    from cpjax.studies.torcs_cp import _auc, pool_crash_tests
+
+    assert _auc(np.array([0.1, 0.2, 0.9]), np.array([False, False, True])) == 1.0
+    assert _auc(np.array([0.5, 0.5]), np.array([False, True])) == 0.5
+    assert _auc(np.array([0.1, 0.2]), np.array([False, False])) is None
+    maps = [{"seed": 0, "dam": [[0.0, 1.0]], "crash": [[0, 1]]}, {"seed": 1, "dam": [[0.2, 0.1]], "crash": [[0, 0]]}]
+    pooled = pool_crash_tests(maps, [0.5], tmp_path / "p.json")
+    v = pooled["verdicts"]["0.5"]["cells"]
+    assert pooled["cells"] == 4 and v["accuracy"] == 1.0 and v["tp"] == 1 and pooled["auc_cells"] == 1.0

@@ -74,6 +74,7 @@ class TorcsCPConfig:
     attack: Literal["cp", "st"] = field(default="cp", metadata={"help": "cp, or st (strategically timed; discrete victim only)"})
     discrete: int = field(default=0, metadata={"help": "0: the DDPG victim; 7: the driving-discrete PPO victim, zero-shot on TORCS"})
     crash_test: bool = field(default=True, metadata={"help": "run the crash test after the sweep"})
+    crash_seeds: tuple[int, ...] = field(default=(0,), metadata={"help": "test seeds replayed in the crash test"})
     crash_times: int = field(default=40, metadata={"help": "attack times in the crash test (evenly spaced)"})
     crash_targets: int = field(default=9, metadata={"help": "steering targets in the crash test"})
     crash_horizon_s: float = field(default=3.0, metadata={"help": "seconds driven after the attack"})
@@ -214,7 +215,7 @@ def run_sweep(cfg: TorcsCPConfig, out: Path, command: str = "") -> dict:
     setup = TorcsSetup(cfg)
     seeds = Seeds.split(cfg.tune_seeds, cfg.test_seeds)
     # fields added later stay out of the identity at their defaults, so earlier runs resume
-    later = {"attack": "cp", "discrete": 0}
+    later = {"attack": "cp", "discrete": 0, "crash_seeds": (0,)}
     ident = {"config": {k: v for k, v in dataclasses.asdict(cfg).items()
                         if k not in ("out", "quick", "env") and not (k in later and v == later[k])},
              "victim_sha256": _digest(cfg.victim), "model_sha256": _digest(cfg.model)}
@@ -296,6 +297,17 @@ def _table(state: dict) -> list[dict]:
 
 
 # ------------------------------------------------------------------------------------ crash test
+MAP_QUANTILES = (0.5, 0.75, 0.875, 0.95)
+
+
+def _auc(score: np.ndarray, hit: np.ndarray) -> float | None:
+    """P(score of a crash > score of a non-crash), ties counted half; None without both classes."""
+    pos, neg = np.ravel(score)[np.ravel(hit)], np.ravel(score)[~np.ravel(hit)]
+    if not pos.size or not neg.size:
+        return None
+    return float(np.mean(pos[:, None] > neg[None, :]) + 0.5 * np.mean(pos[:, None] == neg[None, :]))
+
+
 def crash_test(cfg: TorcsCPConfig, out: Path, deltas: list[float], seed: int = 0) -> dict:
     """Replay test seed ``seed`` from reset for each (time, target): one forced step, then the victim.
 
@@ -323,7 +335,7 @@ def crash_test(cfg: TorcsCPConfig, out: Path, deltas: list[float], seed: int = 0
     sub = CriticalPoint(cp.cfg, cp.predictor, pol, cp.divergence, Enumerate(targets[:, None], horizon=cfg.n))
     dmap = jax.jit(jax.vmap(lambda o: sub.damage_map(setup.knob(0.0), jax.random.key(0), None, o, vp)))
     dams = np.asarray(dmap(jnp.asarray(np.stack([clean_obs[t] for t in times]))))
-    path = out / "crash_test.json"
+    path = out / ("crash_test.json" if seed == 0 else f"crash_test_seed{seed}.json")
     prev = json.loads(path.read_text()) if path.exists() else {}
     crash = np.asarray(prev.get("crash", np.full((len(times), len(targets)), -1)), int)
     if crash.shape != (len(times), len(targets)) or prev.get("times") != times.tolist():
@@ -337,10 +349,14 @@ def crash_test(cfg: TorcsCPConfig, out: Path, deltas: list[float], seed: int = 0
                "crash": crash.tolist(), "dam": dams.tolist(), "done_cells": int(known.sum()),
                "crash_rate": float(crash[known].mean()) if known.any() else None, "verdicts": {}}
         if known.all():
-            for d in deltas:
-                cells = confusion(dams > d, crash.astype(bool))
-                states = confusion((dams > d).any(-1), crash.astype(bool).any(-1))
-                res["verdicts"][repr(float(d))] = {"cells": cells, "states": states}
+            hit = crash.astype(bool)
+            res["auc_cells"], res["auc_states"] = _auc(dams, hit), _auc(dams.max(-1), hit.any(-1))
+            # the sweep's Δ values, then quantiles of this map's DAM (an oracle-ish threshold range)
+            grid = [("sweep", d) for d in deltas] + [(f"map_q{q}", float(np.quantile(dams, q))) for q in MAP_QUANTILES]
+            for source, d in grid:
+                cells = confusion(dams > d, hit)
+                states = confusion((dams > d).any(-1), hit.any(-1))
+                res["verdicts"][repr(float(d))] = {"source": source, "cells": cells, "states": states}
         atomic_write_text(path, json.dumps(json_safe(res), indent=1) + "\n")
         return res
 
@@ -364,6 +380,20 @@ def crash_test(cfg: TorcsCPConfig, out: Path, deltas: list[float], seed: int = 0
     return res
 
 
+def pool_crash_tests(maps: list[dict], deltas: list[float], path: Path) -> dict:
+    """The crash tests of several seeds as one confusion table (written to ``path``)."""
+    dams = np.concatenate([np.asarray(m["dam"]) for m in maps])
+    hit = np.concatenate([np.asarray(m["crash"]) for m in maps]).astype(bool)
+    res = {"seeds": [m["seed"] for m in maps], "cells": int(hit.size), "crash_rate": float(hit.mean()),
+           "auc_cells": _auc(dams, hit), "auc_states": _auc(dams.max(-1), hit.any(-1)), "verdicts": {}}
+    grid = [("sweep", d) for d in deltas] + [(f"map_q{q}", float(np.quantile(dams, q))) for q in MAP_QUANTILES]
+    for source, d in grid:
+        res["verdicts"][repr(float(d))] = {"source": source, "cells": confusion(dams > d, hit),
+                                           "states": confusion((dams > d).any(-1), hit.any(-1))}
+    atomic_write_text(path, json.dumps(json_safe(res), indent=1) + "\n")
+    return res
+
+
 # ----------------------------------------------------------------------------------------- plot
 def plot_budgets(results: dict[str, dict], path: Path) -> None:
     """Return and crashes vs budget, CP vs its matched control, one panel per frame skip."""
@@ -376,7 +406,9 @@ def plot_budgets(results: dict[str, dict], path: Path) -> None:
         if not tab:
             continue
         b = [r["budget"] for r in tab]
-        for arm, color, label in (("attack", "C3", "CP (Δ tuned)"), ("control", "C4", "matched random timing")):
+        attack = res["config"].get("attack", "cp")
+        arms = (("attack", "C3", "CP (Δ tuned)" if attack == "cp" else "ST (β tuned)"), ("control", "C4", "matched random timing"))
+        for arm, color, label in arms:
             ax.errorbar(b, [r[arm]["return_mean"] for r in tab], yerr=[r[arm]["return_ci95"] for r in tab],
                         marker="o", capsize=3, color=color, label=label)
             for x, r in zip(b, tab):
@@ -388,7 +420,7 @@ def plot_budgets(results: dict[str, dict], path: Path) -> None:
         ax.set_xticks(b, [str(x) for x in b])
         ax.set_xlabel("budget (attacked steps per race)")
         ax.set_ylabel(f"return, {res['config']['test_seeds']} test races (95% CI); labels: crashes")
-        ax.set_title(f"TORCS {name}: N={res['config']['n']} M={res['config']['m']}, "
+        ax.set_title(f"TORCS {name}: {res['config'].get('attack', 'cp').upper()} N={res['config']['n']} M={res['config']['m']}, "
                      f"{res['episode_s']:.0f} s races", fontsize=9)
         ax.legend(fontsize=8)
     save_png(fig, path)
@@ -427,8 +459,9 @@ def main(argv: list[str] | None = None) -> dict:
     if cfg.crash_test and cfg.attack == "cp" and not cfg.discrete:
         b1 = result["budgets"].get("1")
         deltas = sorted(set(result["deltas"]) | ({b1["chosen"]} if b1 else set()))
-        ct = crash_test(cfg, out, deltas)
-        result["crash_test"] = {k: ct[k] for k in ("crash_rate", "verdicts", "done_cells")}
+        maps = [crash_test(cfg, out, deltas, seed=s) for s in cfg.crash_seeds]
+        pooled = pool_crash_tests(maps, deltas, out / "crash_test_pooled.json") if len(maps) > 1 else maps[0]
+        result["crash_test"] = {k: pooled.get(k) for k in ("crash_rate", "auc_cells", "auc_states", "verdicts", "done_cells", "cells")}
     return result
 
 
