@@ -396,33 +396,39 @@ def pool_crash_tests(maps: list[dict], deltas: list[float], path: Path) -> dict:
 
 # ----------------------------------------------------------------------------------------- plot
 def plot_budgets(results: dict[str, dict], path: Path) -> None:
-    """Return and crashes vs budget, CP vs its matched control, one panel per frame skip."""
+    """Per run (column): the test return (top) and crashes (bottom) vs budget, the attack beside its
+    matched random-timing control and the unattacked races."""
     from cpjax.plotting import pyplot, save_png
 
     plt = pyplot()
-    fig, axes = plt.subplots(1, len(results), figsize=(6 * len(results), 4.2), squeeze=False)
-    for ax, (name, res) in zip(axes[0], results.items()):
+    fig, axes = plt.subplots(2, len(results), figsize=(5.5 * len(results), 7.0), squeeze=False, sharex="col")
+    for (ax, cx), (name, res) in zip(axes.T, results.items()):
         tab = res["table"]
         if not tab:
             continue
         b = [r["budget"] for r in tab]
+        n_test = res["config"]["test_seeds"]
         attack = res["config"].get("attack", "cp")
         arms = (("attack", "C3", "CP (Δ tuned)" if attack == "cp" else "ST (β tuned)"), ("control", "C4", "matched random timing"))
         for arm, color, label in arms:
             ax.errorbar(b, [r[arm]["return_mean"] for r in tab], yerr=[r[arm]["return_ci95"] for r in tab],
                         marker="o", capsize=3, color=color, label=label)
-            for x, r in zip(b, tab):
-                ax.annotate(f"{r[arm]['crashed']}", (x, r[arm]["return_mean"]), textcoords="offset points",
-                            xytext=(0, 7 if arm == "attack" else -12), fontsize=8, color=color, ha="center")
-        ref = np.mean([r["return"] for r in res["reference"]["test"]])
-        ax.axhline(ref, color="gray", ls="--", label="unattacked")
+            cx.plot(b, [r[arm]["crashed"] for r in tab], marker="o", color=color, label=label)
+        ref = res["reference"]["test"]
+        ax.axhline(np.mean([r["return"] for r in ref]), color="gray", ls="--", label="unattacked")
+        cx.axhline(sum(r["crashed"] for r in ref), color="gray", ls="--", label="unattacked")
+        for x, r in zip(b, tab):
+            cx.annotate(f"p={r['p_crash']:.2g}", (x, r["attack"]["crashed"]), textcoords="offset points", xytext=(0, 6),
+                        fontsize=7, ha="center")
         ax.set_xscale("log")
-        ax.set_xticks(b, [str(x) for x in b])
-        ax.set_xlabel("budget (attacked steps per race)")
-        ax.set_ylabel(f"return, {res['config']['test_seeds']} test races (95% CI); labels: crashes")
-        ax.set_title(f"TORCS {name}: {res['config'].get('attack', 'cp').upper()} N={res['config']['n']} M={res['config']['m']}, "
-                     f"{res['episode_s']:.0f} s races", fontsize=9)
+        ax.set_ylabel(f"return, {n_test} test races (95% CI)")
+        ax.set_title(f"TORCS {name}: {attack.upper()} N={res['config']['n']} M={res['config']['m']}, "
+                     f"{res['config']['perturbation']}, {res['episode_s']:.0f} s races", fontsize=9)
         ax.legend(fontsize=8)
+        cx.set_ylim(-0.5, n_test + 0.5)
+        cx.set_xticks(b, [str(x) for x in b])
+        cx.set_xlabel("budget (attacked steps per race)")
+        cx.set_ylabel(f"crashed / {n_test} (p: Fisher, attack > control)")
     save_png(fig, path)
 
 
