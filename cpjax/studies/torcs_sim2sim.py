@@ -208,6 +208,9 @@ RECOMMENDATIONS = [
      "source": f"{SIMUV2}/wheel.cpp:49-51 (lfMin 0.8, lfMax 1.6, opLoad = 1.2 * weight0 defaults), :91 (lfK), :260; "
                "x1.05 at the static load, x1.03 at 100 km/h with the downforce (per axle; TORCS applies it per wheel, "
                "with the load transfer the env does not model)."},
+    {"constant": "DrivingEnv(substeps=...)", "now": 2, "proposed": 10, "unit": "Euler substeps per 0.02 s robot call",
+     "source": "interfaces/raceman.h:56 RCM_MAX_DT_SIMU 0.002 (simuv2 steps at 2 ms; the env's docstring says 2 substeps "
+               "= 10 ms are simuv2-like); at 10 ms the 20 ms wheel ramp of a 1-step pulse is integrated too coarsely"},
     {"constant": "tyre slip argument", "now": "slip angle alpha (rad)", "proposed": "sin(alpha)",
      "source": f"{SIMUV2}/wheel.cpp:237 (sy = sin(sa)), :253-256 (Bx = mfB * min(s, 1.5))"},
 ]
@@ -242,8 +245,14 @@ def main(out: str = "results/torcs/sim_to_sim.json", seed: int = 3, speed_kmh: f
            "jax_recommended_simuv2_tyres": {
                "env": f"SimuV2Tyres(frame_skip=1) (what-if: skid factor 0.4, load sensitivity, s = sin(slip)), "
                       f"params {RECOMMENDED_PARAMS}", "seed": seed,
-               **jax_responses(seed, speed, steps, window, pulses, signs, RECOMMENDED_PARAMS, SimuV2Tyres(frame_skip=1))}}
-    res["straight_ratio_torcs_over"] = {k: ratios(res, k) for k in ("jax", "jax_recommended", "jax_recommended_simuv2_tyres")}
+               **jax_responses(seed, speed, steps, window, pulses, signs, RECOMMENDED_PARAMS, SimuV2Tyres(frame_skip=1))},
+           "jax_recommended_all": {
+               "env": f"SimuV2Tyres(frame_skip=1, substeps=10) (the tyre what-if at simuv2's 2 ms step), "
+                      f"params {RECOMMENDED_PARAMS}", "seed": seed,
+               **jax_responses(seed, speed, steps, window, pulses, signs, RECOMMENDED_PARAMS,
+                               SimuV2Tyres(frame_skip=1, substeps=10))}}
+    res["straight_ratio_torcs_over"] = {k: ratios(res, k) for k in ("jax", "jax_recommended", "jax_recommended_simuv2_tyres",
+                                                                    "jax_recommended_all")}
     res["recommendations"] = RECOMMENDATIONS
     atomic_write_text(out, json.dumps(res, indent=1) + "\n")
     return res
