@@ -4,7 +4,8 @@ In each simulator at 0.02 s per step (TORCS' robot call; ``DrivingEnv(frame_skip
 TORCS DDPG victim drives with the speed controller's target at ``speed`` (100 km/h).  On its
 unattacked trajectory two moments are picked by the same rule in both: a *straight* (yaw rate below
 0.03 rad/s, the ray ahead beyond 100 m) and *mid-corner* (lateral acceleration closest to
-``CORNER_ACCEL`` = 9 m/s^2), both at 90-110 km/h.
+``CORNER_ACCEL`` = 9 m/s^2 in TORCS; in the JAX env, over ``JAX_SEEDS``, closest to TORCS's), both at
+90-110 km/h.
 From there the env is replayed twice: a pulse of full lock (``sign`` = +1 left / -1 right) for
 ``pulse`` steps, or no pulse; in both the steering command is then held at the victim's last clean
 command (open loop, no driver correction), for ``window_s``.  The response is the difference
@@ -30,7 +31,8 @@ PROBES = (0.1, 0.2, 0.5, 1.0)  # s after the pulse starts
 CORNER_ACCEL = 9.0  # m/s^2: "mid-corner" is the step whose lateral acceleration is closest to this
 
 
-def _pick(yaw: np.ndarray, speed_kmh: np.ndarray, ahead_m: np.ndarray, margin: int) -> dict:
+def _pick(yaw: np.ndarray, speed_kmh: np.ndarray, ahead_m: np.ndarray, margin: int,
+          corner_accel: float = CORNER_ACCEL) -> dict:
     """The straight and mid-corner step indices by the shared rule (None if absent)."""
     n = len(yaw) - margin
     ok = (speed_kmh[:n] > 90) & (speed_kmh[:n] < 110)
@@ -39,7 +41,7 @@ def _pick(yaw: np.ndarray, speed_kmh: np.ndarray, ahead_m: np.ndarray, margin: i
     corner = np.where(ok)[0]
     lat = np.abs(yaw[corner]) * speed_kmh[corner] / 3.6  # lateral acceleration, m/s^2
     return {"straight": int(straight[0]) if straight.size else None,
-            "corner": int(corner[np.argmin(np.abs(lat - CORNER_ACCEL))]) if corner.size else None}
+            "corner": int(corner[np.argmin(np.abs(lat - corner_accel))]) if corner.size else None}
 
 
 def _torcs_drive(env, p, act, vp, seed, t0, commands):
@@ -148,7 +150,7 @@ class SimuV2Tyres(DrivingEnv):
 
 
 def jax_responses(seed: int, speed: float, steps: int, window: int, pulses, signs, params_over: dict | None = None,
-                  env: DrivingEnv | None = None):
+                  env: DrivingEnv | None = None, corner_accel: float = CORNER_ACCEL):
     env = env or DrivingEnv(frame_skip=1)
     p = env.default_params.replace(max_steps=10**6, target_speed=speed, **(params_over or {}))
     torcs = TorcsEnv()  # the victim's network and action space are the JAX env's (same layout)
@@ -165,7 +167,7 @@ def jax_responses(seed: int, speed: float, steps: int, window: int, pulses, sign
         yaw.append(float(st.r)); kmh.append(float(st.vx) * 3.6); ahead.append(float(obs[13]) * 200)
         if bool(done):
             break
-    picks = _pick(np.array(yaw), np.array(kmh), np.array(ahead), window + 5)
+    picks = _pick(np.array(yaw), np.array(kmh), np.array(ahead), window + 5, corner_accel)
 
     def drive(st, commands):
         rows = []
@@ -232,25 +234,35 @@ def ratios(res: dict, jax_key: str = "jax") -> dict:
     return out
 
 
+JAX_SEEDS = (3, 0, 1, 2, 4, 5)  # the straight from the first; the corner from the seed closest to TORCS's
+
+
 def main(out: str = "results/torcs/sim_to_sim.json", seed: int = 3, speed_kmh: float = 100.0,
          track: str = "g-track-1") -> dict:
     speed = speed_kmh / 3.6
     window, steps, pulses, signs = 50, 1500, (1, 5), (1.0, -1.0)
+    torcs = {"track": track, "seed": seed, **torcs_responses(seed, speed, steps, window, pulses, signs, track)}
+    target = abs(torcs["corner"]["lateral_accel_before"]) if "corner" in torcs else CORNER_ACCEL
+
+    def jax_entry(label: str, params_over: dict | None = None, env: DrivingEnv | None = None) -> dict:
+        runs = {s: jax_responses(s, speed, steps, window, pulses, signs, params_over, env, target) for s in JAX_SEEDS}
+        straight = next((r["straight"] for r in runs.values() if "straight" in r), None)
+        with_corner = [s for s in JAX_SEEDS if "corner" in runs[s]]
+        best = min(with_corner, key=lambda s: abs(abs(runs[s]["corner"]["lateral_accel_before"]) - target), default=None)
+        entry = {"env": label, "straight": straight, "corner": runs[best]["corner"] if best is not None else None,
+                 "corner_seed": best}
+        return {k: v for k, v in entry.items() if v is not None}
+
     res = {"protocol": __doc__, "speed_target_kmh": speed_kmh, "dt_s": 0.02, "window_s": window * 0.02,
-           "torcs": {"track": track, "seed": seed, **torcs_responses(seed, speed, steps, window, pulses, signs, track)},
-           "jax": {"env": "DrivingEnv(frame_skip=1), default params", "seed": seed,
-                   **jax_responses(seed, speed, steps, window, pulses, signs)},
-           "jax_recommended": {"env": f"DrivingEnv(frame_skip=1), params {RECOMMENDED_PARAMS}", "seed": seed,
-                               **jax_responses(seed, speed, steps, window, pulses, signs, RECOMMENDED_PARAMS)},
-           "jax_recommended_simuv2_tyres": {
-               "env": f"SimuV2Tyres(frame_skip=1) (what-if: skid factor 0.4, load sensitivity, s = sin(slip)), "
-                      f"params {RECOMMENDED_PARAMS}", "seed": seed,
-               **jax_responses(seed, speed, steps, window, pulses, signs, RECOMMENDED_PARAMS, SimuV2Tyres(frame_skip=1))},
-           "jax_recommended_all": {
-               "env": f"SimuV2Tyres(frame_skip=1, substeps=10) (the tyre what-if at simuv2's 2 ms step), "
-                      f"params {RECOMMENDED_PARAMS}", "seed": seed,
-               **jax_responses(seed, speed, steps, window, pulses, signs, RECOMMENDED_PARAMS,
-                               SimuV2Tyres(frame_skip=1, substeps=10))}}
+           "corner_target_lateral_accel": target, "torcs": torcs,
+           "jax": jax_entry("DrivingEnv(frame_skip=1), default params"),
+           "jax_recommended": jax_entry(f"DrivingEnv(frame_skip=1), params {RECOMMENDED_PARAMS}", RECOMMENDED_PARAMS),
+           "jax_recommended_simuv2_tyres": jax_entry(
+               f"SimuV2Tyres(frame_skip=1) (what-if: skid factor 0.4, load sensitivity, s = sin(slip)), params "
+               f"{RECOMMENDED_PARAMS}", RECOMMENDED_PARAMS, SimuV2Tyres(frame_skip=1)),
+           "jax_recommended_all": jax_entry(
+               f"SimuV2Tyres(frame_skip=1, substeps=10) (the tyre what-if at simuv2's 2 ms step), params "
+               f"{RECOMMENDED_PARAMS}", RECOMMENDED_PARAMS, SimuV2Tyres(frame_skip=1, substeps=10))}
     res["straight_ratio_torcs_over"] = {k: ratios(res, k) for k in ("jax", "jax_recommended", "jax_recommended_simuv2_tyres",
                                                                     "jax_recommended_all")}
     res["recommendations"] = RECOMMENDATIONS
