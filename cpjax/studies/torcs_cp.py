@@ -215,9 +215,9 @@ def run_sweep(cfg: TorcsCPConfig, out: Path, command: str = "") -> dict:
     setup = TorcsSetup(cfg)
     seeds = Seeds.split(cfg.tune_seeds, cfg.test_seeds)
     # fields added later stay out of the identity at their defaults, so earlier runs resume
-    later = {"attack": "cp", "discrete": 0, "crash_seeds": (0,)}
+    later = {"attack": "cp", "discrete": 0}
     ident = {"config": {k: v for k, v in dataclasses.asdict(cfg).items()
-                        if k not in ("out", "quick", "env") and not (k in later and v == later[k])},
+                        if k not in ("out", "quick", "env", "crash_seeds") and not (k in later and v == later[k])},
              "victim_sha256": _digest(cfg.victim), "model_sha256": _digest(cfg.model)}
     ident = json.loads(json.dumps(json_safe(ident)))
     path = out / "results.json"
@@ -432,6 +432,51 @@ def plot_budgets(results: dict[str, dict], path: Path) -> None:
     save_png(fig, path)
 
 
+PAPER = {"N": 1, "M": 3, "targets": 200, "best_delta": 0.82, "critical_moment_accuracy": 0.815,
+         "st_steps": 80, "cp_steps": 1, "step_s": 0.02}
+
+
+def write_summary(root: Path) -> dict:
+    """The TORCS numbers in one small file (``root/summary.json``): every run's table, the crash
+    tests, the models' held-out errors and the sim-to-sim ratios, beside the paper's."""
+    runs = {}
+    for res_path in sorted(root.glob("**/results.json")):
+        res = json.loads(res_path.read_text())
+        ref = res["reference"]["test"]
+        runs[str(res_path.parent.relative_to(root))] = {
+            "config": {k: res["config"][k] for k in ("frame_skip", "n", "m", "perturbation", "tune_seeds", "test_seeds",
+                                                     "max_steps") if k in res["config"]}
+                      | {"attack": res["config"].get("attack", "cp"), "discrete": res["config"].get("discrete", 0)},
+            "episode_s": res["episode_s"], "grid": res["deltas"], "command": res.get("command"),
+            "unattacked_test": {"return_mean": float(np.mean([r["return"] for r in ref])),
+                                "crashed": int(sum(r["crashed"] for r in ref)), "seeds": len(ref)},
+            "table": res["table"], "complete": res["complete"]}
+    crash = {}
+    for ct in sorted(root.glob("**/crash_test*.json")):
+        c = json.loads(ct.read_text())
+        crash[str(ct.relative_to(root))] = {k: c.get(k) for k in ("seed", "seeds", "crash_rate", "auc_cells", "auc_states",
+                                                                  "cells", "done_cells")} | {
+            "verdicts": {d: {"source": v.get("source"), **{k: v["cells"][k] for k in
+                             ("accuracy", "base_rate", "balanced_accuracy", "precision", "recall")}}
+                         for d, v in c.get("verdicts", {}).items()}}
+    extra = {}
+    for name in ("model_track_pos_errors.json", "sim_to_sim.json"):
+        if (root / name).exists():
+            d = json.loads((root / name).read_text())
+            extra[name] = d if name.startswith("model") else {"straight_ratio_torcs_over": d.get("straight_ratio_torcs_over"),
+                                                                "recommendations": d.get("recommendations")}
+    models = {}
+    for fs, path in MODELS.items():
+        mpath = Path(path).with_suffix(".json")
+        if mpath.exists():
+            m = json.loads(mpath.read_text())
+            models[f"fs{fs}"] = {k: v for k, v in m["heldout_errors"].items() if k != "mse_1_per_feature"} | {
+                "transitions": m["collection"]["transitions"]}
+    out = {"paper": PAPER, "runs": runs, "crash_tests": crash, "models": models, **extra}
+    atomic_write_text(root / "summary.json", json.dumps(json_safe(out), indent=1) + "\n")
+    return out
+
+
 def _log(msg: str) -> None:
     print(msg, flush=True)
 
@@ -461,13 +506,14 @@ def main(argv: list[str] | None = None) -> dict:
              f"± {c['return_ci95']:.1f} ({c['crashed']} crashed)  p(crash)={r['p_crash']:.3g} p(return)={r['p_return']:.3g}")
     runs = {p.name: json.loads((p / "results.json").read_text()) for p in sorted(Path(cfg.out).glob("fs*"))
             if (p / "results.json").exists()}
-    plot_budgets(runs, Path(cfg.out) / "budgets.png")
+    plot_budgets({k: v for k, v in runs.items() if v["table"]}, Path(cfg.out) / "budgets.png")
     if cfg.crash_test and cfg.attack == "cp" and not cfg.discrete:
         b1 = result["budgets"].get("1")
         deltas = sorted(set(result["deltas"]) | ({b1["chosen"]} if b1 else set()))
         maps = [crash_test(cfg, out, deltas, seed=s) for s in cfg.crash_seeds]
         pooled = pool_crash_tests(maps, deltas, out / "crash_test_pooled.json") if len(maps) > 1 else maps[0]
         result["crash_test"] = {k: pooled.get(k) for k in ("crash_rate", "auc_cells", "auc_states", "verdicts", "done_cells", "cells")}
+    write_summary(Path(cfg.out))
     return result
 
 
