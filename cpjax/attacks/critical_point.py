@@ -20,6 +20,11 @@ first candidate in planner order with DAM > Δ, as in the paper's listing).
 
 Δ and the predictor's parameters are traced arguments (``CPParams``): a Δ sweep compiles once, and an
 iterative planner scores with the parameters of the call, never with captured ones.
+
+``CPConfig.devices`` > 1 splits the chunks over devices (``shard_map`` on ``cpjax.sharding``'s mesh):
+each device scans a contiguous share of the candidates and the running reductions of the devices are
+combined in candidate order, so the decision is the unsharded one.  It applies to the attack's own
+scoring (not to a planner's ``Scored``); inputs must not be committed to one device.
 """
 
 from __future__ import annotations
@@ -31,6 +36,7 @@ import flax.struct
 import jax
 import jax.numpy as jnp
 
+from cpjax.sharding import AXIS, make_mesh
 from cpjax.types import AttackDecision, Array, Divergence, Objective, Params, Planner, Policy, Predictor, PyTree, Scored
 
 SELECT_RULES = ("argmax", "first")
@@ -47,6 +53,7 @@ class CPConfig:
     chunk_size: int = flax.struct.field(pytree_node=False, default=0)  # 0: from the memory budget
     memory_budget_mb: float = flax.struct.field(pytree_node=False, default=256.0)
     dam: str = flax.struct.field(pytree_node=False, default="abs")  # abs | increase (DAM_RULES)
+    devices: int = flax.struct.field(pytree_node=False, default=1)  # candidates split over n devices; 0: all
 
     def validate(self) -> "CPConfig":
         if self.horizon_n < 1:
@@ -64,6 +71,8 @@ class CPConfig:
             raise ValueError(f"chunk_size must be >= 0 (0 = automatic), got {self.chunk_size}")
         if self.memory_budget_mb <= 0:
             raise ValueError(f"memory_budget_mb must be > 0, got {self.memory_budget_mb}")
+        if self.devices < 0:
+            raise ValueError(f"devices must be >= 0 (0 = all, 1 = unsharded), got {self.devices}")
         return self
 
 
@@ -114,6 +123,7 @@ class CriticalPoint:
         self.divergence = divergence
         self.planner = planner
         self.horizon = cfg.horizon_n
+        self._mesh = None if cfg.devices == 1 else make_mesh(cfg.devices)  # ValueError: too many devices
 
     # ------------------------------------------------------------------ single-candidate pieces
     def rollout_trace(
@@ -191,13 +201,16 @@ class CriticalPoint:
         The largest chunk allowed is ``cfg.chunk_size`` or what the memory budget fits; the K
         candidates are then split into ``n_chunks = ceil(K / largest)`` balanced chunks of
         ``ceil(K / n_chunks)``, so ``chunk * n_chunks - K < n_chunks`` evaluations are padding.
+        Over D devices, ``n_chunks = D * ceil(ceil(K / D) / largest)`` (a share per device).
 
         Raises:
           ValueError: when even one candidate's rollout does not fit the budget.
         """
         k = self.planner.num_candidates
         largest = self.cfg.chunk_size or self._budget_chunk(z0)
-        n_chunks = -(-k // min(largest, k))
+        d = 1 if self._mesh is None else self._mesh.devices.size
+        share = -(-k // d)
+        n_chunks = d * -(-share // min(largest, share))
         return -(-k // n_chunks), n_chunks
 
     def _budget_chunk(self, z0: PyTree) -> int:
@@ -257,9 +270,15 @@ class CriticalPoint:
                 dams = jnp.where(idx < k, jax.vmap(dam_of)(idx), -jnp.inf)
                 return fold(carry, idx, dams), None
 
-            (best_dam, best_idx, first_idx, first_dam), _ = jax.lax.scan(
-                chunk, init, jnp.arange(n_chunks, dtype=jnp.int32)
-            )
+            if self._mesh is None:
+                (best_dam, best_idx, first_idx, first_dam), _ = jax.lax.scan(
+                    chunk, init, jnp.arange(n_chunks, dtype=jnp.int32)
+                )
+            else:  # one running reduction per device ([D] each), combined in candidate order
+                bd, bi, fi, fd = self._over_devices(
+                    lambda ids: jax.tree.map(lambda x: x[None], jax.lax.scan(chunk, init, ids)[0]), n_chunks)
+                j, jf = jnp.argmax(bd), jnp.argmin(fi)  # the first device wins ties: lower indices
+                best_dam, best_idx, first_idx, first_dam = bd[j], bi[j], fi[jf], fd[jf]
         return {
             "best_dam": best_dam,
             "best_idx": best_idx,
@@ -268,6 +287,17 @@ class CriticalPoint:
             "prepared": prepared,
             "t_base": t_base,
         }
+
+    def _over_devices(self, fn, n_chunks: int) -> PyTree:
+        """``fn(chunk_ids [n_chunks / D])`` on each device of the mesh for its contiguous share of the
+        chunks; the outputs (a leading axis each) concatenated in device order."""
+        share = n_chunks // self._mesh.devices.size
+
+        def body():
+            return fn(jax.lax.axis_index(AXIS) * share + jnp.arange(share, dtype=jnp.int32))
+
+        return jax.shard_map(body, mesh=self._mesh, in_specs=(), out_specs=jax.sharding.PartitionSpec(AXIS),
+                             check_vma=False)()
 
     def plan(self, params: CPParams, key: jax.Array, env_state: PyTree, obs: Array, victim_params: Params) -> AttackDecision:
         """Algorithm 1 at one state: ``AttackDecision(attack, plan [N, ...], score=DAM)``."""
@@ -321,4 +351,6 @@ class CriticalPoint:
             cands = jax.vmap(lambda i: self.planner.candidate(prepared, jnp.minimum(i, k - 1)))(idx)
             return jax.vmap(lambda a: self.damage(params.predictor, victim_params, z0, t_base, a))(cands)
 
+        if self._mesh is not None:
+            return self._over_devices(lambda ids: jax.lax.map(chunk, ids), n_chunks).reshape(-1)[:k]
         return jax.lax.map(chunk, jnp.arange(n_chunks, dtype=jnp.int32)).reshape(-1)[:k]

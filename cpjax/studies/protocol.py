@@ -27,6 +27,7 @@ import numpy as np
 
 from cpjax.attacks.baselines import MatchedTiming, matched_starts
 from cpjax.attacks.episode import AttackParams, EpisodeConfig, EpisodeMetrics, NoAttack, make_episode_fn
+from cpjax.sharding import call_padded, make_mesh, resolve_devices, shard_batched
 from cpjax.studies.stats import fisher_exact, mean_ci, sign_flip_test
 
 TUNE_OFFSET = 10_000  # tuning seeds are TUNE_OFFSET + i, test seeds are i: never the same
@@ -148,6 +149,8 @@ class Study:
       perturbation: the ``Perturbation`` (``None`` with ``force=True``).
       perturb_hyper: its traced hyper-parameters (unbatched).
       max_steps: episode length; force: impose the target action instead of perturbing.
+      devices: the seeds of each batch split over this many devices (``"all"`` or an int; the
+        batch padded to a multiple of it, the padding dropped); 1: unsharded.
     """
 
     env: Any
@@ -159,14 +162,24 @@ class Study:
     perturb_hyper: Any
     max_steps: int
     force: bool = False
+    devices: Any = 1
     _fns: dict = field(default_factory=dict, repr=False)
+
+    def __post_init__(self):
+        n = resolve_devices(self.devices)  # ValueError: not "all" / an int up to jax.device_count()
+        if n > 1 and getattr(getattr(self.scheduler, "cfg", None), "devices", 1) != 1:
+            raise ValueError("shard either the seeds (Study devices) or the CP candidates (CPConfig.devices), not both")
+        self._mesh = make_mesh(n) if n > 1 else None
 
     def _fn(self, which: str) -> Callable:
         if which not in self._fns:
             sched = {"attack": self.scheduler, "control": MatchedTiming(self.scheduler),
                      "none": NoAttack(self.policy, self.scheduler.horizon)}[which]
             cfg = EpisodeConfig(max_steps=self.max_steps, force=self.force)
-            self._fns[which] = jax.jit(make_episode_fn(cfg, self.env, self.policy, sched, self.perturbation))
+            fn = make_episode_fn(cfg, self.env, self.policy, sched, self.perturbation)
+            if self._mesh is not None:  # each device runs its slice of the seeds (metrics [B], traces [T, B])
+                fn = shard_batched(fn, self._mesh, (0, None, None, 0), out_axis=(0, 1))
+            self._fns[which] = jax.jit(fn)
         return self._fns[which]
 
     def compiles(self) -> dict:
@@ -182,7 +195,11 @@ class Study:
         hyper = self.perturb_hyper if hyper is None else hyper
         params = AttackParams(scheduler=broadcast(sched_params, b) if which != "control" else sched_params,
                               perturb=broadcast(hyper, b), budget=budget)
-        m, _ = self._fn(which)(keys, self.env_params, self.victim_params, params)
+        args = (keys, self.env_params, self.victim_params, params)
+        if getattr(self, "_mesh", None) is None:
+            m, _ = self._fn(which)(*args)
+        else:
+            m, _ = call_padded(self._fn(which), self._mesh, args, (0, None, None, 0), out_axis=(0, 1))
         return m
 
     def reference(self, seeds: Sequence[int]) -> list[dict]:

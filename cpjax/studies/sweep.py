@@ -69,6 +69,7 @@ class SweepConfig:
     out: str = field(default="runs/sweep_delta", metadata={"help": "output folder (a subfolder per env)"})
     resume: bool = field(default=True, metadata={"help": "continue an identical earlier run in --out"})
     progress: bool = field(default=True, metadata={"help": "show a progress bar"})
+    devices: str = field(default="1", metadata={"help": "split each batch of seeds over this many devices ('all' or an int)"})
 
     def __post_init__(self):
         from cpjax.envs import ENV_NAMES
@@ -113,7 +114,7 @@ class SweepConfig:
     def numbers(self) -> dict:
         """Everything that changes the numbers (not the output folder, progress or resume flags)."""
         d = dataclasses.asdict(self)
-        for k in ("out", "resume", "progress", "quick"):
+        for k in ("out", "resume", "progress", "quick", "devices"):
             d.pop(k)
         return d
 
@@ -166,7 +167,8 @@ def run_sweep(cfg: SweepConfig) -> dict:
     )
     force = cfg.perturbation == "force"
     study = Study(setup.env, setup.env_params, setup.policy, setup.victim_params, setup.scheduler,
-                  None if force else setup.perturbation, setup.perturb_hyper, cfg.max_steps, force=force)
+                  None if force else setup.perturbation, setup.perturb_hyper, cfg.max_steps, force=force,
+                  devices=cfg.devices)
     knob = lambda d: CPParams(delta=jnp.float32(d), predictor=setup.predictor_params)  # noqa: E731
 
     state = {"reference": None, "budgets": {}, "partial": {}}

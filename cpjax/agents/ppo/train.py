@@ -11,6 +11,11 @@ Usage::
 
 or simply ``trainer, state, history = train(cfg, env)`` (a thin loop with a tqdm bar, optional
 checkpoints and resume).  Everything is a function of the seed: same seed, same parameters.
+
+Data-parallel: ``make_train(cfg, env, devices=2)`` (or ``"all"``) splits the B envs, and every
+minibatch, over devices (``cpjax.sharding``'s mesh, sharding constraints under the same ``jit``): the
+same program as on one device, so the same training run up to the order of float sums; XLA
+all-reduces the gradients.
 """
 
 from __future__ import annotations
@@ -52,6 +57,7 @@ from cpjax.agents.ppo.networks import (
     victim_variables,
 )
 from cpjax.envs.wrappers import AutoReset, EpisodeStats, VecEnv
+from cpjax.sharding import batch_sharding, make_mesh, replicated, resolve_devices
 from cpjax.types import BoxSpace, Env, Params, PRNGKey, PyTree
 
 __all__ = [
@@ -167,6 +173,7 @@ def make_train(
     env: Env,
     env_params: PyTree | None = None,
     head: nn.Module | None = None,
+    devices: int | str = 1,
 ) -> PPOTrainer:
     """Build PPO's pure functions for ``env``.
 
@@ -178,9 +185,16 @@ def make_train(
       env_params: the env's params (default ``env.default_params``).
       head: the policy's distribution head (default from the action space).  Any module
         returning a ``cpjax.agents.distributions`` distribution works, including ``JointHead``.
+      devices: data-parallel over this many devices (``"all"`` or an int); ``num_envs`` and the
+        minibatch size must split evenly over them.
     Returns:
       a :class:`PPOTrainer`.
     """
+    n_dev = resolve_devices(devices)
+    mb = config.steps_per_iter // config.minibatches
+    if config.num_envs % n_dev or mb % n_dev:
+        raise ValueError(f"devices={devices!r}: num_envs ({config.num_envs}) and the minibatch size ({mb}) "
+                         f"must be multiples of the device count ({n_dev})")
     env_params = env.default_params if env_params is None else env_params
     # the seed (init takes a key) and, without lr annealing, total_steps do not enter the compiled
     # functions: drop them from the cache key so seeds and run lengths share one compilation
@@ -188,9 +202,9 @@ def make_train(
         config, seed=0, total_steps=config.total_steps if config.anneal_lr else 0
     )
     try:
-        fns = _cached_functions(static, env, head)
+        fns = _cached_functions(static, env, head, n_dev)
     except TypeError:  # an unhashable env or head: build uncached
-        fns = _functions(static, env, head)
+        fns = _functions(static, env, head, n_dev)
     return PPOTrainer(
         config=config,
         env=env,
@@ -204,8 +218,20 @@ def make_train(
     )
 
 
-def _functions(cfg: PPOConfig, env: Env, head: nn.Module | None) -> PPOFunctions:
+def _functions(cfg: PPOConfig, env: Env, head: nn.Module | None, devices: int = 1) -> PPOFunctions:
     venv = VecEnv(EpisodeStats(AutoReset(env)), cfg.num_envs)
+    mesh = make_mesh(devices) if devices > 1 else None
+
+    def on_envs(tree: PyTree, axis: int = 0) -> PyTree:
+        """Data split over the devices along ``axis`` (the envs / samples); identity on one device."""
+        return tree if mesh is None else jax.lax.with_sharding_constraint(tree, batch_sharding(mesh, axis))
+
+    def placed(state: PPOState) -> PPOState:
+        """The envs split over the devices, everything else a copy on each."""
+        if mesh is None:
+            return state
+        state = jax.lax.with_sharding_constraint(state, replicated(mesh))
+        return state.replace(env_state=on_envs(state.env_state), obs=on_envs(state.obs))
     eval_venv = VecEnv(AutoReset(env), cfg.eval_envs)
     nets = make_ppo_networks(
         env.action_space, cfg.actor_hidden, cfg.critic_hidden, cfg.activation, head
@@ -226,7 +252,7 @@ def _functions(cfg: PPOConfig, env: Env, head: nn.Module | None) -> PPOFunctions
             "critic": nets.critic.init(k_critic, dummy),
         }
         obs, env_state = venv.reset(k_env, env_params)
-        return PPOState(
+        return placed(PPOState(
             params=params,
             opt_state=tx.init(params),
             obs_stats=init_running_stats(env.obs_dim),
@@ -234,7 +260,7 @@ def _functions(cfg: PPOConfig, env: Env, head: nn.Module | None) -> PPOFunctions
             obs=obs,
             key=k_state,
             iteration=jnp.zeros((), jnp.int32),
-        )
+        ))
 
     def rollout(state: PPOState, key: PRNGKey, env_params: PyTree):
         """``rollout_len`` steps of the B envs under the sampling policy; leaves ``[T, B, ...]``."""
@@ -289,7 +315,7 @@ def _functions(cfg: PPOConfig, env: Env, head: nn.Module | None) -> PPOFunctions
             shuffled = jax.tree_util.tree_map(
                 lambda x: jnp.reshape(x[perm], (cfg.minibatches, mb) + x.shape[1:]), batch
             )
-            return jax.lax.scan(minibatch_step, carry, shuffled)
+            return jax.lax.scan(minibatch_step, carry, on_envs(shuffled, axis=1))
 
         (params, opt_state), metrics = jax.lax.scan(
             epoch, (params, opt_state), jax.random.split(key, cfg.epochs)
@@ -298,7 +324,9 @@ def _functions(cfg: PPOConfig, env: Env, head: nn.Module | None) -> PPOFunctions
 
     def update_step(state: PPOState, env_params: PyTree) -> tuple[PPOState, dict]:
         key, k_roll, k_sgd = jax.random.split(state.key, 3)
+        state = placed(state)
         env_state, obs, traj = rollout(state, k_roll, env_params)
+        traj = on_envs(traj, axis=1)  # [T, B, ...]
 
         next_value = nets.critic.apply(
             state.params["critic"], norm(state.obs_stats, traj["final_obs"])
@@ -340,7 +368,7 @@ def _functions(cfg: PPOConfig, env: Env, head: nn.Module | None) -> PPOFunctions
             key=key,
             iteration=state.iteration + 1,
         )
-        return new, metrics
+        return placed(new), metrics
 
     @jax.jit
     def update(state: PPOState, env_params: PyTree) -> tuple[PPOState, dict]:
@@ -446,6 +474,7 @@ def train(
     checkpoint_every: int = 0,
     resume: bool = False,
     on_call: Callable[[PPOState, dict], None] | None = None,
+    devices: int | str = 1,
 ) -> tuple[PPOTrainer, PPOState, list[dict]]:
     """Train PPO for ``config.total_steps`` env steps with a thin Python loop.
 
@@ -456,10 +485,11 @@ def train(
         calls if > 0).
       resume: continue from ``checkpoint_path`` if it exists.
       on_call: ``on_call(state, row)`` after each jitted call (logging); returning True stops early.
+      devices: data-parallel over this many devices (``"all"`` or an int; :func:`make_train`).
     Returns:
       ``(trainer, state, history)``; ``history`` holds one dict of floats per jitted call.
     """
-    trainer = make_train(config, env, env_params, head)
+    trainer = make_train(config, env, env_params, head, devices)
     state, history = train_resumable(
         trainer.update,
         lambda: trainer.init(jax.random.key(config.seed)),

@@ -26,7 +26,7 @@ def train(config, attack_env: AttackEnv, env_params: AttackEnvParams, **kwargs):
       attack_env: the :class:`AttackEnv`.
       env_params: its ``AttackEnvParams`` (victim, budget, ...).
       **kwargs: forwarded to ``ppo.train`` (``checkpoint_path``, ``checkpoint_every``, ``resume``,
-        ``progress``, ``on_call``); ``init_log_std`` and ``init_attack_logit`` go to the head
+        ``progress``, ``on_call``, ``devices``: data-parallel PPO); ``init_log_std`` and ``init_attack_logit`` go to the head
         (:func:`antagonist_head`).
     Returns:
       ``(trainer, state, history)`` as ``ppo.train``.
@@ -50,6 +50,7 @@ def train_budgets(
     checkpoint_every: int = 0,
     resume: bool = False,
     on_call=None,
+    devices: int | str = 1,
 ):
     """Train one antagonist per budget N in one program: PPO's update ``vmap``-ped over the budget.
 
@@ -67,6 +68,7 @@ def train_budgets(
       init_log_std, init_attack_logit, progress, checkpoint_path, checkpoint_every, resume, on_call: as
         :func:`train` (the two ``init_`` arguments go to :func:`antagonist_head`)
         (the checkpoint holds all budgets' states; it resumes only for the same budgets).
+      devices: each budget's envs split over this many devices (``"all"`` or an int; ``ppo.make_train``).
     Returns:
       ``(trainer, state, history)``: ``state`` is a ``PPOState`` whose leaves have a leading
       ``[len(budgets)]`` axis (:func:`budget_slice` takes one out, for :func:`export_antagonist`);
@@ -78,7 +80,7 @@ def train_budgets(
     budgets = tuple(int(n) for n in budgets)
     if not budgets or min(budgets) < 1 or len(set(budgets)) != len(budgets):
         raise ValueError(f"budgets must be distinct ints >= 1, got {budgets}")
-    trainer = make_train(config, attack_env, env_params, attack_env.head(init_log_std, init_attack_logit))
+    trainer = make_train(config, attack_env, env_params, attack_env.head(init_log_std, init_attack_logit), devices)
     fns = trainer.fns
     batched = env_params.replace(budget=jnp.asarray(budgets, jnp.int32))
     axes = jax.tree_util.tree_map(lambda _: None, env_params).replace(budget=0)

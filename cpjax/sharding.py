@@ -1,0 +1,153 @@
+"""Devices for data parallelism: one mesh axis over the first n devices, and a batch placed on it.
+
+Everything sharded in cpjax uses one 1-D ``Mesh`` whose axis is named ``AXIS``: the K candidates of
+a CP decision (``CPConfig.devices``), the seeds of a study (``Study(devices=...)``) and PPO's
+environments (``make_train(..., devices=...)``).  A batch whose size is not a multiple of the device
+count is padded with copies of its last entry and the padding is dropped after (``pad_batch`` /
+``unpad``); the padded entries are ordinary, valid work whose results nobody reads.
+
+    mesh = make_mesh("all")                      # or make_mesh(2)
+    fn = shard_batched(run, mesh, (0, None, None, 0))
+    metrics = call_padded(fn, mesh, (keys, env_params, victim_params, params), (0, None, None, 0))
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable, Sequence
+
+import jax
+import jax.numpy as jnp
+from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
+
+from cpjax.types import PyTree
+
+AXIS = "d"  # the one mesh axis: data / candidates
+
+__all__ = ["AXIS", "resolve_devices", "make_mesh", "batch_sharding", "replicated", "pad_batch", "unpad",
+           "shard_batch", "shard_batched", "call_padded"]
+
+
+def resolve_devices(devices: int | str | None) -> int:
+    """The device count an option names: ``"all"`` / ``0`` / ``None`` -> every device, an int (or its
+    string) -> that many.
+
+    Raises:
+      ValueError: not ``"all"`` or an int in ``1..jax.device_count()``.
+    """
+    n_avail = jax.device_count()
+    if devices is None or devices == "all" or devices == 0 or devices == "0":
+        return n_avail
+    try:
+        n = int(devices)
+    except (TypeError, ValueError):
+        raise ValueError(f"devices must be 'all' or an int >= 1, got {devices!r}") from None
+    if not 1 <= n <= n_avail:
+        raise ValueError(
+            f"devices={devices!r}: need 1 <= devices <= {n_avail} (jax.device_count() on "
+            f"{jax.default_backend()}; on the CPU, XLA_FLAGS=--xla_force_host_platform_device_count=N)"
+        )
+    return n
+
+
+def make_mesh(devices: int | str | Sequence[jax.Device] | None = "all") -> Mesh:
+    """A 1-D mesh with axis ``AXIS`` over the first ``devices`` of ``jax.devices()`` (or those given)."""
+    if isinstance(devices, (list, tuple)):
+        devs = list(devices)
+    else:
+        devs = jax.devices()[: resolve_devices(devices)]
+    return Mesh(devs, (AXIS,))
+
+
+def batch_sharding(mesh: Mesh, axis: int = 0) -> NamedSharding:
+    """Arrays split over the mesh along dimension ``axis`` (the batch), replicated otherwise."""
+    return NamedSharding(mesh, P(*([None] * axis), AXIS))
+
+
+def replicated(mesh: Mesh) -> NamedSharding:
+    """A full copy on every device of the mesh."""
+    return NamedSharding(mesh, P())
+
+
+def _size(tree: PyTree, axis: int = 0) -> int:
+    sizes = {x.shape[axis] for x in jax.tree.leaves(tree)}
+    if len(sizes) != 1:
+        raise ValueError(f"every leaf of a batch needs the same size on axis {axis}, got sizes {sorted(sizes)}")
+    return sizes.pop()
+
+
+def pad_batch(tree: PyTree, multiple: int, axis: int = 0) -> tuple[PyTree, int]:
+    """Pad every leaf along ``axis`` to a multiple of ``multiple`` with copies of its last entry.
+
+    Returns:
+      ``(padded, b)``: ``b`` the original size, for :func:`unpad`.
+    """
+    b = _size(tree, axis)
+    pad = -b % multiple
+    if not pad:
+        return tree, b
+
+    def one(x):
+        last = jax.lax.slice_in_dim(x, b - 1, b, axis=axis)
+        reps = [1] * x.ndim
+        reps[axis] = pad
+        return jnp.concatenate([x, jnp.tile(last, reps)], axis=axis)
+
+    return jax.tree.map(one, tree), b
+
+
+def unpad(tree: PyTree, b: int, axis: int = 0) -> PyTree:
+    """The first ``b`` entries along ``axis`` of every leaf (drops :func:`pad_batch`'s padding)."""
+    return jax.tree.map(lambda x: jax.lax.slice_in_dim(x, 0, b, axis=axis), tree)
+
+
+def shard_batch(tree: PyTree, mesh: Mesh, axis: int = 0, pad: bool = True) -> tuple[PyTree, int]:
+    """Place a batch split over the mesh along ``axis``, padded to a multiple of the device count.
+
+    Args:
+      tree: leaves ``[B, ...]`` (``axis=0``).
+      pad: False refuses a B that is not a multiple of the device count instead of padding.
+    Returns:
+      ``(sharded, b)``: the placed (padded) batch and the original B.
+    """
+    n = mesh.devices.size
+    if not pad and _size(tree, axis) % n:
+        raise ValueError(f"a batch of {_size(tree, axis)} does not split over {n} devices; pad it or change its size")
+    tree, b = pad_batch(tree, n, axis)
+    return jax.device_put(tree, batch_sharding(mesh, axis)), b
+
+
+def _spec(axis: int | None) -> P:
+    """A batch axis (``in_axes`` style: an int, or ``None`` for replicated) as a ``PartitionSpec``."""
+    return P() if axis is None else P(*([None] * axis), AXIS)
+
+
+def shard_batched(fn: Callable, mesh: Mesh, in_axes: Sequence[int | None], out_axis: Any = 0) -> Callable:
+    """``fn`` run on every device on its slice of the batch (``shard_map``, no collectives).
+
+    ``fn`` must treat the entries of its batch independently (a ``vmap`` of single-instance code),
+    so that running it per slice equals running it on the whole batch.
+
+    Args:
+      in_axes: per positional argument, the batch axis (``0``) or ``None`` (replicated).
+      out_axis: the batch axis of the outputs (an int, or a pytree prefix of ints / ``None``).
+    """
+    out_specs = jax.tree.map(_spec, out_axis, is_leaf=lambda a: a is None)
+    in_specs = tuple(_spec(a) for a in in_axes)
+    return jax.shard_map(fn, mesh=mesh, in_specs=in_specs, out_specs=out_specs, check_vma=False)
+
+
+def call_padded(fn: Callable, mesh: Mesh, args: tuple, in_axes: Sequence[int | None], out_axis: Any = 0) -> Any:
+    """Calls a :func:`shard_batched` ``fn`` on a batch of any size: pads the batched arguments to a
+    multiple of the device count, and drops the padding from the outputs (along ``out_axis``)."""
+    n = mesh.devices.size
+    b = None
+    padded = []
+    for x, a in zip(args, in_axes):
+        if a is not None:
+            x, b = pad_batch(x, n, a)
+        padded.append(x)
+    out = fn(*padded)
+    if b is None:
+        return out
+    return jax.tree.map(lambda ax, o: o if ax is None else unpad(o, b, ax), out_axis, out,
+                        is_leaf=lambda a: a is None) if not isinstance(out_axis, int) else unpad(out, b, out_axis)
