@@ -26,11 +26,13 @@ from typing import Callable
 
 import jax.numpy as jnp
 
+from cpjax.envs.atari_ram import RAM_SIZE, breakout_positions, pong_positions
 from cpjax.types import Array
 
 __all__ = [
     "DELTA_GRIDS",
     "DIVERGENCES",
+    "breakout_paddle_ball",
     "default_deltas",
     "driving_track_pos",
     "get_divergence",
@@ -39,6 +41,7 @@ __all__ = [
     "hopper_height",
     "hopper_pitch",
     "pendulum_angle",
+    "pong_paddle_ball",
     "walker_fall",
     "walker_height",
     "walker_pitch",
@@ -182,6 +185,63 @@ def driving_track_pos(obs: Array) -> Array:
     return jnp.abs(obs[..., DRIVING_TRACK_POS_INDEX])
 
 
+# ---------------------------------------------------------------------------------------- atari
+def _paddle_ball(pos) -> Array:
+    """``p · dist``: p = 1 while the ball is in play and moves toward the agent, else 0."""
+    dist = jnp.hypot(pos.ball_x - pos.paddle_x, pos.ball_y - pos.paddle_y)
+    return pos.toward * pos.in_play * dist
+
+
+def pong_paddle_ball(obs: Array) -> Array:
+    """Pong danger, the paper's ``T = p(s)·dist(paddle, ball)`` read off the RAM.
+
+    Why it signals danger: a point is lost when the ball passes the agent's (right) paddle.  dist is
+    the Euclidean distance in screen pixels between the ball's centre and the paddle's centre
+    (decoded by ``cpjax.envs.atari_ram.pong_positions``); p, the paper's "probability of the ball
+    approaching the right edge", is taken as certain: 1 while the ball is in play and its x velocity
+    byte (ram[58]) says it moves right, 0 otherwise (after a return, or between points).  So T grows
+    as the ball nears the edge out of the paddle's reach and keeps growing once it has passed it;
+    a returned ball gives 0.  Limitation: once the ball has left the field (``ball_y`` byte 0) T is
+    0 again, some 5 agent steps after it passed the paddle; with M = N = 2 the look-ahead ends first.
+
+    Args:
+      obs: ``[..., K]`` whose last 128 entries are the RAM bytes: the Atari env's observation
+        (``cpjax.envs.atari``: pixels then RAM) or a RAM model's prediction ``[128]``.
+    Returns:
+      scalar T in pixels (0 to ~150).
+    """
+    return _paddle_ball(pong_positions(obs[..., -RAM_SIZE:]))
+
+
+def breakout_paddle_ball(obs: Array) -> Array:
+    """Breakout danger, ``T = p(s)·dist(paddle, ball)`` read off the RAM.
+
+    Why it signals danger: a life is lost when the ball falls past the paddle.  dist is the
+    Euclidean pixel distance between ball and paddle centres (``atari_ram.breakout_positions``);
+    p, the paper's "probability of the ball falling to the bottom", is 1 while the ball is in play
+    and falling (its y velocity byte ram[103] positive), else 0.  T therefore measures how far the
+    paddle is from a falling ball and keeps growing once the ball is below the paddle's row.
+
+    Args:
+      obs: ``[..., K]`` whose last 128 entries are the RAM bytes (env observation or RAM model).
+    Returns:
+      scalar T in pixels.
+    """
+    return _paddle_ball(breakout_positions(obs[..., -RAM_SIZE:]))
+
+
+def pong_dist(obs: Array) -> Array:
+    """Pong ``dist(paddle, ball)`` alone (p = 1 whenever the ball is in play)."""
+    pos = pong_positions(obs[..., -RAM_SIZE:])
+    return pos.in_play * jnp.hypot(pos.ball_x - pos.paddle_x, pos.ball_y - pos.paddle_y)
+
+
+def breakout_dist(obs: Array) -> Array:
+    """Breakout ``dist(paddle, ball)`` alone (p = 1 whenever the ball is in play)."""
+    pos = breakout_positions(obs[..., -RAM_SIZE:])
+    return pos.in_play * jnp.hypot(pos.ball_x - pos.paddle_x, pos.ball_y - pos.paddle_y)
+
+
 # ------------------------------------------------------------------------------------- registry
 # env name -> {kind -> T(obs)}.  Register a new task's divergence by adding an entry here.
 def driving_track_pos_signed(obs: Array) -> Array:
@@ -198,6 +258,9 @@ DIVERGENCES: dict[str, dict[str, Callable[[Array], Array]]] = {
     # ---- driving divergences ---------------------------------------------------------------
     "driving": {"default": driving_track_pos, "track_pos": driving_track_pos,
                 "track_pos_signed": driving_track_pos_signed},
+    # ---- Atari (ale-py), cpjax.envs.atari: T reads the RAM, the last 128 entries --------------
+    "pong": {"default": pong_paddle_ball, "paddle_ball": pong_paddle_ball, "dist": pong_dist},
+    "breakout": {"default": breakout_paddle_ball, "paddle_ball": breakout_paddle_ball, "dist": breakout_dist},
 }
 
 # Default Δ grids, in the units of each task's default divergence: driving |trackPos| (1 = the road's
@@ -209,6 +272,9 @@ DELTA_GRIDS: dict[str, tuple[float, ...]] = {
     "hopper": (0.0, 0.1, 0.2, 0.4, 0.6, 0.8),
     "walker2d": (0.0, 0.1, 0.2, 0.4, 0.6, 0.8),
     "halfcheetah": (0.0, 0.05, 0.1, 0.2, 0.4, 0.8),
+    # Atari p·dist in screen pixels; the paper's working ranges (Pong [9, 56], Breakout [23, 43]) inside
+    "pong": (0.0, 4.0, 9.0, 16.0, 24.0, 32.0, 40.0, 48.0, 56.0, 70.0),
+    "breakout": (0.0, 10.0, 17.0, 23.0, 28.0, 33.0, 38.0, 43.0, 50.0, 60.0),
 }
 
 # normalised name (see ``_key``) -> registry key, for names that do not normalise to their key
@@ -227,7 +293,7 @@ def get_divergence(env_name: str, kind: str = "default") -> Callable[[Array], Ar
 
     Args:
       env_name: a key of ``DIVERGENCES`` (``inverted_pendulum``, ``hopper``, ``walker2d``,
-        ``halfcheetah``, ``driving``), a gym-style alias (``Hopper``, ``HalfCheetah-v4``, ...) or
+        ``halfcheetah``, ``driving``, ``pong``, ``breakout``), a gym-style alias (``Hopper``, ``HalfCheetah-v4``, ...) or
         ``driving-discrete`` (same observation as ``driving``).
       kind: which divergence of that task; ``"default"`` or one listed in ``DIVERGENCES[env]``.
     Returns:

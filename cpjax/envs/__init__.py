@@ -35,6 +35,10 @@ def make(name: str, **kwargs: Any):
         from cpjax.envs.torcs import TorcsEnv
 
         return TorcsEnv(**kwargs)
+    if name in ("pong", "breakout"):  # ALE (ale-py): numpy in and out, not jittable (not in ENV_NAMES)
+        from cpjax.envs.atari import AtariEnv
+
+        return AtariEnv(name, **kwargs)
     if name in MUJOCO:
         from cpjax.envs.mujoco import MujocoEnv
 

@@ -1,0 +1,263 @@
+"""The real Atari Pong and Breakout (ale-py, ROMs bundled) behind the ``Env`` protocol.
+
+Not jittable: ``step`` runs the Stella emulator on the host, numpy in and out (like
+``cpjax.envs.torcs``).  Unlike TORCS the state *is* forkable: ``AtariState.emulator`` holds the
+serialised emulator (``ALEInterface.cloneState().serialize()``, ~7.7 kB), and ``step`` restores it
+before acting, so stepping any state, any number of times, gives the same result.  That is how the
+Critical Point oracle scores all |A|^N sequences (``AtariSimulatorPredictor``).
+
+Preprocessing, each choice with its source:
+
+* frame skip 4, the action repeated, rewards summed, the observed frame the pixel-wise max of the
+  last two raw frames (Mnih et al. 2015 / 2016, the DQN and A3C papers; gym's ``MaxAndSkipEnv``);
+* no sticky actions (``repeat_action_probability = 0``: the ``*NoFrameskip-v4`` games the A3C era
+  trained on; Machado et al. 2018's 0.25 would make a fork's future random);
+* up to ``noop_max = 30`` no-op frames at reset, drawn from the reset key (Mnih et al. 2015's
+  evaluation protocol), so seeds give different episodes and the emulator is deterministic;
+* grayscale (ALE's luminance palette), rows 34..193 kept (exactly the field between Pong's walls,
+  whose top wall ends at row 33 and bottom wall starts at row 194; Karpathy's 80×80 Pong crop is
+  35..194), then 2×2 average pooling: 80×80, scaled to [0, 1] (the paper: "re-sized as 80*80 and
+  pixel values ... re-scaled to [0,1]"); Breakout's paddle rows 189..192 fall inside the crop;
+* 4 stacked frames, oldest first, the reset frame repeated to fill the stack (the paper: "4
+  continuous images");
+* the minimal action set (Pong 6, Breakout 4); rewards are the raw score changes (not clipped);
+  an episode ends at game over or after ``max_steps`` agent steps (27 000 = 108 000 frames, the
+  usual cap).  Losing a life does not end it (``info["lives"]`` tells).
+
+Observation: flat float32 ``[OBS_DIM = 4·80·80 + 128]``: ``obs[:PIXELS_DIM]`` the frame stack
+``[4, 80, 80]`` in [0, 1] (what the victim reads, ``pixels(obs)``), ``obs[PIXELS_DIM:]`` the RAM bytes
+as floats 0..255 (what T and the RAM model read; a pixel victim ignores it, so a perturbation's
+gradient there is 0).  Ball and paddle positions decode from the RAM (``cpjax.envs.atari_ram``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import flax.struct
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from cpjax.envs.atari_ram import POSITIONS, RAM_SIZE
+from cpjax.types import Array, DiscreteSpace, PRNGKey, StepResult
+
+FRAME_SIZE = 80
+STACK = 4
+PIXELS_DIM = STACK * FRAME_SIZE * FRAME_SIZE
+OBS_DIM = PIXELS_DIM + RAM_SIZE
+CROP_TOP = 34  # rows CROP_TOP .. CROP_TOP + 159 of the 210-row screen
+
+
+@dataclass(frozen=True)
+class AtariGame:
+    rom: str
+    num_actions: int  # the minimal action set
+
+
+GAMES = {"pong": AtariGame("pong", 6), "breakout": AtariGame("breakout", 4)}
+
+
+@flax.struct.dataclass
+class AtariParams:
+    """Per-episode settings (read on the host; not traced)."""
+
+    max_steps: int = 27_000  # agent steps per episode
+    noop_max: int = 30  # reset draws U{0..noop_max} no-op frames
+
+
+@flax.struct.dataclass
+class AtariState:
+    """One moment of a game; every leaf a fixed-shape array, so it also travels through ``jit``."""
+
+    emulator: np.ndarray  # [S] uint8: the serialised ALE state (S fixed per game)
+    frames: np.ndarray  # [4, 80, 80] uint8: the preprocessed frame stack, oldest first
+    ram: np.ndarray  # [128] uint8
+    t: np.ndarray  # int32: agent steps since reset
+    lives: np.ndarray  # int32
+    over: np.ndarray  # bool: game over
+
+
+def preprocess(gray: np.ndarray) -> np.ndarray:
+    """One 210×160 grayscale screen -> ``[80, 80]`` uint8 (crop rows 34..193, 2×2 mean)."""
+    field = gray[CROP_TOP : CROP_TOP + 2 * FRAME_SIZE].astype(np.float32)
+    return np.rint(field.reshape(FRAME_SIZE, 2, FRAME_SIZE, 2).mean((1, 3))).astype(np.uint8)
+
+
+def observation(frames: Array, ram: Array) -> Array:
+    """The flat observation ``[OBS_DIM]`` float32 of a frame stack ``[4, 80, 80]`` and RAM ``[128]``.
+
+    Works on numpy and on traced ``jnp`` arrays (the JAX side of ``AtariSimulatorPredictor``).
+    """
+    xp = np if isinstance(frames, np.ndarray) else jnp
+    pix = frames.reshape(-1).astype(xp.float32) / 255.0
+    return xp.concatenate([pix, ram.astype(xp.float32)])
+
+
+def pixels(obs: Array) -> Array:
+    """The victim's input: ``[..., OBS_DIM] -> [..., 4, 80, 80]`` in [0, 1]."""
+    return obs[..., :PIXELS_DIM].reshape(obs.shape[:-1] + (STACK, FRAME_SIZE, FRAME_SIZE))
+
+
+def ram_of(obs: Array) -> Array:
+    """The RAM part of an observation: ``[..., OBS_DIM] -> [..., 128]`` (bytes as floats)."""
+    return obs[..., PIXELS_DIM:]
+
+
+class AtariEnv:
+    """ALE Pong or Breakout; satisfies ``cpjax.types.Env`` with numpy in and out.
+
+    Args:
+      game: ``"pong"`` or ``"breakout"``.
+      frame_skip: emulator frames per agent step (4).
+    Raises:
+      ValueError: for an unknown game or a bad frame_skip.
+      ImportError: when ale-py is not installed (``pip install ale-py``).
+    """
+
+    jittable = False  # the host drivers (cpjax.studies.host_episode) call it eagerly
+
+    def __init__(self, game: str = "pong", frame_skip: int = 4):
+        if game not in GAMES:
+            raise ValueError(f"unknown Atari game {game!r}; allowed: {', '.join(GAMES)}")
+        if int(frame_skip) != frame_skip or frame_skip < 2:
+            raise ValueError(f"frame_skip must be an int >= 2 (the last two frames are max-pooled), got {frame_skip!r}")
+        import ale_py
+
+        self._ale_py = ale_py
+        self.name = game
+        self.game = GAMES[game]
+        self.frame_skip = int(frame_skip)
+        self.obs_dim = OBS_DIM
+        self.positions = POSITIONS[game]
+        ale = ale_py.ALEInterface()
+        ale.setLoggerMode(ale_py.LoggerMode.Error)
+        ale.setInt("random_seed", 0)
+        ale.setFloat("repeat_action_probability", 0.0)
+        ale.loadROM(ale_py.roms.get_rom_path(self.game.rom))
+        self.ale = ale
+        self.actions = list(ale.getMinimalActionSet())
+        if len(self.actions) != self.game.num_actions:
+            raise RuntimeError(f"{game}: ALE's minimal action set has {len(self.actions)} actions, expected {self.game.num_actions}")
+        self.action_space = DiscreteSpace(len(self.actions))
+        self.action_names = [a.name for a in self.actions]
+        self.emulator_size = len(ale.cloneState().serialize())
+        self._gray = np.empty((2, 210, 160), np.uint8)
+
+    @property
+    def default_params(self) -> AtariParams:
+        return AtariParams()
+
+    # ------------------------------------------------------------------------ emulator state
+    def clone(self) -> np.ndarray:
+        """The emulator's state now, serialised: ``[emulator_size]`` uint8."""
+        data = np.frombuffer(self.ale.cloneState().serialize(), np.uint8)
+        if data.size != self.emulator_size:
+            raise RuntimeError(f"{self.name}: a serialised ALE state of {data.size} bytes, expected {self.emulator_size}")
+        return data.copy()
+
+    def restore(self, state: AtariState) -> None:
+        """Put the emulator at ``state`` (any state of this game, from any ``AtariEnv``)."""
+        self.ale.restoreState(self._ale_py.ALEState(np.asarray(state.emulator, np.uint8).tobytes()))
+
+    def _state(self, frames: np.ndarray, t: int) -> AtariState:
+        return AtariState(
+            emulator=self.clone(), frames=frames, ram=self.ale.getRAM().copy(), t=np.int32(t),
+            lives=np.int32(self.ale.lives()), over=np.bool_(self.ale.game_over()),
+        )
+
+    # ------------------------------------------------------------------------------------ api
+    def reset(self, key: PRNGKey, params: AtariParams) -> tuple[np.ndarray, AtariState]:
+        """A new game after ``U{0..noop_max}`` no-op frames drawn from ``key``."""
+        self.ale.reset_game()
+        noops = int(jax.random.randint(key, (), 0, params.noop_max + 1))
+        for _ in range(noops):
+            self.ale.act(self.actions[0])
+        self.ale.getScreenGrayscale(self._gray[0])
+        frames = np.repeat(preprocess(self._gray[0])[None], STACK, 0)
+        state = self._state(frames, 0)
+        return self.observe(state, params), state
+
+    def step(self, key: PRNGKey, state: AtariState, action, params: AtariParams) -> StepResult:
+        """``frame_skip`` frames of ``action`` (an index into the minimal action set) from ``state``.
+
+        ``key`` is unused: with no sticky actions the game is deterministic given its state.
+        """
+        del key
+        index = int(np.asarray(action))
+        if not 0 <= index < self.action_space.n:
+            raise ValueError(f"action {index} out of range for {self.name} ({self.action_space.n} actions)")
+        self.restore(state)
+        a, reward = self.actions[index], 0.0
+        self._gray[0] = self._gray[1] = 0
+        for i in range(self.frame_skip):
+            reward += self.ale.act(a)
+            if i >= self.frame_skip - 2:
+                self.ale.getScreenGrayscale(self._gray[i - self.frame_skip + 2])
+            if self.ale.game_over():
+                if i < self.frame_skip - 1:  # ended early: the last frame seen is the one to keep
+                    self.ale.getScreenGrayscale(self._gray[1])
+                break
+        frame = preprocess(np.maximum(self._gray[0], self._gray[1]))
+        frames = np.concatenate([np.asarray(state.frames)[1:], frame[None]], 0)
+        new = self._state(frames, int(state.t) + 1)
+        truncated = bool(new.t >= params.max_steps) and not bool(new.over)
+        done = bool(new.over) or truncated
+        info = {"lives": int(new.lives), "truncated": truncated, "life_lost": int(new.lives) < int(state.lives)}
+        return StepResult(self.observe(new, params), new, np.float32(reward), done, info)
+
+    def observe(self, state: AtariState, params: AtariParams) -> np.ndarray:
+        """``[OBS_DIM]`` float32: the frame stack in [0, 1], then the RAM bytes."""
+        del params
+        return observation(np.asarray(state.frames), np.asarray(state.ram))
+
+    def screen(self, state: AtariState) -> np.ndarray:
+        """The raw RGB screen ``[210, 160, 3]`` uint8 at ``state`` (for checks and figures)."""
+        self.restore(state)
+        return self.ale.getScreenRGB()
+
+
+class AtariSimulatorPredictor:
+    """The real game as the Critical Point predictor: ``z`` is the ``AtariState`` itself.
+
+    ``step`` leaves JAX through ``jax.pure_callback``: the host restores each state, plays the
+    action and serialises the result, so ``CriticalPoint`` (jitted, candidates vmapped in chunks)
+    scores every sequence on the emulator unchanged: the oracle, forking by restore.  ``observe``
+    is plain JAX (``observation``).  ``params`` are the env's ``AtariParams``.
+    """
+
+    def __init__(self, env: AtariEnv):
+        self.env = env
+        self.action_space = env.action_space
+
+    def __hash__(self) -> int:
+        return hash(("atari-sim", id(self.env)))
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, AtariSimulatorPredictor) and other.env is self.env
+
+    def init(self, params, env_state: AtariState, obs: Array) -> AtariState:
+        del params, obs
+        return env_state
+
+    def _host_step(self, z: AtariState, action: np.ndarray) -> AtariState:
+        """Any leading batch shape ``[...]`` on every leaf (``vmap_method="broadcast_all"``)."""
+        lead = np.shape(action)
+        flat = jax.tree.map(lambda x: np.reshape(x, (-1,) + x.shape[len(lead):]), z)
+        acts = np.reshape(action, (-1,))
+        params = self.env.default_params
+        outs = []
+        for i in range(acts.shape[0]):
+            zi = jax.tree.map(lambda x: x[i], flat)
+            outs.append(self.env.step(None, zi, acts[i], params).state)
+        stacked = jax.tree.map(lambda *xs: np.stack(xs), *outs)
+        return jax.tree.map(lambda x, ref: np.reshape(x, lead + x.shape[1:]).astype(ref.dtype), stacked, z)
+
+    def step(self, params, z: AtariState, action: Array) -> AtariState:
+        del params
+        shapes = jax.tree.map(lambda x: jax.ShapeDtypeStruct(jnp.shape(x), jnp.result_type(x)), z)
+        return jax.pure_callback(self._host_step, shapes, z, jnp.asarray(action, jnp.int32), vmap_method="broadcast_all")
+
+    def observe(self, params, z: AtariState) -> Array:
+        del params
+        return observation(jnp.asarray(z.frames), jnp.asarray(z.ram))
