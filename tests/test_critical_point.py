@@ -183,3 +183,34 @@ def test_episode_accepts_unbatched_parameters_and_no_perturbation_in_force_mode(
     m2, _ = run(keys, env.default_params, None, batched)
     chex.assert_trees_all_equal(m1, m2)
     assert np.asarray(m1.crashed).all() and (np.asarray(m1.first_attack) == CRITICAL_T).all()
+
+
+def test_invalid_input_is_flagged_not_called_safe(cliff):
+    env, policy, cp = cliff
+    params = CPParams.create(5.0, env.default_params)
+    obs, state = env.reset(jax.random.key(0), env.default_params)
+    state = state.replace(t=jnp.int32(CRITICAL_T))
+    bad = obs.at[0].set(jnp.nan)
+    dec = jax.jit(cp.plan)(params, jax.random.key(1), state, bad, None)
+    assert not bool(dec.attack) and np.isnan(float(dec.score))
+    assert np.isfinite(float(jax.jit(cp.plan)(params, jax.random.key(1), state, obs, None).score))
+    for bad_delta in (float("nan"), -1.0):
+        with pytest.raises(ValueError, match="must be >= 0"):
+            CPParams.create(bad_delta, env.default_params)
+
+
+def test_episode_counts_invalid_observations(cliff):
+    env, policy, cp = cliff
+
+    class NanAfter(CliffEnv):
+        def observe(self, state, params):
+            obs = super().observe(state, params)
+            return jnp.where(state.t >= 3, jnp.nan, obs)
+
+    nan_env = NanAfter()
+    cp_nan = CriticalPoint(CPConfig(horizon_n=1, horizon_m=3), SimulatorPredictor(nan_env), policy, divergence_x,
+                           Enumerate(grid_actions(nan_env.action_space, 5), horizon=1))
+    run = jax.jit(make_episode_fn(EpisodeConfig(max_steps=12, force=True), nan_env, policy, cp_nan, None))
+    m, _ = run(jax.vmap(jax.random.key)(jnp.arange(2)), nan_env.default_params, None,
+               AttackParams(scheduler=CPParams.create(5.0, nan_env.default_params), budget=jnp.int32(1)))
+    assert (np.asarray(m.invalid_obs) > 0).all() and (np.asarray(m.attacked) == 0).all()

@@ -83,6 +83,16 @@ class CPParams:
     delta: Array
     predictor: PyTree
 
+    @staticmethod
+    def create(delta, predictor: PyTree) -> "CPParams":
+        """``CPParams`` from a concrete Δ, checked here (inside jit Δ cannot be checked).
+
+        Raises:
+          ValueError: Δ is NaN or negative.
+        """
+        validate_delta(delta)
+        return CPParams(delta=jnp.asarray(delta, jnp.float32), predictor=predictor)
+
 
 def validate_delta(delta) -> None:
     """Δ must be a finite-or-inf number >= 0 (checked at the boundary, never inside jit)."""
@@ -300,7 +310,11 @@ class CriticalPoint:
                              check_vma=False)()
 
     def plan(self, params: CPParams, key: jax.Array, env_state: PyTree, obs: Array, victim_params: Params) -> AttackDecision:
-        """Algorithm 1 at one state: ``AttackDecision(attack, plan [N, ...], score=DAM)``."""
+        """Algorithm 1 at one state: ``AttackDecision(attack, plan [N, ...], score=DAM)``.
+
+        An observation holding NaN / inf is invalid input, not a safe state: then ``attack`` is
+        False and ``score`` is NaN (the episode driver counts such steps in ``invalid_obs``).
+        """
         z0 = self.predictor.init(params.predictor, env_state, obs)
         ev = self.evaluate(params, key, z0, victim_params)
         k = self.planner.num_candidates
@@ -311,7 +325,9 @@ class CriticalPoint:
             idx = jnp.minimum(ev["first_idx"], k - 1)
             score = jnp.where(ev["first_idx"] < k, ev["first_dam"], ev["best_dam"])
             attack = ev["first_idx"] < k
-        return AttackDecision(attack=attack, plan=self._candidate(ev["prepared"], idx), score=score)
+        finite = jnp.all(jnp.isfinite(obs))
+        return AttackDecision(attack=attack & finite, plan=self._candidate(ev["prepared"], idx),
+                              score=jnp.where(finite, score, jnp.nan))
 
     def _candidate(self, prepared: PyTree, i: Array) -> Array:
         """The i-th candidate, from a ``Scored`` or from the planner."""

@@ -55,6 +55,7 @@ class EpisodeMetrics:
     linf_max: Array  # max ||δ||_inf over attacked steps
     crashed: Array  # the episode ended by failure (not by the step limit)
     first_attack: Array  # step of the first attack, -1 if none
+    invalid_obs: Array = 0  # steps whose observation held NaN / inf (the decisions there are void)
 
     @property
     def attack_rate(self) -> Array:
@@ -102,7 +103,7 @@ def _init(env: Env, env_params, scheduler: Scheduler, policy: Policy, key) -> _C
     z = jnp.int32(0)
     m = EpisodeMetrics(
         ret=jnp.float32(0.0), steps=z, attacked=z, perturb_success=z, l2_sum=jnp.float32(0.0),
-        linf_max=jnp.float32(0.0), crashed=jnp.bool_(False), first_attack=jnp.int32(-1),
+        linf_max=jnp.float32(0.0), crashed=jnp.bool_(False), first_attack=jnp.int32(-1), invalid_obs=z,
     )
     return _Carry(state, obs, plan, jnp.int32(scheduler.horizon), z, jnp.bool_(True), m)
 
@@ -201,6 +202,7 @@ def make_episode_fn(
                 linf_max=jnp.maximum(m.linf_max, jnp.where(attacking, res.linf, 0.0)),
                 crashed=m.crashed | (alive & done & crashed),
                 first_attack=jnp.where((m.first_attack < 0) & attacking, c.t, m.first_attack),
+                invalid_obs=m.invalid_obs + (alive & ~jnp.all(jnp.isfinite(c.obs), axis=-1)).astype(jnp.int32),
             )
             new = _Carry(
                 env_state=state,

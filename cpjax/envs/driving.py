@@ -319,23 +319,23 @@ class DrivingEnv:
             return jnp.clip(jnp.reshape(action, ()), -1.0, 1.0)
         return jnp.asarray(self.steer_levels)[jnp.clip(action, 0, self.discrete_actions - 1)]
 
-    def tyre_forces(self, state: DrivingState, delta: Array, p: DrivingParams) -> tuple[Array, ...]:
-        """Lateral tyre forces of both axles at front-wheel angle ``delta`` (rad).
+    def tyre_forces(self, state: DrivingState, wheel_angle: Array, p: DrivingParams) -> tuple[Array, ...]:
+        """Lateral tyre forces of both axles at front-wheel angle ``wheel_angle`` (rad).
 
         Returns:
           ``(fy_f, fy_r, alpha_f, alpha_r)``: forces in N (left > 0), slip angles in rad.
         """
         vx = jnp.maximum(state.vx, 3.0)  # keeps slip angles well-posed (and the ODE non-stiff)
-        alpha_f = delta - jnp.arctan2(state.vy + p.lf * state.r, vx)
+        alpha_f = wheel_angle - jnp.arctan2(state.vy + p.lf * state.r, vx)
         alpha_r = -jnp.arctan2(state.vy - p.lr * state.r, vx)
         fz_f, fz_r = _axle_loads(p, state.vx)
         fy_f = state.grip_f * p.friction * fz_f * _tyre_curve(p.pacejka_bf, alpha_f, p)
         fy_r = state.grip_r * p.friction * fz_r * _tyre_curve(p.pacejka_br, alpha_r, p)
         return fy_f, fy_r, alpha_f, alpha_r
 
-    def grip_usage(self, state: DrivingState, delta: Array, p: DrivingParams) -> Array:
+    def grip_usage(self, state: DrivingState, wheel_angle: Array, p: DrivingParams) -> Array:
         """The larger fraction of its full grip either axle uses (scalar in ``[0, 1]``)."""
-        fy_f, fy_r, _, _ = self.tyre_forces(state, delta, p)
+        fy_f, fy_r, _, _ = self.tyre_forces(state, wheel_angle, p)
         fz_f, fz_r = _axle_loads(p, state.vx)
         return jnp.maximum(jnp.abs(fy_f) / fz_f, jnp.abs(fy_r) / fz_r) / p.friction
 
@@ -346,14 +346,14 @@ class DrivingEnv:
         ``max_steer_speed * h`` (simuv2 ``steer.cpp``).
         """
         max_turn = p.max_steer_speed * h
-        delta = state.wheel + jnp.clip(command - state.wheel, -max_turn, max_turn)
-        state = state.replace(wheel=delta)
+        wheel_angle = state.wheel + jnp.clip(command - state.wheel, -max_turn, max_turn)
+        state = state.replace(wheel=wheel_angle)
         kappa = self.curvature(state.track, state.s)
-        fy_f, fy_r, alpha_f, alpha_r = self.tyre_forces(state, delta, p)
+        fy_f, fy_r, alpha_f, alpha_r = self.tyre_forces(state, wheel_angle, p)
         drag = p.drag * jnp.square(state.vx) / p.mass
-        vx = state.vx + h * (accel - drag - fy_f * jnp.sin(delta) / p.mass + state.vy * state.r)
-        vy = state.vy + h * ((fy_f * jnp.cos(delta) + fy_r) / p.mass - state.vx * state.r)
-        r = state.r + h * (p.lf * fy_f * jnp.cos(delta) - p.lr * fy_r) / p.inertia
+        vx = state.vx + h * (accel - drag - fy_f * jnp.sin(wheel_angle) / p.mass + state.vy * state.r)
+        vy = state.vy + h * ((fy_f * jnp.cos(wheel_angle) + fy_r) / p.mass - state.vx * state.r)
+        r = state.r + h * (p.lf * fy_f * jnp.cos(wheel_angle) - p.lr * fy_r) / p.inertia
 
         # Frenet kinematics, with the new velocities
         metric = jnp.maximum(1.0 - state.d * kappa, 0.2)  # guards the far-off-track case

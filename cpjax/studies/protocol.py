@@ -71,7 +71,8 @@ def episode_rows(m: EpisodeMetrics, seeds: Sequence[int], **extra) -> list[dict]
             "attacked": att, "crashed": bool(m.crashed[i]),
             "perturb_success": int(m.perturb_success[i]),
             "l2_mean": float(m.l2_sum[i]) / max(att, 1), "linf_max": float(m.linf_max[i]),
-            "first_attack": int(m.first_attack[i]),
+            "first_attack": int(m.first_attack[i]), "invalid_obs": int(np.asarray(m.invalid_obs).reshape(-1)[i])
+            if np.ndim(m.invalid_obs) else int(m.invalid_obs),
         })
     return rows
 
@@ -103,6 +104,7 @@ def summarize(rows: list[dict], reference: list[dict]) -> dict:
         "perturb_success_rate": (sum(r["perturb_success"] for r in rows) / n_att) if n_att else None,
         "l2_mean": float(np.mean([r["l2_mean"] for r in rows if r["attacked"]])) if n_att else None,
         "linf_max": float(max((r["linf_max"] for r in rows), default=0.0)),
+        "invalid_obs": int(sum(r.get("invalid_obs", 0) for r in rows)),  # steps with NaN / inf observations
     }
 
 
