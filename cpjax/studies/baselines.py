@@ -183,7 +183,7 @@ def plot(result: dict, path: Path) -> None:
     ax.set_xticks(x, [f"{r['method']}\n{r['knob']}={r['value']}" for r in rows], fontsize=8)
     ax.set_ylabel(f"return on {len(result['seeds']['test'])} test seeds (mean, 95% CI)")
     ax.set_title(f"{result['env']}: when to attack (budget {result['config']['budget']})", fontsize=9)
-    ax.legend(fontsize=8, loc="lower right")
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.0, 1.0))
     save_png(fig, path, dpi=110)
 
 
