@@ -7,8 +7,8 @@ count is padded with copies of its last entry and the padding is dropped after (
 ``unpad``); the padded entries are ordinary, valid work whose results nobody reads.
 
     mesh = make_mesh("all")                      # or make_mesh(2)
-    fn = shard_batched(run, mesh, (0, None, None, 0))
-    metrics = call_padded(fn, mesh, (keys, env_params, victim_params, params), (0, None, None, 0))
+    run = jax.jit(shard_batched(make_episode_fn(...), mesh, (0, None, None, 0), out_axis=(0, 1)))
+    metrics, trace = call_padded(run, mesh, (keys, env_params, victim_params, params), (0, None, None, 0), (0, 1))
 """
 
 from __future__ import annotations
@@ -149,5 +149,4 @@ def call_padded(fn: Callable, mesh: Mesh, args: tuple, in_axes: Sequence[int | N
     out = fn(*padded)
     if b is None:
         return out
-    return jax.tree.map(lambda ax, o: o if ax is None else unpad(o, b, ax), out_axis, out,
-                        is_leaf=lambda a: a is None) if not isinstance(out_axis, int) else unpad(out, b, out_axis)
+    return jax.tree.map(lambda ax, o: o if ax is None else unpad(o, b, ax), out_axis, out, is_leaf=lambda a: a is None)
