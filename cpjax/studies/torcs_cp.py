@@ -141,6 +141,11 @@ class SteeringLevels:
         return self.model.observe(params, z)
 
 
+def victim_path(cfg: TorcsCPConfig) -> str:
+    """The victim checkpoint a config attacks (the shipped driving-discrete one for ``discrete``)."""
+    return str(zoo.resolve(None, "driving-discrete", "victim")) if cfg.discrete else cfg.victim
+
+
 class TorcsSetup:
     """The TORCS env, victim, learned model, scheduler (CP or ST) and perturbation of one config."""
 
@@ -155,7 +160,7 @@ class TorcsSetup:
         self.env_params = self.env.default_params.replace(max_steps=cfg.max_steps)
         if cfg.discrete:  # trained on the JAX env (same observation layout and action space)
             self.policy, self.victim_params, self.victim_manifest = zoo.load_victim(
-                zoo.resolve(None, "driving-discrete", "victim"), DrivingEnv(discrete_actions=cfg.discrete))
+                victim_path(cfg), DrivingEnv(discrete_actions=cfg.discrete))
         else:
             self.policy, self.victim_params, self.victim_manifest = zoo.load_victim(cfg.victim, self.env)
         cont_env = self.env if not cfg.discrete else TorcsEnv(frame_skip=cfg.frame_skip)
@@ -218,7 +223,7 @@ def run_sweep(cfg: TorcsCPConfig, out: Path, command: str = "") -> dict:
     later = {"attack": "cp", "discrete": 0}
     ident = {"config": {k: v for k, v in dataclasses.asdict(cfg).items()
                         if k not in ("out", "quick", "env", "crash_seeds") and not (k in later and v == later[k])},
-             "victim_sha256": _digest(cfg.victim), "model_sha256": _digest(cfg.model)}
+             "victim_sha256": _digest(victim_path(cfg)), "model_sha256": _digest(cfg.model)}
     ident = json.loads(json.dumps(json_safe(ident)))
     path = out / "results.json"
     state = {"reference": None, "dam_quantiles": None, "deltas": None, "budgets": {}, "partial": {}}
@@ -232,7 +237,7 @@ def run_sweep(cfg: TorcsCPConfig, out: Path, command: str = "") -> dict:
 
     def save(final=False):
         res = {"identity": ident, "command": command, "config": dataclasses.asdict(cfg),
-               "seeds": dataclasses.asdict(seeds), "victim": {"path": cfg.victim, "natural": setup.victim_manifest.get("natural", {}).get("return_mean")},
+               "seeds": dataclasses.asdict(seeds), "victim": {"path": victim_path(cfg), "natural": setup.victim_manifest.get("natural", {}).get("return_mean")},
                "model": {"path": cfg.model, "heldout_errors": {k: v for k, v in setup.model_manifest["heldout_errors"].items() if k != "mse_1_per_feature"}},
                "robot_dt_s": 0.02, "env_dt_s": 0.02 * cfg.frame_skip, "episode_s": 0.02 * cfg.frame_skip * cfg.max_steps,
                "wall_s_this_run": time.time() - t0, **state, "table": _table(state), "complete": final}
