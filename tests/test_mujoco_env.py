@@ -266,4 +266,4 @@ def test_get_divergence_errors():
         dv.get_divergence("ant")
     with pytest.raises(ValueError, match="unknown divergence kind 'speed' for 'hopper'.*height"):
         dv.get_divergence("hopper", kind="speed")
-    assert set(dv.DIVERGENCES) == {*ENV_NAMES, "driving"}
+    assert set(dv.DIVERGENCES) == {*ENV_NAMES, "driving", "pong", "breakout"}

@@ -79,8 +79,8 @@ def test_sweep_defaults_follow_the_env():
     quick = SweepConfig(env="hopper", quick=True).effective()
     assert quick.test_seeds == 3 and set(quick.deltas) < set(DELTA_GRIDS["hopper"]) and len(quick.deltas) == 4
     assert default_deltas("Walker2d-v4") == DELTA_GRIDS["walker2d"]
-    with pytest.raises(ValueError, match="no default Δ grid for env 'pong'"):
-        default_deltas("pong")
+    with pytest.raises(ValueError, match="no default Δ grid for env 'ant'"):
+        default_deltas("ant")
 
 
 def test_compare_with_the_committed_reference(tmp_path):
