@@ -340,7 +340,11 @@ def plot_sweep(result: dict, path: Path) -> None:
 
 
 def sweep_main(argv: list[str] | None = None) -> dict:
-    """The ``cpjax sweep`` command."""
+    """The ``cpjax sweep`` command (``--env torcs``: the real TORCS, a host-loop study)."""
+    from cpjax.studies import torcs_cp
+
+    if torcs_cp.wants_torcs(argv):
+        return torcs_cp.main(argv)
     cfg = parse(SweepConfig, argv)
     result = run_sweep(cfg)
     print(f"unattacked return (test seeds): "
