@@ -230,8 +230,9 @@ def _functions(cfg: PPOConfig, env: Env, head: nn.Module | None, devices: int = 
         """The envs split over the devices, everything else a copy on each."""
         if mesh is None:
             return state
-        state = jax.lax.with_sharding_constraint(state, replicated(mesh))
-        return state.replace(env_state=on_envs(state.env_state), obs=on_envs(state.obs))
+        copy = lambda tree: jax.lax.with_sharding_constraint(tree, replicated(mesh))  # noqa: E731
+        return state.replace(params=copy(state.params), opt_state=copy(state.opt_state), obs_stats=copy(state.obs_stats),
+                             env_state=on_envs(state.env_state), obs=on_envs(state.obs))
     eval_venv = VecEnv(AutoReset(env), cfg.eval_envs)
     nets = make_ppo_networks(
         env.action_space, cfg.actor_hidden, cfg.critic_hidden, cfg.activation, head
@@ -266,7 +267,7 @@ def _functions(cfg: PPOConfig, env: Env, head: nn.Module | None, devices: int = 
         """``rollout_len`` steps of the B envs under the sampling policy; leaves ``[T, B, ...]``."""
 
         def one(carry, k):
-            env_state, obs = carry
+            env_state, obs = on_envs(carry)  # each step partitioned over the envs, not gathered
             k_act, k_env = jax.random.split(k)
             obs_n = norm(state.obs_stats, obs)
             dist = nets.actor.apply(state.params["actor"], obs_n)
@@ -287,7 +288,7 @@ def _functions(cfg: PPOConfig, env: Env, head: nn.Module | None, devices: int = 
                 "episode_return": info["episode_return"],
                 "episode_length": info["episode_length"],
             }
-            return (env_state, next_obs), tr
+            return on_envs(((env_state, next_obs), tr))
 
         keys = jax.random.split(key, cfg.rollout_len)
         (env_state, obs), traj = jax.lax.scan(one, (state.env_state, state.obs), keys)
@@ -300,6 +301,7 @@ def _functions(cfg: PPOConfig, env: Env, head: nn.Module | None, devices: int = 
 
         def minibatch_step(carry, mb_batch):
             params, opt_state = carry
+            mb_batch = on_envs(mb_batch)  # the minibatch's samples split: XLA all-reduces the gradient
             grads, metrics = jax.grad(
                 lambda p: ppo_loss(
                     nets, p, mb_batch, cfg.clip, cfg.vf_coef, cfg.ent_coef,
