@@ -5,6 +5,7 @@
     # 2 GPUs
     python benchmarks/scaling.py --devices 1,2 --cp-k 1000000 --mjx-k 4096 --sweep-seeds 20 \
         --ppo-env hopper --ppo-num-envs 4096 --out results/benchmarks/scaling_gpu.json
+    # 4 GPUs: --devices 1,2,4
 
 * ``cp_learned``: ``CriticalPoint.plan`` (jitted) with the shipped driving model and victim, N = 2 over
   an A x A steering grid (K = A^2 close to ``--cp-k``), M = ``--cp-m``, candidates split over the
@@ -13,7 +14,7 @@
 * ``cp_mjx``: the same on the hopper MJX fork (``SimulatorPredictor``, N = 1, M = 3, ``--mjx-k``
   sampled actions; 0 skips it).
 * ``sweep``: ``Study.run`` of ``--sweep-seeds`` seeds for each of ``--sweep-deltas`` Δ values of the
-  driving grid (CP, learned model, budget 3), seeds split over the devices (``Study(devices=d)``):
+  driving grid (default: all of it) (CP, learned model, budget 3), seeds split over the devices (``Study(devices=d)``):
   episodes/s; the episode metrics are checked to equal the one-device ones.
 * ``ppo``: data-parallel PPO (``make_train(..., devices=d)``), the antagonist on ``--ppo-env`` in force
   mode (``--no-ppo-antagonist``: PPO on the env itself): frames (env steps) /s and the time to 8M.
@@ -51,7 +52,7 @@ class ScalingConfig:
     memory_budget_mb: float = field(default=256.0, metadata={"help": "CP memory budget per chunk"})
     mjx_k: int = field(default=0, metadata={"help": "hopper MJX-fork CP candidates (0: skip)"})
     sweep_seeds: int = field(default=20, metadata={"help": "seeds per sweep batch (0: skip the sweep)"})
-    sweep_deltas: int = field(default=4, metadata={"help": "Δ values of the driving grid timed"})
+    sweep_deltas: int = field(default=0, metadata={"help": "Δ values of the driving grid timed (0: the whole grid)"})
     sweep_max_steps: int = field(default=400, metadata={"help": "episode length of the sweep"})
     perturbation: str = field(default="cw", metadata={"help": "sweep perturbation: cw | force"})
     ppo_env: str = field(default="driving", metadata={"help": "PPO env (cpjax.envs name or a toy env; '' skips PPO)"})
@@ -68,7 +69,9 @@ class ScalingConfig:
             raise ValueError(f"--devices must be a comma list of ints >= 1, got {self.devices!r}")
         if self.perturbation not in ("cw", "force"):
             raise ValueError(f"--perturbation must be cw or force, got {self.perturbation!r}")
-        for name in ("cp_k", "cp_m", "sweep_deltas", "sweep_max_steps", "ppo_num_envs", "ppo_rollout_len", "ppo_iters", "repeats"):
+        if self.sweep_seeds < 0 or self.sweep_deltas < 0 or self.mjx_k < 0:
+            raise ValueError("--sweep-seeds, --sweep-deltas and --mjx-k must be >= 0")
+        for name in ("cp_k", "cp_m", "sweep_max_steps", "ppo_num_envs", "ppo_rollout_len", "ppo_iters", "repeats"):
             if getattr(self, name) < 1:
                 raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
         if self.cp_m < 2:
@@ -178,7 +181,8 @@ def bench_sweep(cfg: ScalingConfig, counts: list[int]) -> list[dict]:
     s = zoo.build_cp_attack("driving", predictor="model", n=1, m=3, perturbation=cfg.perturbation)
     force = cfg.perturbation == "force"
     grid = default_deltas("driving")
-    deltas = [grid[i] for i in np.linspace(0, len(grid) - 1, min(cfg.sweep_deltas, len(grid))).round().astype(int)]
+    n_deltas = min(cfg.sweep_deltas or len(grid), len(grid))
+    deltas = [grid[i] for i in np.linspace(0, len(grid) - 1, n_deltas).round().astype(int)]
     seeds = Seeds.split(0, cfg.sweep_seeds).test
     knob = lambda v: CPParams(delta=jnp.float32(v), predictor=s.predictor_params)  # noqa: E731
     rows, ref = [], None
