@@ -45,9 +45,9 @@ def test_shipped_model_loads():
 
 
 def test_unknown_names_are_named():
-    with pytest.raises(ValueError, match="unknown env 'pong'"):
-        make("pong")
-    with pytest.raises(ValueError, match="no shipped victim for env 'pong'"):
-        zoo.resolve(None, "pong", "victim")
+    with pytest.raises(ValueError, match="unknown env 'ant'"):
+        make("ant")
+    with pytest.raises(ValueError, match="no shipped victim for env 'ant'"):
+        zoo.resolve(None, "ant", "victim")
     with pytest.raises(ValueError, match="unknown predictor 'oracle'"):
         zoo.build_cp_attack("driving", predictor="oracle")
