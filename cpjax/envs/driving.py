@@ -7,7 +7,10 @@ counter-clockwise > 0), body-frame velocities ``vx, vy`` (forward, left) and yaw
 follow TORCS's simuv2 tyre curve (``wheel.cpp``):
 ``mu_road * Fz * sin(C atan(B (1 - E) a + E atan(B a))))`` with ``C = 2 - 2 asin(dynamic
 friction) / pi`` and ``B = stiffness / C``; past its peak slip (about 0.26 rad) an axle keeps 80 %
-of its peak grip ("dynamic friction"), which is what makes a slide hard to catch.
+of its peak grip ("dynamic friction").  simuv2 also multiplies the force by a skid factor
+``1 + 0.4 min(s, 1.5)`` (wheel.cpp:257), so TORCS keeps 100-112 % past the peak; that term, load
+sensitivity and sin(slip) as the curve's argument are not modelled yet (the sim-to-sim comparison in
+``results/torcs/sim_to_sim.json``: this env under-responds to steering by 1.2-1.9x).
 
 Control loop (gym_torcs / TORCS).  TORCS calls a robot every ``robot_dt = 0.02`` s and limits how
 fast the front wheels turn (``max steer speed``); one env step holds the agent's command for
@@ -107,8 +110,10 @@ class DrivingParams:
     reward_scale: float = 0.1  # reward = reward_scale * vx[m/s] * (cos(angle) - |trackPos|)
     # car: TORCS car1-trb1.xml (and simuv2 where it derives a value)
     mass: float = 1150.0  # kg, "mass"
-    inertia: float = 1437.0  # yaw inertia, kg m^2: simuv2 m * gcfr * (L^2 + W^2) / 12 with
-    #                          "mass repartition coefficient" 0.62, length 4.52 m, width 1.94 m
+    inertia: float = 1437.0  # yaw inertia, kg m^2: m * gcfr * (L^2 + W^2) / 12 with "mass repartition
+    #   coefficient" 0.62, length 4.52 m, width 1.94 m.  simuv2's car.cpp:66-68 computes
+    #   m (W^2 + k^2 L^2) / 12 = 1113 instead (found by the sim-to-sim comparison, results/torcs/
+    #   sim_to_sim.json); not applied yet: every driving result was measured with 1437
     lf: float = 1.27  # CG to front axle: axles at +1.22 / -1.42 m, "front-rear weight repartition"
     lr: float = 1.37  # 0.52 puts the CG 1.27 m behind the front axle
     friction: float = 1.6  # tyre "mu"
@@ -218,7 +223,7 @@ class DrivingEnv:
         ``DiscreteSpace(n)`` whose index ``i`` steers ``linspace(-1, 1, n)[i]``.
       frame_skip: robot calls (of ``params.robot_dt`` = 0.02 s each) one env step holds the
         agent's command for (static; 1 is gym_torcs's loop, the default 5 makes a step 0.1 s).
-      substeps: Euler substeps per robot call (static; 2 gives simuv2-like 10 ms steps).
+      substeps: Euler substeps per robot call (static; 2 gives 10 ms steps; simuv2 steps at 2 ms).
       tracks: names from ``cpjax.envs.tracks.TRACK_SPECS`` (default: all); track id = index.
     Raises:
       ValueError: for a bad ``discrete_actions``, ``frame_skip``, ``substeps`` or track name.
