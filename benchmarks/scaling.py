@@ -9,8 +9,8 @@
 
 * ``cp_learned``: ``CriticalPoint.plan`` (jitted) with the shipped driving model and victim, N = 2 over
   an A x A steering grid (K = A^2 close to ``--cp-k``), M = ``--cp-m``, candidates split over the
-  devices (``CPConfig.devices``): candidate-steps/s (K * M per decision); the decision is checked to
-  equal the one-device one.
+  devices (``CPConfig.devices``): candidate-steps/s (K * M per decision); the decision (attack, plan)
+  is checked to equal the one-device one, its DAM to float rounding (``score_abs_diff_vs_1``).
 * ``cp_mjx``: the same on the hopper MJX fork (``SimulatorPredictor``, N = 1, M = 3, ``--mjx-k``
   sampled actions; 0 skips it).
 * ``sweep``: ``Study.run`` of ``--sweep-seeds`` seeds for each of ``--sweep-deltas`` Δ values of the
@@ -107,6 +107,17 @@ def _efficiency(rows: list[dict], rate: str) -> None:
         r["efficiency"] = r[rate] / (r["devices"] * base) if base else None
 
 
+def movable(env):
+    """A brax (MJX) env's model, committed to device 0 by ``put_model``, made uncommitted so that
+    computations over several devices may close over it (``cpjax.sharding.uncommitted``)."""
+    from cpjax.sharding import uncommitted
+
+    for e in (env, getattr(env, "env", None)):  # the env itself, or the one an AttackEnv wraps
+        if hasattr(e, "brax_env"):
+            e.brax_env.sys = uncommitted(e.brax_env.sys)
+    return env
+
+
 def _same(a, b) -> bool:
     return all(np.array_equal(np.asarray(x), np.asarray(y)) for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)))
 
@@ -132,7 +143,8 @@ def _cp_rows(make_cp, params, state, obs, victim_params, k, m, counts, repeats, 
         ref = dec if ref is None else ref
         c, n_chunks = cp.chunking(params.predictor, victim_params, obs)
         rows.append({"devices": d, "k": k, "m": m, "chunk": c, "n_chunks": n_chunks, "seconds": t, "compile_s": compile_s,
-                     "candidate_steps_per_s": k * m / t, "same_decision_as_1": _same(dec, ref)})
+                     "candidate_steps_per_s": k * m / t, "same_decision_as_1": _same((dec.attack, dec.plan), (ref.attack, ref.plan)),
+                     "score_abs_diff_vs_1": float(abs(dec.score - ref.score))})  # DAMs agree to float rounding
         print(f"{label} K={k} M={m} on {d} device(s): {k * m / t:.3g} cand-steps/s ({t * 1e3:.1f} ms)", flush=True)
     _efficiency(rows, "candidate_steps_per_s")
     return rows
@@ -159,13 +171,16 @@ def bench_cp_mjx(cfg: ScalingConfig, counts: list[int]) -> list[dict]:
     from cpjax.models.dynamics import SimulatorPredictor
     from cpjax.planners.enumerate import Enumerate, sampled_actions
 
-    env = make("hopper")
+    env = movable(make("hopper"))
     policy, vp, _ = zoo.load_victim(zoo.resolve(None, "hopper", "victim"), env)
     ep = env.default_params
     obs, state = env.reset(jax.random.key(0), ep)
     step = jax.jit(lambda st, o: env.step(jax.random.key(0), st, policy.act(vp, o), ep)[:2])
     for _ in range(5):
         obs, state = step(state, obs)
+    from cpjax.sharding import uncommitted
+
+    state, obs = uncommitted((state, obs))  # MJX's eager reset commits its Data to device 0
     planner = Enumerate(sampled_actions(jax.random.key(1), env.action_space, cfg.mjx_k), horizon=1)
     make_cp = lambda d: CriticalPoint(  # noqa: E731
         CPConfig(horizon_n=1, horizon_m=3, memory_budget_mb=cfg.memory_budget_mb, devices=d),
@@ -210,7 +225,7 @@ def bench_ppo(cfg: ScalingConfig, counts: list[int]) -> list[dict]:
     from cpjax.attacks.antagonist import AttackEnv
     from cpjax.studies.antagonist import make_env
 
-    env = make_env(cfg.ppo_env)
+    env = movable(make_env(cfg.ppo_env))
     if cfg.ppo_antagonist:
         try:
             policy, vp, _ = zoo.load_victim(zoo.resolve(None, env.name, "victim"), env)

@@ -17,6 +17,7 @@ from typing import Any, Callable, Sequence
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
 
 from cpjax.types import PyTree
@@ -24,7 +25,7 @@ from cpjax.types import PyTree
 AXIS = "d"  # the one mesh axis: data / candidates
 
 __all__ = ["AXIS", "resolve_devices", "make_mesh", "batch_sharding", "replicated", "pad_batch", "unpad",
-           "shard_batch", "shard_batched", "call_padded"]
+           "shard_batch", "shard_batched", "call_padded", "uncommitted"]
 
 
 def resolve_devices(devices: int | str | None) -> int:
@@ -114,6 +115,17 @@ def shard_batch(tree: PyTree, mesh: Mesh, axis: int = 0, pad: bool = True) -> tu
         raise ValueError(f"a batch of {_size(tree, axis)} does not split over {n} devices; pad it or change its size")
     tree, b = pad_batch(tree, n, axis)
     return jax.device_put(tree, batch_sharding(mesh, axis)), b
+
+
+def uncommitted(tree: PyTree) -> PyTree:
+    """The pytree with every array committed to one device (``jax.device_put(x, device)``, e.g. MJX's
+    ``put_model`` inside a brax env's ``sys``) replaced by an uncommitted copy.
+
+    A computation over several devices cannot close over an array committed to one ("incompatible
+    devices for jitted computation"); ``env.brax_env.sys = uncommitted(env.brax_env.sys)`` lets a
+    MuJoCo env run sharded.
+    """
+    return jax.tree.map(lambda x: jnp.asarray(np.asarray(x)) if isinstance(x, jax.Array) and x.committed else x, tree)
 
 
 def _spec(axis: int | None) -> P:

@@ -56,6 +56,10 @@ def test_pad_unpad_and_device_counts():
     assert b == 5 and placed["x"].sharding.spec == jax.sharding.PartitionSpec(sharding.AXIS)
     with pytest.raises(ValueError, match="devices must be >= 0"):
         CPConfig(devices=-1).validate()
+    pinned = jax.device_put(jnp.arange(3.0), jax.devices()[-1])
+    free = sharding.uncommitted({"a": pinned, "n": 1})
+    assert pinned.committed and not free["a"].committed and free["n"] == 1
+    np.testing.assert_array_equal(free["a"], pinned)
 
 
 @two
