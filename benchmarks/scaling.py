@@ -107,17 +107,6 @@ def _efficiency(rows: list[dict], rate: str) -> None:
         r["efficiency"] = r[rate] / (r["devices"] * base) if base else None
 
 
-def movable(env):
-    """A brax (MJX) env's model, committed to device 0 by ``put_model``, made uncommitted so that
-    computations over several devices may close over it (``cpjax.sharding.uncommitted``)."""
-    from cpjax.sharding import uncommitted
-
-    for e in (env, getattr(env, "env", None)):  # the env itself, or the one an AttackEnv wraps
-        if hasattr(e, "brax_env"):
-            e.brax_env.sys = uncommitted(e.brax_env.sys)
-    return env
-
-
 def _same(a, b) -> bool:
     return all(np.array_equal(np.asarray(x), np.asarray(y)) for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)))
 
@@ -171,7 +160,7 @@ def bench_cp_mjx(cfg: ScalingConfig, counts: list[int]) -> list[dict]:
     from cpjax.models.dynamics import SimulatorPredictor
     from cpjax.planners.enumerate import Enumerate, sampled_actions
 
-    env = movable(make("hopper"))
+    env = make("hopper")
     policy, vp, _ = zoo.load_victim(zoo.resolve(None, "hopper", "victim"), env)
     ep = env.default_params
     obs, state = env.reset(jax.random.key(0), ep)
@@ -225,7 +214,7 @@ def bench_ppo(cfg: ScalingConfig, counts: list[int]) -> list[dict]:
     from cpjax.attacks.antagonist import AttackEnv
     from cpjax.studies.antagonist import make_env
 
-    env = movable(make_env(cfg.ppo_env))
+    env = make_env(cfg.ppo_env)
     if cfg.ppo_antagonist:
         try:
             policy, vp, _ = zoo.load_victim(zoo.resolve(None, env.name, "victim"), env)

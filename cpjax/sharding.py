@@ -118,12 +118,11 @@ def shard_batch(tree: PyTree, mesh: Mesh, axis: int = 0, pad: bool = True) -> tu
 
 
 def uncommitted(tree: PyTree) -> PyTree:
-    """The pytree with every array committed to one device (``jax.device_put(x, device)``, e.g. MJX's
-    ``put_model`` inside a brax env's ``sys``) replaced by an uncommitted copy.
+    """The pytree with every array committed to one device (``jax.device_put(x, device)``; e.g. the
+    MJX ``Data`` of an eager, un-jitted ``env.reset``) replaced by an uncommitted copy.
 
-    A computation over several devices cannot close over an array committed to one ("incompatible
-    devices for jitted computation"); ``env.brax_env.sys = uncommitted(env.brax_env.sys)`` lets a
-    MuJoCo env run sharded.
+    A computation over several devices refuses an argument committed to one ("incompatible devices
+    for jitted computation"); ``state, obs = uncommitted((state, obs))`` before a sharded CP call.
     """
     return jax.tree.map(lambda x: jnp.asarray(np.asarray(x)) if isinstance(x, jax.Array) and x.committed else x, tree)
 
