@@ -112,15 +112,13 @@ def is_factory(spec: str | Path | None) -> bool:
 
 def _import_factory(spec: str):
     import importlib
-    import sys
 
     module, _, name = str(spec).partition(":")
-    if "" not in sys.path and str(Path.cwd()) not in sys.path:  # a user's module in the working directory
-        sys.path.append(str(Path.cwd()))
     try:
         mod = importlib.import_module(module)
     except ImportError as e:
-        raise ValueError(f"--victim {spec}: cannot import module {module!r} ({e})") from None
+        raise ValueError(f"--victim {spec}: cannot import module {module!r} ({e}); it must be importable "
+                         "(installed, or run `python -m cpjax` from the folder that holds it)") from None
     if not callable(getattr(mod, name, None)):
         raise ValueError(f"--victim {spec}: module {module!r} has no function {name!r}")
     return mod, getattr(mod, name)

@@ -84,16 +84,3 @@ class ZeroPolicy:
 def divergence_x(obs):
     return obs[0]
 
-
-def load_experiment(name: str):
-    """Import ``experiments/<name>.py`` as a module (the experiments are scripts, not a package)."""
-    import importlib.util
-    import sys
-    from pathlib import Path
-
-    path = Path(__file__).resolve().parents[1] / "experiments" / f"{name}.py"
-    spec = importlib.util.spec_from_file_location(name, path)
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules[name] = mod  # dataclasses look their module up
-    spec.loader.exec_module(mod)
-    return mod

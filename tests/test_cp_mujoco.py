@@ -39,7 +39,7 @@ from cpjax.models.dynamics import LearnedModel, SimulatorPredictor
 from cpjax.planners.enumerate import Enumerate, grid_actions
 from cpjax.types import AttackDecision, BoxSpace, Policy
 
-from fakes import CRITICAL_T, CliffEnv, ZeroPolicy, divergence_x, load_experiment
+from fakes import CRITICAL_T, CliffEnv, ZeroPolicy, divergence_x
 
 N, M, A = 1, 3, 5  # attack steps, look-ahead, grid values
 
@@ -264,7 +264,7 @@ def test_table_resume_keeps_results_of_the_same_settings_only(tmp_path):
     import dataclasses
     import json
 
-    t = load_experiment("cp_mujoco_table")
+    from cpjax.studies import cp_mujoco_table as t
     made = t.CPMujocoTableConfig(envs=("hopper",), out=str(tmp_path)).effective()
     old = {"env": "hopper", "predictor": "model", "marker": 1}
     (tmp_path / "table.json").write_text(json.dumps({"effective_config": dataclasses.asdict(made), "results": [old]}))

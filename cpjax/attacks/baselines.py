@@ -27,8 +27,9 @@ Every scheduler is written for one state; ``decide`` returns an ``AttackDecision
 from __future__ import annotations
 
 import numbers
-from typing import Literal
+from typing import Any, Literal
 
+import flax.struct
 import jax
 import jax.numpy as jnp
 
@@ -341,6 +342,7 @@ def matched_starts(key: PRNGKey, count: Array, length: Array, horizon: int, max_
     return mask.at[jnp.arange(slots) * horizon].set(chosen)
 
 
+@flax.struct.dataclass
 class MatchedTiming:
     """The matched random-timing control of a scheduler; satisfies ``cpjax.types.Scheduler``.
 
@@ -354,16 +356,15 @@ class MatchedTiming:
     candidate rollouts for CP) runs only there.
     """
 
-    def __init__(self, inner):
-        self.inner = inner
-        self.horizon = inner.horizon
-        self.wants_attack_count = bool(getattr(inner, "wants_attack_count", False))
+    inner: Any = flax.struct.field(pytree_node=False)
 
-    def __hash__(self) -> int:
-        return hash((MatchedTiming, self.inner))
+    @property
+    def horizon(self) -> int:
+        return self.inner.horizon
 
-    def __eq__(self, other: object) -> bool:
-        return isinstance(other, MatchedTiming) and self.inner == other.inner
+    @property
+    def wants_attack_count(self) -> bool:
+        return bool(getattr(self.inner, "wants_attack_count", False))
 
     @staticmethod
     def make_params(inner_params: PyTree, starts: Array) -> dict:

@@ -42,7 +42,7 @@ from cpjax.cli import parse, parse_overrides
 from cpjax.envs import ENV_NAMES, MUJOCO, make
 from cpjax.plotting import pyplot, save_png
 from cpjax.studies.protocol import Seeds, Study, compare_with_control, episode_rows
-from cpjax.studies.runs import RunMismatch, file_digest, json_safe
+from cpjax.studies.runs import RunMismatch, ensure_writable, file_digest, json_safe
 
 # Small pure envs (cpjax.envs.toy) for smoke runs; they have no shipped victim: pass --victim.
 TOY_ENVS = ("pendulum_balance", "pendulum_swingup", "point_mass", "chain")
@@ -436,10 +436,7 @@ def _prepare_output(cfg: BudgetsConfig, path_of: Callable[[int], Path]) -> dict 
     """Create and test-write every output folder before any work; the earlier results, if any."""
     folders = {cfg.results_dir, Path(cfg.run_dir)} | ({path_of(n).parent for n in cfg.budgets} if not cfg.eval_only else set())
     for d in folders:
-        d.mkdir(parents=True, exist_ok=True)
-        probe = d / ".write-test"
-        probe.write_text("ok")
-        probe.unlink()
+        ensure_writable(d)
     path = cfg.results_dir / "results.json"
     return json.loads(path.read_text()) if path.exists() else None
 

@@ -36,6 +36,7 @@ from cpjax.divergences import default_deltas
 from cpjax.envs import ENV_NAMES
 from cpjax.plotting import pyplot, save_png
 from cpjax.studies.protocol import Seeds, Study
+from cpjax.studies.runs import device_name, ensure_writable
 
 METHODS = ("cp", "strategically_timed", "uniform", "random", "fgsm_every_step")
 
@@ -88,10 +89,7 @@ class CompareBaselinesConfig:
 
 def run_baselines(cfg: CompareBaselinesConfig) -> dict:
     """Every method under the protocol; writes ``results.json`` and ``baselines.png`` to ``cfg.out/env``."""
-    out = Path(cfg.out) / cfg.env
-    out.mkdir(parents=True, exist_ok=True)
-    (out / ".write-test").write_text("ok")
-    (out / ".write-test").unlink()
+    out = ensure_writable(Path(cfg.out) / cfg.env)
     setup = zoo.build_cp_attack(
         env_name=cfg.env, victim=cfg.victim or None, model=cfg.model or None, predictor=cfg.predictor, n=cfg.n,
         m=cfg.m, action_set="steering" if cfg.env == "driving" else "vertices", perturbation="cw",
@@ -137,17 +135,11 @@ def run_baselines(cfg: CompareBaselinesConfig) -> dict:
         "env": cfg.env, "config": dataclasses.asdict(cfg), "seeds": dataclasses.asdict(seeds), "max_steps": max_steps,
         "methods": methods, "skipped": skipped, "victim": setup.victim_manifest, "model": setup.model_manifest,
         "reference": reference, "results": results, "table": table(results),
-        "wall_s_per_method_with_compile": timing, "wall_s": time.time() - t0, "device": _device(),
+        "wall_s_per_method_with_compile": timing, "wall_s": time.time() - t0, "device": device_name(),
     }
     atomic_write_text(out / "results.json", json.dumps(result, indent=1) + "\n")
     plot(result, out / "baselines.png")
     return result
-
-
-def _device() -> str:
-    import jax
-
-    return jax.devices()[0].device_kind
 
 
 def table(results: dict) -> list[dict]:

@@ -27,6 +27,7 @@ from cpjax.checkpoint import atomic_write_text
 from cpjax.cli import parse
 from cpjax.plotting import pyplot, save_png
 from cpjax.studies.protocol import Seeds
+from cpjax.studies.runs import device_name, ensure_writable
 
 PREDICTORS = ("model", "sim")
 
@@ -78,10 +79,7 @@ def _maps(cfg: CriticalMomentsConfig, predictor: str, seeds, bar) -> tuple[np.nd
 
 
 def run_critical_moments(cfg: CriticalMomentsConfig) -> dict:
-    out = Path(cfg.out) / cfg.env
-    out.mkdir(parents=True, exist_ok=True)
-    (out / ".write-test").write_text("ok")
-    (out / ".write-test").unlink()
+    out = ensure_writable(Path(cfg.out) / cfg.env)
     seeds = Seeds.split(cfg.tune_seeds, cfg.test_seeds)
     bar = tqdm(total=len(cfg.predictors) * (len(seeds.tune) + len(seeds.test)), desc="trajectories",
                disable=not cfg.progress)
@@ -98,7 +96,7 @@ def run_critical_moments(cfg: CriticalMomentsConfig) -> dict:
         _plot(dx[0], cx[0], ax[0], chosen, cfg, predictor, out / f"heatmaps_{predictor}.png")
     bar.close()
     result = {"config": dataclasses.asdict(cfg), "seeds": dataclasses.asdict(seeds), "candidates": cfg.action_set_size,
-              "predictors": per, "paper_accuracy": 0.815, "device": jax.devices()[0].device_kind}
+              "predictors": per, "paper_accuracy": 0.815, "device": device_name()}
     atomic_write_text(out / "results.json", json.dumps(result, indent=1) + "\n")
     return result
 

@@ -1,6 +1,7 @@
 """Pictures of one attacked episode: where and when the attack struck and what it did.
 
-``record_episode`` reruns one seed with per-step traces (the same jitted episode code, ``record=True``);
+``record_episodes`` reruns one seed with per-step traces (the same jitted episode code, ``record=True``),
+attacked and unattacked in one call;
 ``plot_driving_episode`` draws the driving env's track, the car's path coloured by time, the attacked
 steps (with the forced steering) and the crash, beside the time series of trackPos, steering and the
 scheduler's score.
@@ -20,17 +21,23 @@ from cpjax.plotting import pyplot, save_png
 from cpjax.studies.protocol import broadcast
 
 
-def record_episode(env, env_params, policy, victim_params, scheduler, perturbation, perturb_hyper,
-                   sched_params: Any, budget: int, seed: int, max_steps: int, force: bool = False,
-                   unattacked: bool = False) -> dict:
-    """One episode of ``seed`` with traces: numpy arrays ``[T, ...]`` (``state`` a pytree)."""
+def record_episodes(env, env_params, policy, victim_params, scheduler, perturbation, perturb_hyper,
+                    sched_params: Any, budgets: tuple[int, ...], seed: int, max_steps: int,
+                    force: bool = False) -> list[dict]:
+    """Episodes of one ``seed``, one per budget (0: unattacked), with traces, in one jitted call.
+
+    Returns:
+      per budget ``{"trace": numpy arrays [T, ...] (``state`` a pytree), "return", "crashed", "steps"}``.
+    """
     cfg = EpisodeConfig(max_steps=max_steps, force=force, record=True)
     run = jax.jit(make_episode_fn(cfg, env, policy, scheduler, None if force else perturbation))
-    params = AttackParams(scheduler=broadcast(sched_params, 1), perturb=broadcast(perturb_hyper, 1),
-                          budget=jnp.full((1,), 0 if unattacked else budget, jnp.int32))
-    m, trace = run(jax.vmap(jax.random.key)(jnp.asarray([seed], jnp.int32)), env_params, victim_params, params)
-    trace = jax.tree.map(lambda x: np.asarray(x)[:, 0], jax.device_get(trace))
-    return {"trace": trace, "return": float(m.ret[0]), "crashed": bool(m.crashed[0]), "steps": int(m.steps[0])}
+    b = len(budgets)
+    params = AttackParams(scheduler=broadcast(sched_params, b), perturb=broadcast(perturb_hyper, b),
+                          budget=jnp.asarray(budgets, jnp.int32))
+    m, trace = run(jax.vmap(jax.random.key)(jnp.full((b,), seed, jnp.int32)), env_params, victim_params, params)
+    trace, m = jax.device_get((trace, m))
+    return [{"trace": jax.tree.map(lambda x: np.asarray(x)[:, i], trace), "return": float(m.ret[i]),
+             "crashed": bool(m.crashed[i]), "steps": int(m.steps[i])} for i in range(b)]
 
 
 def _car_xy(env, states) -> np.ndarray:

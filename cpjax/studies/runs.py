@@ -29,3 +29,24 @@ def json_safe(x):
     if isinstance(x, (list, tuple)):
         return [json_safe(v) for v in x]
     return x
+
+
+def ensure_writable(folder: Path) -> Path:
+    """Create ``folder`` and test-write it now, so a bad output location fails before any work.
+
+    Raises:
+      OSError: the folder cannot be created or written.
+    """
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    probe = folder / ".write-test"
+    probe.write_text("ok")
+    probe.unlink()
+    return folder
+
+
+def device_name() -> str:
+    """The kind of the first JAX device (what results files record the numbers were measured on)."""
+    import jax
+
+    return jax.devices()[0].device_kind

@@ -30,7 +30,7 @@ from cpjax.cli import parse
 from cpjax.divergences import default_deltas
 from cpjax.plotting import pyplot, save_png
 from cpjax.studies.protocol import Seeds, Study
-from cpjax.studies.runs import RunMismatch, file_digest, json_safe
+from cpjax.studies.runs import RunMismatch, device_name, ensure_writable, file_digest, json_safe
 
 REFERENCE_DIR = Path("results/sweep_delta")  # the committed reference results (read, never written)
 
@@ -134,11 +134,7 @@ def prepare_output(cfg: SweepConfig) -> tuple[Path, dict | None]:
       RunMismatch: the folder holds a run of another configuration or other checkpoints.
       OSError: the folder cannot be created or written.
     """
-    out = Path(cfg.out) / cfg.env
-    out.mkdir(parents=True, exist_ok=True)
-    probe = out / ".write-test"
-    probe.write_text("ok")
-    probe.unlink()
+    out = ensure_writable(Path(cfg.out) / cfg.env)
     path = out / "results.json"
     if not path.exists():
         return out, None
@@ -181,7 +177,7 @@ def run_sweep(cfg: SweepConfig) -> dict:
         result = {
             "identity": ident, "config": dataclasses.asdict(cfg), "seeds": dataclasses.asdict(seeds),
             "victim": setup.victim_manifest, "model": setup.model_manifest,
-            "device": _device(), "wall_s_this_run": time.time() - t0, "compiles_this_run": study.compiles(),
+            "device": device_name(), "wall_s_this_run": time.time() - t0, "compiles_this_run": study.compiles(),
             **state, "table": _table(state), "complete": final,
         }
         text = json.dumps(json_safe(result), indent=1) + "\n"
@@ -224,25 +220,19 @@ def run_sweep(cfg: SweepConfig) -> dict:
 
 def plot_attacked_episode(result: dict, setup, cfg: SweepConfig, knob, path: Path) -> None:
     """The largest budget's chosen Δ on one test seed (the first it crashed, else the first)."""
-    from cpjax.studies.episode_plots import plot_driving_episode, record_episode
+    from cpjax.studies.episode_plots import plot_driving_episode, record_episodes
 
     b = max(result["budgets"], key=int)
     res = result["budgets"][b]
     crashed = [r["seed"] for r in res["test"] if r["crashed"]]
     seed = crashed[0] if crashed else res["test"][0]["seed"]
     force = cfg.perturbation == "force"
-    args = (setup.env, setup.env_params, setup.policy, setup.victim_params, setup.scheduler, setup.perturbation,
-            setup.perturb_hyper, knob(res["chosen"]), int(b), seed, cfg.max_steps, force)
-    attacked, clean = record_episode(*args), record_episode(*args, unattacked=True)
+    attacked, clean = record_episodes(setup.env, setup.env_params, setup.policy, setup.victim_params, setup.scheduler,
+                                      setup.perturbation, setup.perturb_hyper, knob(res["chosen"]), (int(b), 0), seed,
+                                      cfg.max_steps, force)
     plot_driving_episode(setup.env, attacked, clean, path,
                          title=f"CP (N={cfg.n}, M={cfg.m}, {cfg.predictor}) Δ={res['chosen']}, budget {b}, test seed {seed}: "
                                f"return {attacked['return']:.0f} vs {clean['return']:.0f} unattacked")
-
-
-def _device() -> str:
-    import jax
-
-    return jax.devices()[0].device_kind
 
 
 def _table(state: dict) -> list[dict]:

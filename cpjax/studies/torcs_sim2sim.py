@@ -15,7 +15,6 @@ pulse - no pulse of the yaw rate (rad/s) and the lateral offset (m).
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp

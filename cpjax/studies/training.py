@@ -23,6 +23,7 @@ from cpjax.cli import parse, parse_overrides
 from cpjax.envs import ENV_NAMES, make
 from cpjax.evaluation import natural_return
 from cpjax.models.dynamics import LearnedModel
+from cpjax.studies.runs import ensure_writable
 from cpjax.models.train import ModelTrainConfig, collect_transitions, evaluate_model, split_holdout, train_model
 
 
@@ -36,10 +37,7 @@ def check_output(out: str, overwrite: bool) -> None:
     existing = [str(path.with_suffix(s)) for s in (".msgpack", ".json") if path.with_suffix(s).exists()]
     if existing and not overwrite:
         raise FileExistsError(f"{existing[0]} exists; pass --overwrite to replace it, or another --out")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    probe = path.parent / ".write-test"
-    probe.write_text("ok")
-    probe.unlink()
+    ensure_writable(path.parent)
 
 
 # Per-env hyper-parameters found to work (CPU, minutes); override any with --set key=value.
