@@ -4,6 +4,8 @@
 #   bash experiments/gpu_victims.sh OUT MAX_MINUTES
 # Variant "sb3": SB3-like updates per sample (256 envs x 128 steps, 10 epochs, 32 minibatches, no
 # value clipping); variant "brax": many envs (1024 x 64, 4 epochs, no value clipping).
+# The training state goes into the bundle too: untar a returned bundle into OUT and the next call
+# resumes each run where it stopped.
 set -u
 out=${1:?usage: gpu_victims.sh OUT MAX_MINUTES}
 mins=${2:-7.5}
@@ -18,7 +20,7 @@ run() {  # name env variant
   local name=$1 env=$2 v=$3
   mkdir -p "$out/v/$name"
   python3 experiments/train_victim.py --env "$env" --algo ppo --out "$out/v/$name/victim_ppo" \
-    --run-dir /tmp/victim_runs_$name --no-progress --log-every 10 --max-minutes "$mins" \
+    --run-dir "$out/v/$name/run" --resume --overwrite --no-progress --log-every 10 --max-minutes "$mins" \
     --total-steps "${STEPS:-100000000}" --set ${!v} > "$out/v/$name.log" 2>&1
   echo "$name exit $?" >> "$out/v/exits.txt"
 }

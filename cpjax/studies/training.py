@@ -56,6 +56,25 @@ PRESETS: dict[tuple[str, str], dict] = {
                              minibatches=8, lr=3e-4, actor_hidden=(64, 64), critic_hidden=(64, 64),
                              iters_per_call=10, eval_steps=400, reward_scale=0.1),
 }
+# The CPU path for the MuJoCo victims (``--algo ppo-host``: the rollout on native MuJoCo, the same
+# model as the MJX env, cpjax.agents.ppo.host): RL Baselines3 Zoo's tuned PPO for Hopper-v3,
+# Walker2d-v3 and HalfCheetah-v3 (hyperparams/ppo.yml; VecNormalize on observations and rewards),
+# whose 1M-step agents score 2410 / 3479 / 5819 on Gym's tasks.  The zoo steps one env 512 steps per
+# update; we step 8 envs 64 steps (the same 512 samples, minibatch size and epochs), 8x fewer Python
+# calls per sample.
+_ZOO_COMMON = dict(num_envs=8, rollout_len=64, clip_value=False, normalize_obs=True, anneal_lr=False,
+                   total_steps=1_000_000, eval_steps=1000)
+HOST_PRESETS: dict[str, dict] = {
+    "hopper": dict(_ZOO_COMMON, minibatches=16, epochs=5, lr=9.80828e-05, gamma=0.999, gae_lambda=0.99, clip=0.2,
+                   ent_coef=0.00229519, vf_coef=0.835671, max_grad_norm=0.7, init_log_std=-2.0, activation="relu",
+                   actor_hidden=(256, 256), critic_hidden=(256, 256)),
+    "walker2d": dict(_ZOO_COMMON, minibatches=16, epochs=20, lr=5.05041e-05, gamma=0.99, gae_lambda=0.95, clip=0.1,
+                     ent_coef=0.000585045, vf_coef=0.871923, max_grad_norm=1.0, activation="tanh",
+                     actor_hidden=(64, 64), critic_hidden=(64, 64)),
+    "halfcheetah": dict(_ZOO_COMMON, minibatches=8, epochs=20, lr=2.0633e-05, gamma=0.98, gae_lambda=0.92, clip=0.1,
+                        ent_coef=0.000401762, vf_coef=0.58096, max_grad_norm=0.8, init_log_std=-2.0, activation="relu",
+                        actor_hidden=(256, 256), critic_hidden=(256, 256)),
+}
 # MuJoCo (Brax/MJX) PPO, sized for one GPU; on a CPU pass smaller --set num_envs=... values.
 MUJOCO_PPO = dict(num_envs=2048, rollout_len=32, total_steps=30_000_000, epochs=4, minibatches=32, lr=3e-4,
                   actor_hidden=(64, 64), critic_hidden=(256, 256), normalize_obs=True, iters_per_call=5,
@@ -67,7 +86,9 @@ class TrainVictimConfig:
     """Train a victim policy on a cpjax environment."""
 
     env: str = field(default="driving", metadata={"help": f"one of {', '.join(ENV_NAMES)}"})
-    algo: Literal["ddpg", "td3", "ppo"] = field(default="ddpg", metadata={"help": "learning algorithm"})
+    algo: Literal["ddpg", "td3", "ppo", "ppo-host"] = field(
+        default="ddpg", metadata={"help": "learning algorithm (ppo-host: PPO with the rollout on native MuJoCo, "
+                                          "the CPU path for hopper / walker2d / halfcheetah)"})
     seed: int = field(default=0, metadata={"help": "training seed"})
     total_steps: int = field(default=0, metadata={"help": "env steps (0: the preset's)"})
     set: tuple[str, ...] = field(default=(), metadata={"help": "config overrides key=value"})
@@ -79,6 +100,8 @@ class TrainVictimConfig:
     progress: bool = field(default=True, metadata={"help": "show a progress bar"})
     max_minutes: float = field(default=0.0, metadata={"help": "stop training after this wall time (0: none)"})
     log_every: int = field(default=0, metadata={"help": "print a progress line every N calls (0: never)"})
+    select_every: int = field(default=0, metadata={"help": "ppo-host: every N iterations evaluate on tuning seeds "
+                                                           "and keep the best policy (0: keep the last)"})
 
     def __post_init__(self):
         if self.env not in ENV_NAMES:
@@ -89,6 +112,10 @@ class TrainVictimConfig:
             raise ValueError(f"--eval-seeds must be >= 1, got {self.eval_seeds}")
         if self.max_minutes < 0:
             raise ValueError(f"--max-minutes must be >= 0, got {self.max_minutes}")
+        if self.algo == "ppo-host" and self.env not in HOST_PRESETS:
+            raise ValueError(f"--algo ppo-host needs --env one of {', '.join(HOST_PRESETS)}, got {self.env!r}")
+        if self.select_every < 0:
+            raise ValueError(f"--select-every must be >= 0, got {self.select_every}")
 
 
 def train_victim_main(argv: list[str] | None = None) -> dict:
@@ -96,6 +123,8 @@ def train_victim_main(argv: list[str] | None = None) -> dict:
     cfg = parse(TrainVictimConfig, argv)
     out = cfg.out or f"runs/victims/{cfg.env}/victim_{cfg.algo}"
     check_output(out, cfg.overwrite)
+    if cfg.algo == "ppo-host":
+        return _train_host_victim(cfg, out, argv)
     env = make(cfg.env)
     preset = dict(PRESETS.get((cfg.env, cfg.algo), MUJOCO_PPO if cfg.algo == "ppo" else {}))
     preset["seed"] = cfg.seed
@@ -134,6 +163,59 @@ def train_victim_main(argv: list[str] | None = None) -> dict:
     print(json.dumps({"out": out, "natural": ev, "train_wall_s": wall}, indent=1))
     return ev
 
+
+
+def _train_host_victim(cfg: TrainVictimConfig, out: str, argv: list[str] | None) -> dict:
+    """``--algo ppo-host``: train on native MuJoCo, select on tuning seeds, report in the MJX env."""
+    from cpjax.agents.ppo.host import export_host_policy, host_evaluate, train_host
+    from cpjax.agents.ppo.train import PPOConfig
+
+    preset = dict(HOST_PRESETS[cfg.env], seed=cfg.seed)
+    if cfg.total_steps:
+        preset["total_steps"] = cfg.total_steps
+    preset.update(parse_overrides(cfg.set))
+    valid = {f.name for f in dataclasses.fields(PPOConfig)}
+    bad = sorted(set(preset) - valid)
+    if bad:
+        raise ValueError(f"unknown ppo config keys {bad}; allowed: {sorted(valid)}")
+    tcfg = PPOConfig(**preset)
+    t0 = time.time()
+    best = {"score": -float("inf"), "state": None, "iteration": 0, "eval": None}
+    selections: list[dict] = []
+    mjx_env = make(cfg.env)
+
+    def on_call(state, row) -> bool:
+        it = int(state.iteration)
+        if cfg.log_every and it % cfg.log_every == 0:
+            print(json.dumps({k: round(v, 4) for k, v in row.items() if isinstance(v, float)}), flush=True)
+        if cfg.select_every and it % cfg.select_every == 0:
+            ev = host_evaluate(tcfg, mjx_env, state, episodes=10, seed=10_000)  # tuning seeds, never the test ones
+            selections.append({"iteration": it, "env_steps": it * tcfg.steps_per_iter, **ev})
+            print(json.dumps({"select": selections[-1]}), flush=True)
+            if ev["return_mean"] > best["score"]:
+                best.update(score=ev["return_mean"], state=state, iteration=it, eval=ev)
+        return bool(cfg.max_minutes) and time.time() - t0 > 60 * cfg.max_minutes
+
+    trainer, state, history = train_host(tcfg, cfg.env, checkpoint_path=f"{cfg.run_dir}/{cfg.env}_ppo-host_s{cfg.seed}",
+                                         checkpoint_every=50, resume=cfg.resume, progress=cfg.progress, on_call=on_call,
+                                         mjx_env=mjx_env)
+    wall = time.time() - t0
+    if cfg.select_every:
+        ev = host_evaluate(tcfg, mjx_env, state, episodes=10, seed=10_000)
+        selections.append({"iteration": int(state.iteration), "env_steps": int(state.iteration) * tcfg.steps_per_iter, **ev})
+        if ev["return_mean"] > best["score"]:
+            best.update(score=ev["return_mean"], state=state, iteration=int(state.iteration), eval=ev)
+        state = best["state"]
+    policy, params = export_host_policy(trainer, state)
+    env = mjx_env
+    natural = natural_return(env, env.default_params, policy, params, cfg.eval_seeds)
+    command = "cpjax train-victim " + " ".join(argv if argv is not None else sys.argv[1:])
+    zoo.save_victim(out, "ppo", tcfg, env, params, seed=cfg.seed, natural=natural, command=command.strip(),
+                    trainer="ppo-host (rollout on native MuJoCo, cpjax.agents.ppo.host)", train_wall_s=wall,
+                    env_steps=int(state.iteration) * tcfg.steps_per_iter, selected_iteration=int(state.iteration),
+                    selection=selections, selection_seeds="10000-10009 (native MuJoCo)", history_tail=history[-3:])
+    print(json.dumps({"out": out, "natural": natural, "train_wall_s": wall}, indent=1))
+    return natural
 
 
 @dataclass(frozen=True)

@@ -93,13 +93,15 @@ class JointHead(nn.Module):
         return Joint(tuple(h(x) for h in self.heads))
 
 
-def default_head(action_space: ActionSpace) -> nn.Module:
-    """``CategoricalHead(n)`` for a discrete space, a tanh ``GaussianHead`` into the box otherwise."""
+def default_head(action_space: ActionSpace, init_log_std: float = 0.0) -> nn.Module:
+    """``CategoricalHead(n)`` for a discrete space, a tanh ``GaussianHead`` into the box otherwise
+    (its log-std starting at ``init_log_std``)."""
     if isinstance(action_space, DiscreteSpace):
         return CategoricalHead(action_space.n)
     if isinstance(action_space, BoxSpace):
         return GaussianHead(
-            action_space.act_dim, squash="tanh", low=action_space.low, high=action_space.high
+            action_space.act_dim, squash="tanh", low=action_space.low, high=action_space.high,
+            init_log_std=init_log_std,
         )
     raise TypeError(f"no default head for action space {action_space!r}; pass head=...")
 
@@ -144,9 +146,11 @@ def make_ppo_networks(
     critic_hidden: Sequence[int] = (64, 64),
     activation: str = "tanh",
     head: nn.Module | None = None,
+    init_log_std: float = 0.0,
 ) -> PPONetworks:
-    """Separate actor and critic MLPs; the head defaults to :func:`default_head`."""
-    head = default_head(action_space) if head is None else head
+    """Separate actor and critic MLPs; the head defaults to :func:`default_head` (``init_log_std``
+    only matters there)."""
+    head = default_head(action_space, init_log_std) if head is None else head
     return PPONetworks(
         actor=Actor(tuple(actor_hidden), head, activation),
         critic=Critic(tuple(critic_hidden), activation),

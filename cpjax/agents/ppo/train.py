@@ -96,6 +96,7 @@ class PPOConfig:
     normalize_obs: bool = False
     normalize_advantage: bool = True
     reward_scale: float = 1.0
+    init_log_std: float = 0.0  # the Gaussian head's starting log-std (SB3 zoo's MuJoCo PPO: -2)
     iters_per_call: int = 1  # iterations scanned inside one jitted update call
     eval_envs: int = 16
     eval_steps: int = 1000  # max steps of an evaluation episode
@@ -235,11 +236,9 @@ def _functions(cfg: PPOConfig, env: Env, head: nn.Module | None, devices: int = 
                              env_state=on_envs(state.env_state), obs=on_envs(state.obs))
     eval_venv = VecEnv(AutoReset(env), cfg.eval_envs)
     nets = make_ppo_networks(
-        env.action_space, cfg.actor_hidden, cfg.critic_hidden, cfg.activation, head
+        env.action_space, cfg.actor_hidden, cfg.critic_hidden, cfg.activation, head, cfg.init_log_std
     )
-    n_updates = cfg.num_iters * cfg.epochs * cfg.minibatches
-    lr = optax.linear_schedule(cfg.lr, 0.0, n_updates) if cfg.anneal_lr else cfg.lr
-    tx = optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), optax.adam(lr, eps=1e-5))
+    tx = make_optimizer(cfg)
 
     def norm(stats: RunningMeanStd, obs: jax.Array) -> jax.Array:
         return normalize(stats, obs) if cfg.normalize_obs else obs
@@ -294,35 +293,7 @@ def _functions(cfg: PPOConfig, env: Env, head: nn.Module | None, devices: int = 
         (env_state, obs), traj = jax.lax.scan(one, (state.env_state, state.obs), keys)
         return env_state, obs, traj
 
-    def sgd(params, opt_state, batch: Batch, key: PRNGKey):
-        """``epochs`` passes of ``minibatches`` Adam steps over ``batch`` (leaves ``[N, ...]``)."""
-        n = cfg.steps_per_iter
-        mb = n // cfg.minibatches
-
-        def minibatch_step(carry, mb_batch):
-            params, opt_state = carry
-            mb_batch = on_envs(mb_batch)  # the minibatch's samples split: XLA all-reduces the gradient
-            grads, metrics = jax.grad(
-                lambda p: ppo_loss(
-                    nets, p, mb_batch, cfg.clip, cfg.vf_coef, cfg.ent_coef,
-                    cfg.clip_value, cfg.normalize_advantage,
-                ),
-                has_aux=True,
-            )(params)
-            updates, opt_state = tx.update(grads, opt_state, params)
-            return (optax.apply_updates(params, updates), opt_state), metrics
-
-        def epoch(carry, k):
-            perm = jax.random.permutation(k, n)
-            shuffled = jax.tree_util.tree_map(
-                lambda x: jnp.reshape(x[perm], (cfg.minibatches, mb) + x.shape[1:]), batch
-            )
-            return jax.lax.scan(minibatch_step, carry, on_envs(shuffled, axis=1))
-
-        (params, opt_state), metrics = jax.lax.scan(
-            epoch, (params, opt_state), jax.random.split(key, cfg.epochs)
-        )
-        return params, opt_state, jax.tree_util.tree_map(jnp.mean, metrics)
+    sgd = make_sgd(cfg, nets, tx, on_envs)
 
     def update_step(state: PPOState, env_params: PyTree) -> tuple[PPOState, dict]:
         key, k_roll, k_sgd = jax.random.split(state.key, 3)
@@ -394,6 +365,52 @@ def _functions(cfg: PPOConfig, env: Env, head: nn.Module | None, devices: int = 
         return evaluate_deterministic(eval_venv, act, env_params, key, cfg.eval_envs, cfg.eval_steps)
 
     return PPOFunctions(nets, init, update_step, update, evaluate)
+
+
+def make_sgd(cfg: PPOConfig, nets: PPONetworks, tx: optax.GradientTransformation,
+             on_envs: Callable[..., PyTree] = lambda tree, axis=0: tree) -> Callable:
+    """PPO's optimisation phase: ``sgd(params, opt_state, batch, key) -> (params, opt_state,
+    metrics)``, ``cfg.epochs`` passes of ``cfg.minibatches`` Adam steps over ``batch`` (leaves
+    ``[steps_per_iter, ...]``), all in scans (not jitted here: the caller jits).  ``on_envs`` places
+    the minibatches' samples (data-parallel training); the default keeps them where they are."""
+    n = cfg.steps_per_iter
+    mb = n // cfg.minibatches
+
+    def minibatch_step(carry, mb_batch):
+        params, opt_state = carry
+        mb_batch = on_envs(mb_batch)  # the minibatch's samples split: XLA all-reduces the gradient
+        grads, metrics = jax.grad(
+            lambda p: ppo_loss(
+                nets, p, mb_batch, cfg.clip, cfg.vf_coef, cfg.ent_coef,
+                cfg.clip_value, cfg.normalize_advantage,
+            ),
+            has_aux=True,
+        )(params)
+        updates, opt_state = tx.update(grads, opt_state, params)
+        return (optax.apply_updates(params, updates), opt_state), metrics
+
+    def sgd(params, opt_state, batch: Batch, key: PRNGKey):
+        def epoch(carry, k):
+            perm = jax.random.permutation(k, n)
+            shuffled = jax.tree_util.tree_map(
+                lambda x: jnp.reshape(x[perm], (cfg.minibatches, mb) + x.shape[1:]), batch
+            )
+            return jax.lax.scan(minibatch_step, carry, on_envs(shuffled, axis=1))
+
+        (params, opt_state), metrics = jax.lax.scan(
+            epoch, (params, opt_state), jax.random.split(key, cfg.epochs)
+        )
+        return params, opt_state, jax.tree_util.tree_map(jnp.mean, metrics)
+
+    return sgd
+
+
+def make_optimizer(cfg: PPOConfig) -> optax.GradientTransformation:
+    """Adam (eps 1e-5) after global-norm clipping, the learning rate linearly annealed to 0 over the
+    run's updates when ``cfg.anneal_lr``."""
+    n_updates = cfg.num_iters * cfg.epochs * cfg.minibatches
+    lr = optax.linear_schedule(cfg.lr, 0.0, n_updates) if cfg.anneal_lr else cfg.lr
+    return optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), optax.adam(lr, eps=1e-5))
 
 
 _cached_functions = functools.lru_cache(maxsize=32)(_functions)
