@@ -15,8 +15,12 @@ defaults of brax's envs (see ``cpjax.envs.mujoco`` for the observation layouts):
     T = get_divergence("Walker2d", kind="height")     # only the torso-height part
     T = functools.partial(hopper_fall, z_low=0.8)     # a stricter threshold
 
-The driving divergence is the paper's TORCS one: ``T = |trackPos|``.  A reward-based divergence is
-defined elsewhere; this module only holds the domain-specific ones.
+The driving divergence is the paper's TORCS one: ``T = |trackPos|``.
+
+The paper's first idea for T, the reward-based one ("a smaller reward indicates a higher possibility
+of termination"), is here too for the MuJoCo tasks, as ``kind="reward"``: ``T = -r̂(obs)``, brax's
+reward read off the observation (``reward_divergence(env)`` is the same lookup).  The paper found it
+inaccurate as the look-ahead M grows, which ``cpjax.attacks.compare.rank_correlation_vs_m`` measures.
 """
 
 from __future__ import annotations
@@ -37,13 +41,18 @@ __all__ = [
     "driving_track_pos",
     "get_divergence",
     "halfcheetah_flip",
+    "halfcheetah_neg_reward",
     "hopper_fall",
     "hopper_height",
+    "hopper_neg_reward",
     "hopper_pitch",
     "pendulum_angle",
+    "pendulum_neg_reward",
     "pong_paddle_ball",
+    "reward_divergence",
     "walker_fall",
     "walker_height",
+    "walker_neg_reward",
     "walker_pitch",
 ]
 
@@ -130,6 +139,32 @@ def walker_height(obs: Array, z_low: float = 0.8, z_high: float = 2.0) -> Array:
 def walker_pitch(obs: Array, angle_max: float = 1.0) -> Array:
     """Walker2d torso-pitch danger: ``|pitch| / angle_max``; 1 at brax's 1.0 rad bound."""
     return _pitch_danger(obs[..., 1], angle_max)
+
+
+# ------------------------------------------------------------------------- reward-based (MuJoCo)
+# T = -r̂(obs): brax's per-step reward read off the observation (the learned model predicts only
+# the observation).  The control cost depends on the action, not the state, and is left out.
+def hopper_neg_reward(obs: Array) -> Array:
+    """Hopper ``-(x velocity + healthy)``: brax's forward reward (weight 1) and healthy bonus (1 while
+    ``hopper_fall < 1``); ``obs[5]`` is the x velocity."""
+    return -(obs[..., 5] + (hopper_fall(obs) < 1.0).astype(jnp.float32))
+
+
+def walker_neg_reward(obs: Array) -> Array:
+    """Walker2d ``-(x velocity + healthy)`` (healthy while ``walker_fall < 1``); ``obs[8]`` is vx."""
+    return -(obs[..., 8] + (walker_fall(obs) < 1.0).astype(jnp.float32))
+
+
+def halfcheetah_neg_reward(obs: Array) -> Array:
+    """HalfCheetah ``-(x velocity)`` (no healthy bonus); ``obs[8]`` is vx."""
+    return -obs[..., 8]
+
+
+def pendulum_neg_reward(obs: Array) -> Array:
+    """InvertedPendulum ``-1[|pole angle| <= 0.2]``: brax pays 1 per step whatever the state, so the
+    only state signal is termination.  A step function: its DAM is 0 or 1 and ranks many candidates
+    equal."""
+    return -(jnp.abs(obs[..., 1]) <= 0.2).astype(jnp.float32)
 
 
 # ---------------------------------------------------------------------------------- halfcheetah
@@ -251,10 +286,10 @@ def driving_track_pos_signed(obs: Array) -> Array:
 
 DIVERGENCES: dict[str, dict[str, Callable[[Array], Array]]] = {
     # MuJoCo (brax/MJX) tasks, cpjax.envs.mujoco
-    "inverted_pendulum": {"default": pendulum_angle, "angle": pendulum_angle},
-    "hopper": {"default": hopper_fall, "height": hopper_height, "pitch": hopper_pitch},
-    "walker2d": {"default": walker_fall, "height": walker_height, "pitch": walker_pitch},
-    "halfcheetah": {"default": halfcheetah_flip, "flip": halfcheetah_flip},
+    "inverted_pendulum": {"default": pendulum_angle, "angle": pendulum_angle, "reward": pendulum_neg_reward},
+    "hopper": {"default": hopper_fall, "height": hopper_height, "pitch": hopper_pitch, "reward": hopper_neg_reward},
+    "walker2d": {"default": walker_fall, "height": walker_height, "pitch": walker_pitch, "reward": walker_neg_reward},
+    "halfcheetah": {"default": halfcheetah_flip, "flip": halfcheetah_flip, "reward": halfcheetah_neg_reward},
     # ---- driving divergences ---------------------------------------------------------------
     "driving": {"default": driving_track_pos, "track_pos": driving_track_pos,
                 "track_pos_signed": driving_track_pos_signed},
@@ -323,3 +358,20 @@ def default_deltas(env_name: str) -> tuple[float, ...]:
     if grid is None:
         raise ValueError(f"no default Δ grid for env {env_name!r}; expected one of: {', '.join(DELTA_GRIDS)}")
     return grid
+
+
+def reward_divergence(env_name: str) -> Callable[[Array], Array]:
+    """The reward-based divergence ``T(obs) = -r̂(obs)`` of a MuJoCo task: ``get_divergence(env, "reward")``.
+
+    Args:
+      env_name: ``inverted_pendulum``, ``hopper``, ``walker2d``, ``halfcheetah`` or a gym-style alias.
+    Returns:
+      ``T(obs [obs_dim]) -> scalar``.
+    Raises:
+      ValueError: for a task without a reward proxy, naming the tasks that have one.
+    """
+    table = DIVERGENCES.get(_key(env_name)) if isinstance(env_name, str) else None
+    if table is None or "reward" not in table:
+        have = [k for k, t in DIVERGENCES.items() if "reward" in t]
+        raise ValueError(f"no reward-based divergence for env {env_name!r}; expected one of: {', '.join(have)}")
+    return table["reward"]

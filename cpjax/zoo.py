@@ -15,6 +15,7 @@ import jax
 import jax.numpy as jnp
 
 from cpjax import checkpoint
+from cpjax.attacks.box import obs_box
 from cpjax.checkpoint import CheckpointError
 from cpjax.models.dynamics import LearnedModel, ModelParams, SimulatorPredictor
 from cpjax.types import Env, Params, Policy, PyTree
@@ -187,16 +188,6 @@ class AttackSetup(NamedTuple):
     model_manifest: dict | None
     perturbation: Any
     perturb_hyper: PyTree
-
-
-def obs_box(env: Env) -> tuple[Any, Any]:
-    low = getattr(env, "obs_low", None)
-    high = getattr(env, "obs_high", None)
-    low = low() if callable(low) else low
-    high = high() if callable(high) else high
-    if low is None:
-        low, high = -jnp.inf, jnp.inf
-    return jnp.asarray(low, jnp.float32), jnp.asarray(high, jnp.float32)
 
 
 def build_perturbation(policy: Policy, env: Env, kind: str = "cw", steps: int = 60, search: int = 4, **hyper: Any):

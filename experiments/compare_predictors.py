@@ -33,14 +33,13 @@ from cpjax.attacks.compare import (
     PredictorComparison,
     make_pair,
     rank_correlation_vs_m,
-    reward_divergence,
     summarize,
     summarize_vs_m,
 )
 from cpjax.attacks.critical_point import CPConfig
 from cpjax.checkpoint import atomic_write_text
 from cpjax.cli import parse
-from cpjax.divergences import get_divergence
+from cpjax.divergences import get_divergence, reward_divergence
 from cpjax.envs import MUJOCO, make
 from cpjax.planners.enumerate import Enumerate, action_set
 from cpjax.plotting import pyplot, save_png

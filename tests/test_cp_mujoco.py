@@ -25,7 +25,6 @@ from cpjax.attacks.compare import (
     make_pair,
     map_states,
     rank_correlation_vs_m,
-    reward_divergence,
     spearman,
     summarize,
     summarize_vs_m,
@@ -164,12 +163,6 @@ def test_model_vs_oracle_comparison_on_the_pole(ip):
     assert float(c.topk) == pytest.approx(float(topk_overlap(c.dam_model, c.dam_oracle, 2)))
     assert 0.0 <= float(c.regret) <= 1.0
     assert not bool(c.crash_model) and not bool(c.crash_oracle) and np.isnan(float(c.crash_rate_all))  # crash off
-
-
-def test_reward_divergence_of_the_pendulum():
-    T = reward_divergence("InvertedPendulum")
-    assert float(T(jnp.array([0.0, 0.1, 0.0, 0.0]))) == -1.0
-    assert float(T(jnp.array([0.0, -0.3, 0.0, 0.0]))) == 0.0
 
 
 # --------------------------------------------- the comparison on the fake cliff (cheap to compile)

@@ -23,8 +23,7 @@ divergence became inaccurate as the look-ahead M grew, and so used domain-specif
 ``rank_correlation_vs_m`` measures exactly that for any divergence(s): the rank correlation of the
 model's DAM with the oracle's as M grows; it rolls every candidate ``max(ms)`` steps once, keeping
 every step (``observation_trace``), so all Ms and divergences cost one compile.
-``reward_divergence(env)`` is the reward-based T of the MuJoCo tasks, read off the observation
-(``T = -r̂(obs)``).
+The reward-based T of the MuJoCo tasks (``T = -r̂(obs)``) is ``cpjax.divergences.reward_divergence``.
 
 Everything is single-state code (``PredictorComparison.at_state``) mapped over states with
 ``lax.map`` (``batch_size`` states vmapped at a time) inside one jit::
@@ -33,7 +32,7 @@ Everything is single-state code (``PredictorComparison.at_state``) mapped over s
     cmp = PredictorComparison(cp_model, cp_oracle, env, CompareConfig(top_k=3))
     res = jax.jit(cmp.along)(model_params, env_params, env_params, victim_params, traj.states, traj.obs)
     summary = summarize(res, traj.alive)
-    per_m = rank_correlation_vs_m(cp_model, env, (1, 3, 5, 10), {"T": T, "reward": reward_divergence(name)},
+    per_m = rank_correlation_vs_m(cp_model, env, (1, 3, 5, 10), {"T": T, "reward": get_divergence(name, "reward")},
                                   model_params, env_params, victim_params, traj.states, traj.obs)
     rows = summarize_vs_m(per_m["reward"], traj.alive)
 
@@ -44,7 +43,7 @@ decision key is fixed to ``key``).
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 
 import flax.struct
 import jax
@@ -65,7 +64,6 @@ __all__ = [
     "map_states",
     "observation_trace",
     "rank_correlation_vs_m",
-    "reward_divergence",
     "spearman",
     "summarize",
     "summarize_vs_m",
@@ -115,43 +113,6 @@ def topk_overlap(x: Array, y: Array, k: int) -> Array:
     _, ix = jax.lax.top_k(x, k)
     _, iy = jax.lax.top_k(y, k)
     return jnp.sum(jnp.any(ix[:, None] == iy[None, :], axis=1)).astype(jnp.float32) / k
-
-
-# ------------------------------------------------------------------------ reward-based divergence
-def reward_divergence(env_name: str) -> Callable[[Array], Array]:
-    """The reward-based divergence ``T(obs) = -r̂(obs)`` of a MuJoCo task (brax's reward, from obs).
-
-    The paper's first idea for T: "a smaller reward indicates a higher possibility of termination".
-    Only the observation is available to the learned model, so the reward is read off it:
-
-    * hopper / walker2d: ``r̂ = x velocity + healthy``, the forward reward (weight 1, brax's
-      default) plus the healthy bonus (1 while ``hopper_fall``/``walker_fall`` < 1, else 0); the
-      control cost depends on the action, not the state, and is left out;
-    * halfcheetah: ``r̂ = x velocity`` (no healthy bonus; control cost left out);
-    * inverted_pendulum: brax pays 1 per step whatever the state, so the only state signal is
-      termination: ``r̂ = 1[|pole angle| <= 0.2]``.  This T is a step function, so its DAM is 0 or 1
-      and ranks many candidates equal.
-
-    Args:
-      env_name: a MuJoCo task name (or gym alias).
-    Returns:
-      ``T(obs [obs_dim]) -> scalar``.
-    Raises:
-      ValueError: for a task without a reward proxy.
-    """
-    from cpjax import divergences as dv
-    from cpjax.envs.mujoco import canonical_name
-
-    name = canonical_name(env_name)
-    if name == "inverted_pendulum":
-        return lambda obs: -(jnp.abs(obs[..., 1]) <= 0.2).astype(jnp.float32)
-    if name == "hopper":
-        return lambda obs: -(obs[..., 5] + (dv.hopper_fall(obs) < 1.0).astype(jnp.float32))
-    if name == "walker2d":
-        return lambda obs: -(obs[..., 8] + (dv.walker_fall(obs) < 1.0).astype(jnp.float32))
-    if name == "halfcheetah":
-        return lambda obs: -obs[..., 8]
-    raise ValueError(f"no reward-based divergence for {env_name!r}")  # pragma: no cover
 
 
 # ------------------------------------------------------------------------------- the comparison
@@ -426,7 +387,7 @@ def rank_correlation_vs_m(
       env: the real env (the oracle).
       ms: look-aheads to report; each must be >= N.
       divergence: one T, or ``{name: T}`` to sweep several (e.g. ``{"default": get_divergence(env),
-        "reward": reward_divergence(env)}``).
+        "reward": get_divergence(env, "reward")}``).
       states, obs: S states (leading axis S) and ``[S, obs_dim]``.
     Returns:
       ``{M: StateComparison [S]}`` for one divergence, ``{name: {M: StateComparison [S]}}`` for a dict;
