@@ -10,6 +10,7 @@ environments for ``steps`` steps, all inside one ``lax.scan``.  ``train_model`` 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import flax.struct
 import jax
@@ -86,6 +87,53 @@ def collect_transitions(
         return Transitions(obs=o, action=a, next_obs=no, done=d)
 
     return run(key)
+
+
+def collect_host_transitions(
+    seed: int,
+    host_env: Any,
+    policy: Policy,
+    policy_params: Params,
+    steps: int,
+    random_prob: float = 0.2,
+    action_noise: float = 0.1,
+) -> Transitions:
+    """:func:`collect_transitions` on a host-stepped vector env (e.g.
+    :class:`cpjax.envs.mujoco_host.HostMujoco`, the same physics as the MJX task on native MuJoCo,
+    ~50x faster on a CPU): the same exploration rule, one jitted policy call per step for all
+    ``host_env.num_envs`` copies.
+
+    Args:
+      seed: seeds the exploration (the env carries its own reset seed).
+      host_env: ``reset() -> obs [B, D]``, ``step(actions) -> (obs, reward, terminated, truncated,
+        final_obs)`` with finished copies reset inside ``step``.
+    Returns:
+      ``Transitions`` with leading axes ``[T, B]``; ``next_obs`` is the step's own observation
+      (before any reset), ``done`` terminated or truncated.
+    """
+    act_dim = host_env.act_dim  # the MuJoCo tasks' action box is [-1, 1]
+
+    @jax.jit
+    def act(key, obs):
+        a = jax.vmap(policy.act, in_axes=(None, 0))(policy_params, obs)
+        k1, k2, k3 = jax.random.split(key, 3)
+        a = jnp.clip(a + action_noise * jax.random.normal(k1, a.shape), -1.0, 1.0)
+        rand = jax.random.uniform(k3, a.shape, minval=-1.0, maxval=1.0)
+        return jnp.where(jax.random.uniform(k2, a.shape[:1] + (1,)) < random_prob, rand, a)
+
+    b = host_env.num_envs
+    o = np.zeros((steps, b, host_env.obs_dim), np.float32)
+    a_out = np.zeros((steps, b, act_dim), np.float32)
+    no = np.zeros_like(o)
+    d = np.zeros((steps, b), bool)
+    obs = host_env.reset()
+    keys = jax.random.split(jax.random.key(seed), steps)
+    for t in range(steps):
+        a = np.asarray(act(keys[t], obs))
+        nobs, _, term, trunc, final = host_env.step(a)
+        o[t], a_out[t], no[t], d[t] = obs, a, final, term | trunc
+        obs = nobs
+    return Transitions(obs=jnp.asarray(o), action=jnp.asarray(a_out), next_obs=jnp.asarray(no), done=jnp.asarray(d))
 
 
 @dataclass(frozen=True)

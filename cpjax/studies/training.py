@@ -22,9 +22,10 @@ from cpjax import zoo
 from cpjax.cli import parse, parse_overrides
 from cpjax.envs import ENV_NAMES, make
 from cpjax.evaluation import natural_return
+from cpjax.agents.common import save_train_state
 from cpjax.models.dynamics import LearnedModel
 from cpjax.studies.runs import ensure_writable
-from cpjax.models.train import ModelTrainConfig, collect_transitions, evaluate_model, split_holdout, train_model
+from cpjax.models.train import ModelTrainConfig, collect_host_transitions, collect_transitions, evaluate_model, split_holdout, train_model
 
 
 def check_output(out: str, overwrite: bool) -> None:
@@ -179,43 +180,62 @@ def _train_host_victim(cfg: TrainVictimConfig, out: str, argv: list[str] | None)
     if bad:
         raise ValueError(f"unknown ppo config keys {bad}; allowed: {sorted(valid)}")
     tcfg = PPOConfig(**preset)
-    t0 = time.time()
-    best = {"score": -float("inf"), "state": None, "iteration": 0, "eval": None}
-    selections: list[dict] = []
     mjx_env = make(cfg.env)
+    t0 = time.time()
+    run_path = f"{cfg.run_dir}/{cfg.env}_ppo-host_s{cfg.seed}"
+    best_path = Path(run_path + "_best")  # the best state so far survives a kill: a resumed run keeps it
+    best = _load_best(best_path, tcfg, mjx_env) if cfg.resume else None
+    selections: list[dict] = list(best["selections"]) if best else []
+
+    def consider(state) -> None:
+        nonlocal best
+        it = int(state.iteration)
+        ev = host_evaluate(tcfg, mjx_env, state, episodes=10, seed=10_000)  # tuning seeds, never the test ones
+        selections.append({"iteration": it, "env_steps": it * tcfg.steps_per_iter, **ev})
+        print(json.dumps({"select": selections[-1]}), flush=True)
+        if best is None or ev["return_mean"] > best["eval"]["return_mean"]:
+            best = {"state": state, "eval": ev, "selections": selections}
+            save_train_state(best_path, state, algo="ppo-host", env_name=cfg.env, config=tcfg,
+                             extra={"iteration": it, "selection": ev, "selections": selections})
 
     def on_call(state, row) -> bool:
         it = int(state.iteration)
         if cfg.log_every and it % cfg.log_every == 0:
             print(json.dumps({k: round(v, 4) for k, v in row.items() if isinstance(v, float)}), flush=True)
         if cfg.select_every and it % cfg.select_every == 0:
-            ev = host_evaluate(tcfg, mjx_env, state, episodes=10, seed=10_000)  # tuning seeds, never the test ones
-            selections.append({"iteration": it, "env_steps": it * tcfg.steps_per_iter, **ev})
-            print(json.dumps({"select": selections[-1]}), flush=True)
-            if ev["return_mean"] > best["score"]:
-                best.update(score=ev["return_mean"], state=state, iteration=it, eval=ev)
+            consider(state)
         return bool(cfg.max_minutes) and time.time() - t0 > 60 * cfg.max_minutes
 
-    trainer, state, history = train_host(tcfg, cfg.env, checkpoint_path=f"{cfg.run_dir}/{cfg.env}_ppo-host_s{cfg.seed}",
-                                         checkpoint_every=50, resume=cfg.resume, progress=cfg.progress, on_call=on_call,
-                                         mjx_env=mjx_env)
+    trainer, state, history = train_host(tcfg, cfg.env, checkpoint_path=run_path, checkpoint_every=50,
+                                         resume=cfg.resume, progress=cfg.progress, on_call=on_call, mjx_env=mjx_env)
     wall = time.time() - t0
     if cfg.select_every:
-        ev = host_evaluate(tcfg, mjx_env, state, episodes=10, seed=10_000)
-        selections.append({"iteration": int(state.iteration), "env_steps": int(state.iteration) * tcfg.steps_per_iter, **ev})
-        if ev["return_mean"] > best["score"]:
-            best.update(score=ev["return_mean"], state=state, iteration=int(state.iteration), eval=ev)
+        if not selections or selections[-1]["iteration"] != int(state.iteration):
+            consider(state)
         state = best["state"]
     policy, params = export_host_policy(trainer, state)
     env = mjx_env
     natural = natural_return(env, env.default_params, policy, params, cfg.eval_seeds)
     command = "cpjax train-victim " + " ".join(argv if argv is not None else sys.argv[1:])
     zoo.save_victim(out, "ppo", tcfg, env, params, seed=cfg.seed, natural=natural, command=command.strip(),
+                    selected_on_tuning=best["eval"] if cfg.select_every else None,
                     trainer="ppo-host (rollout on native MuJoCo, cpjax.agents.ppo.host)", train_wall_s=wall,
                     env_steps=int(state.iteration) * tcfg.steps_per_iter, selected_iteration=int(state.iteration),
                     selection=selections, selection_seeds="10000-10009 (native MuJoCo)", history_tail=history[-3:])
     print(json.dumps({"out": out, "natural": natural, "train_wall_s": wall}, indent=1))
     return natural
+
+
+def _load_best(path: Path, tcfg, mjx_env) -> dict | None:
+    """The best state a killed ``--select-every`` run saved, with its selection history (None if absent)."""
+    from cpjax.agents.common import checkpoint_exists, load_train_state
+    from cpjax.agents.ppo.host import host_state_template
+
+    if not checkpoint_exists(path):
+        return None
+    state, manifest = load_train_state(path, lambda: host_state_template(tcfg, mjx_env), algo="ppo-host",
+                                       env_name=mjx_env.name, config=tcfg)
+    return {"state": state, "eval": manifest["selection"], "selections": manifest["selections"]}
 
 
 @dataclass(frozen=True)
@@ -235,10 +255,15 @@ class TrainModelConfig:
     seed: int = field(default=0, metadata={"help": "seed for collection and training"})
     out: str = field(default="", metadata={"help": "output checkpoint path without suffix (default: runs/models/<env>/model)"})
     overwrite: bool = field(default=False, metadata={"help": "replace an existing checkpoint at --out (shipped ones included)"})
+    collect: Literal["auto", "env", "host"] = field(
+        default="auto", metadata={"help": "where the transitions come from: the env itself, or (hopper / walker2d / "
+                                          "halfcheetah) its native-MuJoCo copy, ~50x faster on a CPU; auto: host where it exists"})
 
     def __post_init__(self):
         if self.env not in ENV_NAMES:
             raise ValueError(f"unknown env {self.env!r}; allowed: {', '.join(ENV_NAMES)}")
+        if self.collect == "host" and self.env not in HOST_PRESETS:
+            raise ValueError(f"--collect host needs --env one of {', '.join(HOST_PRESETS)}, got {self.env!r}")
         for name in ("num_envs", "steps", "epochs", "batch_size"):
             if getattr(self, name) < 1:
                 raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
@@ -252,17 +277,27 @@ def train_model_main(argv: list[str] | None = None) -> dict:
     out = cfg.out or f"runs/models/{cfg.env}/model"
     check_output(out, cfg.overwrite)
     env = make(cfg.env)
-    policy, vparams, vman = zoo.load_victim(zoo.resolve(cfg.victim or None, cfg.env, "victim"), env)
+    victim_path = zoo.resolve(cfg.victim or None, cfg.env, "victim")
+    policy, vparams, vman = zoo.load_victim(victim_path, env)
     t0 = time.time()
-    data = collect_transitions(jax.random.key(cfg.seed), env, env.default_params, policy, vparams,
-                               cfg.num_envs, cfg.steps, cfg.random_prob, cfg.action_noise)
+    host = cfg.collect == "host" or (cfg.collect == "auto" and cfg.env in HOST_PRESETS)
+    if host:
+        from cpjax.envs.mujoco_host import HostMujoco
+
+        henv = HostMujoco(cfg.env, cfg.num_envs, seed=cfg.seed, max_steps=int(env.default_params.max_steps), mjx_env=env)
+        data = collect_host_transitions(cfg.seed, henv, policy, vparams, cfg.steps, cfg.random_prob, cfg.action_noise)
+    else:
+        data = collect_transitions(jax.random.key(cfg.seed), env, env.default_params, policy, vparams,
+                                   cfg.num_envs, cfg.steps, cfg.random_prob, cfg.action_noise)
     train_data, test_data = split_holdout(data, 0.2)
     model = LearnedModel(env.obs_dim, env.action_space, cfg.hidden)
     params, hist = train_model(model, train_data, ModelTrainConfig(epochs=cfg.epochs, batch_size=cfg.batch_size, lr=cfg.lr, seed=cfg.seed))
     errors = evaluate_model(model, params, test_data, horizons=(1, 3, 5, 10))
     wall = time.time() - t0
     command = "cpjax train-model " + " ".join(argv if argv is not None else sys.argv[1:])
-    zoo.save_model(out, model, params, env, victim=vman.get("algo"), transitions=int(data.obs.shape[0] * data.obs.shape[1]),
+    zoo.save_model(out, model, params, env, victim=vman.get("algo"), victim_path=str(victim_path),
+                   victim_digest=zoo.victim_digest(str(victim_path), env.name),
+                   collected_on="native MuJoCo (HostMujoco)" if host else "the env", transitions=int(data.obs.shape[0] * data.obs.shape[1]),
                    heldout_errors=errors, train_loss_final=hist["train_loss"][-1], command=command.strip(), wall_s=wall,
                    random_prob=cfg.random_prob)
     print(json.dumps({"out": out, "errors": {k: v for k, v in errors.items() if "per_feature" not in k}, "wall_s": wall}, indent=1))

@@ -59,6 +59,27 @@ class HostTrainer(NamedTuple):
     clip_reward: float
 
 
+def make_host_init(cfg: PPOConfig, nets: PPONetworks, tx, obs_dim: int) -> Callable[[jax.Array], HostPPOState]:
+    """The jitted ``init(key) -> HostPPOState`` of a host PPO run (also the template to load one)."""
+
+    @jax.jit
+    def init(key):
+        k_actor, k_critic, k_state = jax.random.split(key, 3)
+        dummy = jnp.zeros((obs_dim,))
+        params = {"actor": nets.actor.init(k_actor, dummy), "critic": nets.critic.init(k_critic, dummy)}
+        return HostPPOState(params=params, opt_state=tx.init(params), obs_stats=init_running_stats(obs_dim),
+                            ret_stats=init_running_stats(1), key=k_state, iteration=jnp.zeros((), jnp.int32))
+
+    return init
+
+
+def host_state_template(cfg: PPOConfig, mjx_env: MujocoEnv) -> HostPPOState:
+    """A fresh state of the structure ``train_host(cfg, ...)`` checkpoints (for loading one)."""
+    nets = make_ppo_networks(mjx_env.action_space, cfg.actor_hidden, cfg.critic_hidden, cfg.activation,
+                             init_log_std=cfg.init_log_std)
+    return make_host_init(cfg, nets, make_optimizer(cfg), mjx_env.obs_dim)(jax.random.key(0))
+
+
 def train_host(
     config: PPOConfig,
     task: str,
@@ -96,13 +117,7 @@ def train_host(
     sgd = make_sgd(cfg, nets, tx)
     trainer = HostTrainer(cfg, env, nets, normalize_reward, clip_reward)
 
-    @jax.jit
-    def init(key):
-        k_actor, k_critic, k_state = jax.random.split(key, 3)
-        dummy = jnp.zeros((env.obs_dim,))
-        params = {"actor": nets.actor.init(k_actor, dummy), "critic": nets.critic.init(k_critic, dummy)}
-        return HostPPOState(params=params, opt_state=tx.init(params), obs_stats=init_running_stats(env.obs_dim),
-                            ret_stats=init_running_stats(1), key=k_state, iteration=jnp.zeros((), jnp.int32))
+    init = make_host_init(cfg, nets, tx, env.obs_dim)
 
     @jax.jit
     def learn(state: HostPPOState, traj: dict, key):
