@@ -14,16 +14,42 @@ Conventions used throughout the package:
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any, Callable, NamedTuple, Protocol, runtime_checkable
 
 import flax.struct
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 Array = jax.Array
 PRNGKey = jax.Array
 Params = Any
 PyTree = Any
+
+
+# ------------------------------------------------------------------------------ static values
+@dataclasses.dataclass(frozen=True)
+class StaticArray:
+    """A numpy array as a static (hashable, comparable) value: equal iff dtype, shape and bytes are.
+
+    For configuration that holds a table (an action set, say) and must be a static ``jit`` argument:
+    two equal tables share a compilation, two tables that differ in one bit never collide.
+    ``StaticArray.of(x)`` wraps; ``.array`` is a read-only view.
+    """
+
+    data: bytes = dataclasses.field(repr=False)
+    shape: tuple[int, ...]
+    dtype: str
+
+    @classmethod
+    def of(cls, x: Any) -> "StaticArray":
+        x = np.ascontiguousarray(x)
+        return cls(x.tobytes(), tuple(int(n) for n in x.shape), x.dtype.str)
+
+    @property
+    def array(self) -> np.ndarray:
+        return np.frombuffer(self.data, np.dtype(self.dtype)).reshape(self.shape)
 
 
 # ----------------------------------------------------------------------------------- action spaces

@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import chex
 import jax
 import jax.numpy as jnp
@@ -24,17 +26,15 @@ from cpjax.types import BoxSpace, DiscreteSpace, Perturbation, Scheduler
 OBS_DIM, N_ACTIONS, ACT_DIM, N_STATES = 8, 5, 2, 256
 
 
+@dataclasses.dataclass(frozen=True)
 class HandPolicy:
     """A hand-made discrete policy whose logits are the first ``n`` observation entries."""
 
-    def __init__(self, n: int):
-        self.action_space = DiscreteSpace(n)
+    n: int
 
-    def __hash__(self) -> int:
-        return hash((HandPolicy, self.action_space))
-
-    def __eq__(self, other: object) -> bool:
-        return isinstance(other, HandPolicy) and other.action_space == self.action_space
+    @property
+    def action_space(self) -> DiscreteSpace:
+        return DiscreteSpace(self.n)
 
     def output(self, params, obs):
         del params

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 
 import flax.linen as nn
@@ -27,27 +28,18 @@ class MLP(nn.Module):
         return nn.Dense(self.out, kernel_init=nn.initializers.orthogonal(self.final_scale))(x)
 
 
+@dataclasses.dataclass(frozen=True)
 class NetworkPolicy:
     """A deterministic victim policy made of a flax module; satisfies ``cpjax.types.Policy``.
 
     For a ``BoxSpace`` the module output is squashed with ``tanh`` into the box; for a
     ``DiscreteSpace`` the module output is the logits.  ``output`` is what a perturbation attacks.
-    Hashable and immutable, so it can be a static argument of ``jax.jit``.
+    A frozen dataclass (equal module and space: equal and same hash), so it can be a static
+    argument of ``jax.jit``; its parameters are passed separately.
     """
 
-    def __init__(self, module: nn.Module, action_space: ActionSpace):
-        self.module = module
-        self.action_space = action_space
-
-    def __hash__(self) -> int:
-        return hash((self.module, self.action_space))
-
-    def __eq__(self, other: object) -> bool:
-        return (
-            isinstance(other, NetworkPolicy)
-            and self.module == other.module
-            and self.action_space == other.action_space
-        )
+    module: nn.Module
+    action_space: ActionSpace
 
     def init(self, key: jax.Array, obs_dim: int) -> Params:
         return self.module.init(key, jnp.zeros((obs_dim,)))

@@ -26,8 +26,9 @@ Every scheduler is written for one state; ``decide`` returns an ``AttackDecision
 
 from __future__ import annotations
 
+import dataclasses
 import numbers
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal
 
 import flax.struct
 import jax
@@ -129,22 +130,11 @@ def action_preference(logits: Array, temperature: float | Array = 1.0) -> Array:
 
 
 # ----------------------------------------------------------------------------- the schedulers
-class _Baseline:
-    """Shared pieces: the victim, the static horizon, hashing (usable as a static jit argument)."""
-
-    horizon: int
-
-    def _key(self) -> tuple:
-        return (type(self), self.policy, self.horizon, getattr(self, "target", None))
-
-    def __hash__(self) -> int:
-        return hash(self._key())
-
-    def __eq__(self, other: object) -> bool:
-        return isinstance(other, _Baseline) and self._key() == other._key()
-
-
-class StrategicallyTimed(_Baseline):
+# Each scheduler is a frozen dataclass of its static configuration (the victim, the horizon, the
+# target rule, ...): equal configurations are equal and hash alike, so they can be a static ``jit``
+# argument and share its compilation; schedulers of different classes never compare equal.
+@dataclasses.dataclass(frozen=True)
+class StrategicallyTimed:
     """Lin et al.'s strategically-timed attack; satisfies ``cpjax.types.Scheduler``.
 
     Attacks when ``c(s) > params["beta"]`` with the least-preferred action (``argmin`` of the
@@ -158,24 +148,22 @@ class StrategicallyTimed(_Baseline):
       ValueError: for a continuous (``BoxSpace``) policy, for which ST is undefined.
     """
 
-    horizon = 1
+    policy: Policy
+    temperature: float = 1.0
+    horizon: ClassVar[int] = 1
 
-    def __init__(self, policy: Policy, temperature: float = 1.0):
-        _check_space(policy, "StrategicallyTimed")
-        if not isinstance(policy.action_space, DiscreteSpace):
+    def __post_init__(self):
+        _check_space(self.policy, "StrategicallyTimed")
+        if not isinstance(self.policy.action_space, DiscreteSpace):
             raise ValueError(
                 "StrategicallyTimed (Lin et al. 2017) is defined for discrete action spaces only; "
-                f"got action space {policy.action_space!r}.  Its action preference needs a "
+                f"got action space {self.policy.action_space!r}.  Its action preference needs a "
                 "distribution over finitely many actions; use Uniform, RandomTiming or the "
                 "Critical Point attack for continuous policies."
             )
-        if not temperature > 0:
-            raise ValueError(f"StrategicallyTimed: temperature must be > 0, got {temperature!r}.")
-        self.policy = policy
-        self.temperature = float(temperature)
-
-    def _key(self) -> tuple:
-        return (*super()._key(), self.temperature)
+        if not self.temperature > 0:
+            raise ValueError(f"StrategicallyTimed: temperature must be > 0, got {self.temperature!r}.")
+        object.__setattr__(self, "temperature", float(self.temperature))
 
     @staticmethod
     def make_params(beta: float = 0.5) -> dict[str, Array]:
@@ -201,16 +189,19 @@ class StrategicallyTimed(_Baseline):
         return AttackDecision(attack=c > params["beta"], plan=plan, score=c)
 
 
-class _RuleBaseline(_Baseline):
-    """A timing rule plus a static target rule."""
+@dataclasses.dataclass(frozen=True)
+class _RuleBaseline:
+    """A timing rule plus a static target rule (``None``: the action space's default, resolved here)."""
 
-    def __init__(self, policy: Policy, target: TargetRule | None = None, horizon: int = 1):
+    policy: Policy
+    target: TargetRule | None = None
+    horizon: int = 1
+
+    def __post_init__(self):
         who = type(self).__name__
-        _check_space(policy, who)
-        _check_horizon(horizon, who)
-        self.policy = policy
-        self.target = resolve_target_rule(policy, target)
-        self.horizon = horizon
+        _check_space(self.policy, who)
+        _check_horizon(self.horizon, who)
+        object.__setattr__(self, "target", resolve_target_rule(self.policy, self.target))
 
     def _plan(self, key: PRNGKey, obs: Array, victim_params: Params) -> Array:
         return target_plan(self.target, self.policy, victim_params, obs, key, self.horizon)

@@ -217,24 +217,23 @@ class AtariEnv:
         return self.ale.getScreenRGB()
 
 
+@dataclass(frozen=True)
 class AtariSimulatorPredictor:
     """The real game as the Critical Point predictor: ``z`` is the ``AtariState`` itself.
 
     ``step`` leaves JAX through ``jax.pure_callback``: the host restores each state, plays the
     action and serialises the result, so ``CriticalPoint`` (jitted, candidates vmapped in chunks)
     scores every sequence on the emulator unchanged: the oracle, forking by restore.  ``observe``
-    is plain JAX (``observation``).  ``params`` are the env's ``AtariParams``.
+    is plain JAX (``observation``).  ``params`` are the env's ``AtariParams``.  A frozen
+    dataclass of the env, which holds an emulator and so compares by identity: two predictors
+    are equal only on the same ``AtariEnv``.
     """
 
-    def __init__(self, env: AtariEnv):
-        self.env = env
-        self.action_space = env.action_space
+    env: AtariEnv
 
-    def __hash__(self) -> int:
-        return hash(("atari-sim", id(self.env)))
-
-    def __eq__(self, other: object) -> bool:
-        return isinstance(other, AtariSimulatorPredictor) and other.env is self.env
+    @property
+    def action_space(self) -> DiscreteSpace:
+        return self.env.action_space
 
     def init(self, params, env_state: AtariState, obs: Array) -> AtariState:
         del params, obs

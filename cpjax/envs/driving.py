@@ -64,6 +64,9 @@ Done.  The car is off the road (``|trackPos| > 1``), has spun (``|angle| > pi/2`
 
 from __future__ import annotations
 
+import dataclasses
+from typing import ClassVar
+
 import flax.struct
 import jax
 import jax.numpy as jnp
@@ -215,8 +218,14 @@ def _canonical(state: DrivingState) -> DrivingState:
     return jax.tree.map(cast, state)
 
 
+@dataclasses.dataclass(frozen=True)
 class DrivingEnv:
     """Track driving with a dynamic bicycle model; satisfies ``cpjax.types.Env``.
+
+    A frozen dataclass: equal configurations are equal and hash alike (so they share a ``jit``
+    compilation when the env is a static argument or part of one), different ones never compare
+    equal.  What is derived from the configuration (the track table, the action space) is a
+    property, never part of the comparison.
 
     Args:
       discrete_actions: ``None`` for continuous steering (``BoxSpace(1)``), or ``n >= 2`` for
@@ -224,52 +233,58 @@ class DrivingEnv:
       frame_skip: robot calls (of ``params.robot_dt`` = 0.02 s each) one env step holds the
         agent's command for (static; 1 is gym_torcs's loop, the default 5 makes a step 0.1 s).
       substeps: Euler substeps per robot call (static; 2 gives 10 ms steps; simuv2 steps at 2 ms).
-      tracks: names from ``cpjax.envs.tracks.TRACK_SPECS`` (default: all); track id = index.
+      tracks: names from ``cpjax.envs.tracks.TRACK_SPECS`` (default, or ``None``: all); track id =
+        index.
     Raises:
       ValueError: for a bad ``discrete_actions``, ``frame_skip``, ``substeps`` or track name.
     """
 
-    name = "driving"
-    obs_dim = OBS_DIM
-    obs_low = OBS_LOW
-    obs_high = OBS_HIGH
+    discrete_actions: int | None = None
+    frame_skip: int = 5
+    substeps: int = 2
+    tracks: tuple[str, ...] | None = None
 
-    def __init__(
-        self,
-        discrete_actions: int | None = None,
-        frame_skip: int = 5,
-        substeps: int = 2,
-        tracks: tuple[str, ...] | None = None,
-    ):
-        if discrete_actions is not None and (
-            int(discrete_actions) != discrete_actions or discrete_actions < 2
-        ):
-            raise ValueError(
-                f"discrete_actions must be None or an int >= 2, got {discrete_actions!r}"
-            )
-        if int(substeps) != substeps or substeps < 1:
-            raise ValueError(f"substeps must be a positive int, got {substeps!r}")
-        if int(frame_skip) != frame_skip or frame_skip < 1:
-            raise ValueError(f"frame_skip must be a positive int, got {frame_skip!r}")
-        self.frame_skip = int(frame_skip)
-        self.discrete_actions = None if discrete_actions is None else int(discrete_actions)
-        self.substeps = int(substeps)
-        names = tuple(tracks) if tracks is not None else tuple(TRACK_SPECS)
-        self.table: TrackTable = build_track_table(names)
-        self.num_tracks = len(self.table.names)
+    obs_dim: ClassVar[int] = OBS_DIM
+    obs_low: ClassVar[np.ndarray] = OBS_LOW
+    obs_high: ClassVar[np.ndarray] = OBS_HIGH
+
+    def __post_init__(self):
+        n = self.discrete_actions
+        if n is not None and (int(n) != n or n < 2):
+            raise ValueError(f"discrete_actions must be None or an int >= 2, got {n!r}")
+        if int(self.substeps) != self.substeps or self.substeps < 1:
+            raise ValueError(f"substeps must be a positive int, got {self.substeps!r}")
+        if int(self.frame_skip) != self.frame_skip or self.frame_skip < 1:
+            raise ValueError(f"frame_skip must be a positive int, got {self.frame_skip!r}")
+        tracks = tuple(TRACK_SPECS) if self.tracks is None else tuple(self.tracks)
+        for name, value in (("discrete_actions", None if n is None else int(n)), ("frame_skip", int(self.frame_skip)),
+                            ("substeps", int(self.substeps)), ("tracks", tracks)):
+            object.__setattr__(self, name, value)  # the canonical form, so equal configs compare equal
+        build_track_table(tracks)  # ValueError for an unknown name, now rather than at the first step
+
+    @property
+    def name(self) -> str:
+        return "driving" if self.discrete_actions is None else "driving-discrete"
+
+    @property
+    def table(self) -> TrackTable:
+        """The tracks' numpy table (built once per tuple of names, ``build_track_table``)."""
+        return build_track_table(self.tracks)
+
+    @property
+    def num_tracks(self) -> int:
+        return len(self.tracks)
+
+    @property
+    def action_space(self) -> BoxSpace | DiscreteSpace:
+        return BoxSpace(act_dim=1) if self.discrete_actions is None else DiscreteSpace(self.discrete_actions)
+
+    @property
+    def steer_levels(self) -> np.ndarray | None:
+        """``[n]`` steering of each discrete action (``None`` for continuous steering)."""
         if self.discrete_actions is None:
-            self.action_space = BoxSpace(act_dim=1)
-            self.steer_levels = None
-        else:
-            self.name = "driving-discrete"
-            self.action_space = DiscreteSpace(self.discrete_actions)
-            self.steer_levels = np.linspace(-1.0, 1.0, self.discrete_actions).astype(np.float32)
-
-    def __hash__(self) -> int:
-        return hash((self.discrete_actions, self.frame_skip, self.substeps, self.table.names))
-
-    def __eq__(self, other: object) -> bool:
-        return isinstance(other, DrivingEnv) and hash(self) == hash(other)
+            return None
+        return np.linspace(-1.0, 1.0, self.discrete_actions).astype(np.float32)
 
     @property
     def default_params(self) -> DrivingParams:

@@ -10,6 +10,7 @@ Both predictors satisfy ``cpjax.types.Predictor``, so the attack code cannot tel
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 
 import flax.linen as nn
@@ -76,23 +77,24 @@ def action_feature_dim(action_space: ActionSpace) -> int:
     return action_space.n if isinstance(action_space, DiscreteSpace) else action_space.act_dim
 
 
+@dataclasses.dataclass(frozen=True)
 class LearnedModel:
     """The learned predictor: planning state ``z`` is the observation ``[obs_dim]``.
 
-    Hashable (static under ``jit``); its parameters are a ``ModelParams`` passed explicitly.
+    A frozen dataclass of its architecture (static under ``jit``: equal architectures are equal);
+    its parameters are a ``ModelParams`` passed explicitly.
     """
 
-    def __init__(self, obs_dim: int, action_space: ActionSpace, hidden: Sequence[int] = (128,) * 4):
-        self.obs_dim = obs_dim
-        self.action_space = action_space
-        self.hidden = tuple(hidden)
-        self.net = DynamicsNet(obs_dim=obs_dim, hidden=self.hidden)
+    obs_dim: int
+    action_space: ActionSpace
+    hidden: Sequence[int] = (128,) * 4
 
-    def __hash__(self) -> int:
-        return hash((self.obs_dim, self.action_space, self.hidden))
+    def __post_init__(self):
+        object.__setattr__(self, "hidden", tuple(int(h) for h in self.hidden))
 
-    def __eq__(self, other: object) -> bool:
-        return isinstance(other, LearnedModel) and hash(self) == hash(other)
+    @property
+    def net(self) -> DynamicsNet:
+        return DynamicsNet(obs_dim=self.obs_dim, hidden=self.hidden)
 
     def config(self) -> dict:
         return {"obs_dim": self.obs_dim, "hidden": list(self.hidden)}
@@ -122,23 +124,22 @@ class LearnedModel:
         return z
 
 
+@dataclasses.dataclass(frozen=True)
 class SimulatorPredictor:
     """The true environment as the predictor: planning state ``z`` is the full env state.
 
     Forking a state for K candidates is a broadcast of this pytree, which ``vmap`` does for free.
     ``params`` are the env's parameters; the env is stepped with a fixed key, so a prediction is
     deterministic (the driving and MuJoCo environments are deterministic given their state).
+    Equal when the envs are equal: by configuration for a dataclass env (``DrivingEnv``), by
+    identity for an env that holds mutable state or a compiled model (``MujocoEnv``).
     """
 
-    def __init__(self, env: Env):
-        self.env = env
-        self.action_space = env.action_space
+    env: Env
 
-    def __hash__(self) -> int:
-        return hash(("sim", id(self.env)))
-
-    def __eq__(self, other: object) -> bool:
-        return isinstance(other, SimulatorPredictor) and other.env is self.env
+    @property
+    def action_space(self) -> ActionSpace:
+        return self.env.action_space
 
     def init(self, params: PyTree, env_state: PyTree, obs: Array) -> PyTree:
         del params, obs

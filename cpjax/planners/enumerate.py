@@ -18,13 +18,14 @@ Per-step action sets: ``steering_grid`` (the paper's 0.01-granularity steering t
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cpjax.types import ActionSpace, Array, BoxSpace, DiscreteSpace, Objective, PRNGKey, PyTree
+from cpjax.types import ActionSpace, Array, BoxSpace, DiscreteSpace, Objective, PRNGKey, PyTree, StaticArray
 
 
 # ------------------------------------------------------------------------------ per-step action sets
@@ -87,33 +88,45 @@ def action_set(space: ActionSpace, kind: str = "grid", size: int | None = None, 
 
 
 # -------------------------------------------------------------------------------------------- planners
+@dataclasses.dataclass(frozen=True, init=False)
 class Enumerate:
     """Every N-step sequence over a per-step action set: K = A ** N candidates.
+
+    A frozen dataclass compared by value (the action set held as a ``StaticArray``), so equal
+    planners share a compilation.
 
     Args:
       actions: the per-step action set ``[A, *action_shape]``.
       horizon: N.
     """
 
+    table: StaticArray
+    horizon: int
+
     def __init__(self, actions: np.ndarray, horizon: int):
         if horizon < 1:
             raise ValueError(f"horizon N must be >= 1, got {horizon}")
-        self.actions = np.asarray(actions)
-        self.horizon = int(horizon)
-        self.num_actions = int(self.actions.shape[0])
+        object.__setattr__(self, "table", StaticArray.of(actions))
+        object.__setattr__(self, "horizon", int(horizon))
         k = self.num_actions**self.horizon
         if k >= 2**31:
             raise ValueError(
                 f"K = {self.num_actions}^{self.horizon} = {k} candidates does not fit an int32 index; "
                 "use a coarser action set, a smaller N, or RandomShooting"
             )
-        self.num_candidates = int(k)
 
-    def __hash__(self) -> int:
-        return hash((self.actions.tobytes(), self.actions.shape, self.horizon))
+    @property
+    def actions(self) -> np.ndarray:
+        """The per-step action set ``[A, *action_shape]`` (read-only)."""
+        return self.table.array
 
-    def __eq__(self, other: object) -> bool:
-        return isinstance(other, Enumerate) and hash(self) == hash(other)
+    @property
+    def num_actions(self) -> int:
+        return self.table.shape[0]
+
+    @property
+    def num_candidates(self) -> int:
+        return self.num_actions**self.horizon
 
     def prepare(self, key: PRNGKey, z: PyTree, objective: Objective | None = None) -> Array:
         del key, z, objective
@@ -128,21 +141,19 @@ class Enumerate:
         return prepared[self.digits(i)]
 
 
+@dataclasses.dataclass(frozen=True)
 class RandomShooting:
     """K sequences sampled uniformly from the action space, fresh at every decision."""
 
-    def __init__(self, space: ActionSpace, horizon: int, num_candidates: int):
-        if horizon < 1 or num_candidates < 1:
-            raise ValueError(f"need horizon >= 1 and num_candidates >= 1, got {horizon}, {num_candidates}")
-        self.space = space
-        self.horizon = int(horizon)
-        self.num_candidates = int(num_candidates)
+    space: ActionSpace
+    horizon: int
+    num_candidates: int
 
-    def __hash__(self) -> int:
-        return hash((self.space, self.horizon, self.num_candidates))
-
-    def __eq__(self, other: object) -> bool:
-        return isinstance(other, RandomShooting) and hash(self) == hash(other)
+    def __post_init__(self):
+        if self.horizon < 1 or self.num_candidates < 1:
+            raise ValueError(f"need horizon >= 1 and num_candidates >= 1, got {self.horizon}, {self.num_candidates}")
+        object.__setattr__(self, "horizon", int(self.horizon))
+        object.__setattr__(self, "num_candidates", int(self.num_candidates))
 
     def prepare(self, key: PRNGKey, z: PyTree, objective: Objective | None = None) -> Array:
         del z, objective

@@ -25,7 +25,7 @@ import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import jax
 import jax.numpy as jnp
@@ -114,22 +114,20 @@ class TorcsCPConfig:
         return cfg
 
 
+@dataclasses.dataclass(frozen=True)
 class SteeringLevels:
     """A continuous-steering predictor used with discrete actions: index ``i`` -> ``levels[i]``.
 
     The model learned from the DDPG victim's transitions predicts for any steering, so the
     discrete victim's CP rolls out through it unchanged.  Satisfies ``cpjax.types.Predictor``.
+    A frozen dataclass (``levels`` kept as a tuple of floats), static under ``jit``.
     """
 
-    def __init__(self, model, levels: np.ndarray):
-        self.model = model
-        self.levels = tuple(float(x) for x in levels)
+    model: Any
+    levels: tuple[float, ...]
 
-    def __hash__(self) -> int:
-        return hash((SteeringLevels, self.model, self.levels))
-
-    def __eq__(self, other: object) -> bool:
-        return isinstance(other, SteeringLevels) and hash(self) == hash(other)
+    def __post_init__(self):
+        object.__setattr__(self, "levels", tuple(float(x) for x in self.levels))
 
     def init(self, params, env_state, obs):
         return self.model.init(params, env_state, obs)

@@ -118,15 +118,10 @@ class SimuV2Tyres(DrivingEnv):
       with the defaults lfMin 0.8, lfMax 1.6, opLoad = 1.2 * the static load (``wheel.cpp:49-51``),
       ``lfK = ln((1 - lfMin) / (lfMax - lfMin))`` (``wheel.cpp:91``), per axle here;
     and simuv2's slip ``s = sin(slip angle)`` (``wheel.cpp:237``) as the curve's argument.
+    Equal only to a ``SimuV2Tyres`` of the same configuration (the dataclass's ``==`` compares classes).
     """
 
     skid_factor, lf_min, lf_max, op_load = 0.4, 0.8, 1.6, 1.2
-
-    def __hash__(self) -> int:
-        return hash((SimuV2Tyres, super().__hash__()))
-
-    def __eq__(self, other: object) -> bool:
-        return isinstance(other, SimuV2Tyres) and hash(self) == hash(other)
 
     def tyre_forces(self, state, delta, p):
         from cpjax.envs.driving import _axle_loads, _tyre_curve
