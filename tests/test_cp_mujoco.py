@@ -253,18 +253,37 @@ def test_map_states_pads_to_the_batch_and_cuts_back():
 
 
 
-def test_table_resume_keeps_results_of_the_same_settings_only(tmp_path):
-    import dataclasses
+def test_cp_table_collates_the_protocol_sweeps(tmp_path):
+    """``cp-table --collect-only`` reads each (task, predictor) sweep's results.json (here a hand-made
+    one) into one row per budget, names the sweeps not run yet, and computes nothing."""
     import json
 
     from cpjax.studies import cp_mujoco_table as t
-    made = t.CPMujocoTableConfig(envs=("hopper",), out=str(tmp_path)).effective()
-    old = {"env": "hopper", "predictor": "model", "marker": 1}
-    (tmp_path / "table.json").write_text(json.dumps({"effective_config": dataclasses.asdict(made), "results": [old]}))
-    # same settings, other tasks / predictors: kept
-    again = t.CPMujocoTableConfig(envs=("hopper", "walker2d"), predictors=("sim",), out=str(tmp_path), resume=True)
-    assert t.previous_results(again.effective()) == [old]
-    # without --resume: nothing kept
-    assert t.previous_results(t.CPMujocoTableConfig(out=str(tmp_path)).effective()) == []
-    # other settings (here M): nothing kept
-    assert t.previous_results(t.CPMujocoTableConfig(out=str(tmp_path), resume=True, m=7).effective()) == []
+
+    def arm(ret, fell, att):
+        return {"return_mean": ret, "crashed": fell, "attacked_mean": att}
+
+    test = [{"seed": 0, "return": 500.0, "attacked": 2, "crashed": True, "linf_max": 0.5},
+            {"seed": 1, "return": 1500.0, "attacked": 1, "crashed": False, "linf_max": 1.5}]
+    result = {
+        "config": {"env": "hopper"}, "identity": {"victim_sha256": "abc"}, "device": "cpu",
+        "reference": {"test": [{"seed": 0, "return": 2000.0, "crashed": False},
+                               {"seed": 1, "return": 2000.0, "crashed": False}]},
+        "budgets": {"2": {"chosen": 0.2, "test": test, "comparison": {
+            "attack": arm(1000.0, 1, 1.5), "control": arm(1900.0, 0, 1.5),
+            "crash_test": {"p_greater": 0.5}, "return_test": {"p_greater": 0.25}}}},
+    }
+    d = tmp_path / "sweep_model" / "hopper"
+    d.mkdir(parents=True)
+    (d / "results.json").write_text(json.dumps(result))
+    table = t.table_main(["--envs", "hopper", "--collect-only", "--out", str(tmp_path)])
+    assert table["missing"] == ["hopper/sim"]
+    (row,) = table["rows"]
+    assert row["budget"] == 2 and row["delta"] == 0.2 and row["natural"] == 2000.0
+    assert row["drop"] == 0.5 and abs(row["control_drop"] - 0.05) < 1e-12 and row["linf_mean"] == 1.0
+    assert row["paper_antagonist_steps"] == 1 and row["literature_eps"] == 0.075
+    md = (tmp_path / "table.md").read_text()
+    assert "| hopper | model | 2 | 0.2 | 2000 | 1000 (1/2) | 1900 (0) | 50 % vs 5 % |" in md
+    assert (tmp_path / "table.csv").read_text().startswith("env,predictor,budget")
+    with pytest.raises(ValueError, match="unknown predictors"):
+        t.CPTableConfig(predictors=("oracle",))
