@@ -125,6 +125,8 @@ VERBS: dict[str, tuple[str, str, str]] = {
     "antagonists": ("cpjax.studies.antagonist", "budgets_main",
                     "train antagonists for budgets N and measure each beside its matched control"),
     "train-antagonist": ("cpjax.studies.antagonist", "train_main", "train one antagonist"),
+    "frames": ("cpjax.studies.frames", "frames_main",
+               "frames of a CP-attacked MuJoCo episode beside the unattacked one (PNG filmstrip, GIF)"),
     "cp-table": ("cpjax.studies.cp_mujoco_table", "table_main",
                  "CP budget table on the MuJoCo tasks (pre-protocol; to be rebuilt with issue 11)"),
 }

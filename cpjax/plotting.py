@@ -18,11 +18,13 @@ def pyplot():
     return plt
 
 
-def save_png(fig, path: str | Path, dpi: int = 120) -> None:
-    """Lay out ``fig``, write it to ``path`` as a PNG atomically, and close it."""
+def save_png(fig, path: str | Path, dpi: int = 120, tight: bool = True) -> None:
+    """Lay out ``fig`` (``tight``: ``tight_layout``; else as its gridspec says), write it to ``path``
+    as a PNG atomically, and close it."""
     import matplotlib.pyplot as plt
 
-    fig.tight_layout()
+    if tight:
+        fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=dpi)
     plt.close(fig)

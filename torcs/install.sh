@@ -1,5 +1,7 @@
 #!/usr/bin/env bash
 # Install TORCS (Debian's package) and build the cpjax_bridge robot into a user TORCS directory.
+# Also installs Mesa's EGL (libegl1, libegl-mesa0: a few hundred kB beside TORCS's Mesa), with which
+# MuJoCo's renderer draws headless, without a display or a GPU (`cpjax frames`, MuJoCo sweeps).
 #
 #   bash torcs/install.sh            # into ${CPJAX_TORCS_HOME:-~/.cache/cpjax/torcs}
 #
@@ -20,13 +22,14 @@ need_packages() {
   [ -x "$sys_lib/torcs-bin" ] || return 0
   [ -f /usr/include/plib/sg.h ] || return 0
   command -v g++ >/dev/null || return 0
+  [ -e /usr/lib/x86_64-linux-gnu/libEGL_mesa.so.0 ] || return 0
   return 1
 }
 
 if need_packages; then
-  echo "cpjax torcs: installing torcs, libplib-dev and g++ with apt-get"
+  echo "cpjax torcs: installing torcs, libplib-dev, g++, libegl1 and libegl-mesa0 with apt-get"
   as_root apt-get update -qq
-  as_root env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq torcs libplib-dev g++ >/dev/null
+  as_root env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq torcs libplib-dev g++ libegl1 libegl-mesa0 >/dev/null
 fi
 
 mkdir -p "$home/drivers/cpjax_bridge"

@@ -28,6 +28,7 @@ from cpjax.attacks.critical_point import CPParams, validate_delta
 from cpjax.checkpoint import atomic_write_text
 from cpjax.cli import parse
 from cpjax.divergences import default_deltas
+from cpjax.envs import MUJOCO
 from cpjax.plotting import pyplot, save_png
 from cpjax.studies.protocol import Seeds, Study
 from cpjax.studies.runs import RunMismatch, device_name, ensure_writable, file_digest, json_safe
@@ -70,6 +71,7 @@ class SweepConfig:
     resume: bool = field(default=True, metadata={"help": "continue an identical earlier run in --out"})
     progress: bool = field(default=True, metadata={"help": "show a progress bar"})
     devices: str = field(default="1", metadata={"help": "split each batch of seeds over this many devices ('all' or an int)"})
+    frames: bool = field(default=True, metadata={"help": "MuJoCo: render the attacked test episode (frames.png, frames.gif; needs EGL or OSMesa)"})
 
     def __post_init__(self):
         from cpjax.envs import ENV_NAMES
@@ -114,7 +116,7 @@ class SweepConfig:
     def numbers(self) -> dict:
         """Everything that changes the numbers (not the output folder, progress or resume flags)."""
         d = dataclasses.asdict(self)
-        for k in ("out", "resume", "progress", "quick", "devices"):
+        for k in ("out", "resume", "progress", "quick", "devices", "frames"):
             d.pop(k)
         return d
 
@@ -153,6 +155,7 @@ def run_sweep(cfg: SweepConfig) -> dict:
     """Runs (or resumes) the sweep; writes ``results.json``, ``results.csv`` and ``sweep.png``."""
     cfg = cfg.effective()
     out, prev = prepare_output(cfg)
+    frames = cfg.frames and cfg.env in MUJOCO and _gl_or_warn()
     ident = run_identity(cfg)
     seeds = Seeds.split(cfg.tune_seeds, cfg.test_seeds)
     setup = zoo.build_cp_attack(
@@ -213,13 +216,29 @@ def run_sweep(cfg: SweepConfig) -> dict:
     bar.close()
     result = save(final=True)
     plot_sweep(result, out / "sweep.png")
-    if hasattr(setup.env, "table"):  # the driving envs: the attack on the track map
-        plot_attacked_episode(result, setup, cfg, knob, out / "episode.png")
+    if hasattr(setup.env, "table") or frames:  # the attack on the track map, or MuJoCo's frames of it
+        plot_attacked_episode(result, setup, cfg, knob, out)
     return result
 
 
-def plot_attacked_episode(result: dict, setup, cfg: SweepConfig, knob, path: Path) -> None:
-    """The largest budget's chosen Δ on one test seed (the first it crashed, else the first)."""
+def _gl_or_warn() -> bool:
+    """Whether MuJoCo's renderer can run headless here; if not, say so now (the sweep still runs)."""
+    import sys
+
+    from cpjax.envs.mujoco_render import HeadlessGLUnavailable, headless_backend
+
+    try:
+        headless_backend()
+        return True
+    except HeadlessGLUnavailable as e:
+        print(f"note: no frames of the attacked episode: {e}", file=sys.stderr)
+        return False
+
+
+def plot_attacked_episode(result: dict, setup, cfg: SweepConfig, knob, out: Path) -> None:
+    """The largest budget's chosen Δ on one test seed (the first it crashed, else the first), beside the
+    unattacked episode of that seed: ``episode.png`` on the track map (driving) or, for a MuJoCo task,
+    rendered frames (``frames.png``, ``frames.gif``, ``frames.json``)."""
     from cpjax.studies.episode_plots import plot_driving_episode, record_episodes
 
     b = max(result["budgets"], key=int)
@@ -230,9 +249,14 @@ def plot_attacked_episode(result: dict, setup, cfg: SweepConfig, knob, path: Pat
     attacked, clean = record_episodes(setup.env, setup.env_params, setup.policy, setup.victim_params, setup.scheduler,
                                       setup.perturbation, setup.perturb_hyper, knob(res["chosen"]), (int(b), 0), seed,
                                       cfg.max_steps, force)
-    plot_driving_episode(setup.env, attacked, clean, path,
-                         title=f"CP (N={cfg.n}, M={cfg.m}, {cfg.predictor}) Δ={res['chosen']}, budget {b}, test seed {seed}: "
-                               f"return {attacked['return']:.0f} vs {clean['return']:.0f} unattacked")
+    title = (f"CP (N={cfg.n}, M={cfg.m}, {cfg.predictor}) Δ={res['chosen']}, budget {b}, test seed {seed}: "
+             f"return {attacked['return']:.0f} vs {clean['return']:.0f} unattacked")
+    if hasattr(setup.env, "table"):
+        plot_driving_episode(setup.env, attacked, clean, out / "episode.png", title=title)
+    else:
+        from cpjax.studies.frames import write_frames
+
+        write_frames(out, setup, attacked, clean, f"{cfg.env}: {title}", extra={"budget": int(b), "seed": seed})
 
 
 def _table(state: dict) -> list[dict]:
@@ -347,6 +371,7 @@ def sweep_main(argv: list[str] | None = None) -> dict:
               f"p(crash)={r['p_crash']:.3g} p(return)={r['p_return']:.3g}")
     for line in compare_with_reference(result):
         print(line)
-    print(f"written: {cfg.out}/{cfg.env}/results.json, results.csv, sweep.png")
+    plots = [f for f in ("episode.png", "frames.png", "frames.gif") if (Path(cfg.out) / cfg.env / f).exists()]
+    print(f"written: {cfg.out}/{cfg.env}/" + ", ".join(["results.json", "results.csv", "sweep.png", *plots]))
     return result
 
