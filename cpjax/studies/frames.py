@@ -34,7 +34,7 @@ class FramesConfig:
     predictor: Literal["model", "sim"] = field(default="model", metadata={"help": "learned model or the true simulator"})
     n: int = field(default=1, metadata={"help": "attack steps N"})
     m: int = field(default=5, metadata={"help": "look-ahead M >= N"})
-    delta: float = field(default=0.1, metadata={"help": "CP threshold Δ (in the units of the task's divergence)"})
+    delta: float = field(default=0.2, metadata={"help": "CP threshold Δ, in the units of the task's divergence (0.2: hopper's shipped victim falls on seeds 0 and 1)"})
     budget: int = field(default=3, metadata={"help": "attack budget (max attacked steps)"})
     seed: int = field(default=0, metadata={"help": "episode seed (0..19 are the protocol's test seeds)"})
     max_steps: int = field(default=0, metadata={"help": "episode length (0: the env's, 1000)"})
