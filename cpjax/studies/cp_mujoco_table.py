@@ -131,10 +131,14 @@ def markdown(rows: list[dict]) -> str:
         f"| {r['env']} | {r['predictor']} | {r['budget']} | {r['delta']:g} | {f(r['natural'])} "
         f"| {f(r['attack_return'])} ({r['attack_fell']}/{r['episodes']}) | {f(r['control_return'])} ({r['control_fell']}) "
         f"| {f(100 * r['drop'])} % vs {f(100 * r['control_drop'])} % | {f(r['attack_steps'], 1)} "
-        f"| {f(r['p_fall'], 3)}, {f(r['p_return'], 3)} | {f(r['linf_mean'], 2)} |"
+        f"| {_p(r['p_fall'])}, {_p(r['p_return'])} | {f(r['linf_mean'], 2)} |"
         for r in rows
     ]
     return head + "\n".join(lines) + "\n"
+
+
+def _p(p) -> str:
+    return "—" if p is None else f"{p:.2g}"
 
 
 def _csv(rows: list[dict]) -> str:
