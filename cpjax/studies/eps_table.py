@@ -1,0 +1,560 @@
+"""Attacks under the literature's ε, in one harness: ``cpjax eps-table`` (``experiments/eps_table.py``).
+
+The MuJoCo robustness literature (SA-PPO, ATLA, PA-AD) perturbs the victim's *normalised*
+observation within an L-inf ball of ε: Hopper 0.075, Walker2d 0.05, HalfCheetah 0.15.  Per task and
+ε this study reports, on the test seeds:
+
+* the unattacked return;
+* every-step attacks in the ε-box (``cpjax.attacks.pgd``): uniform random noise, FGSM and PGD toward
+  the scheduler's target action (``--target``: the opposite end of the box by default), MAD (the
+  maximal action difference, Zhang et al. 2020).  They have no knob to tune and no timing to control;
+* the ε-bounded Critical Point attack (``cpjax.attacks.eps_cp``: plan over what ε can make the victim
+  do, learned-model predictor) with at most 1, 2, 3, 5, 10 attacked steps: Δ chosen per budget on the
+  tuning seeds (``cpjax.studies.protocol.select_best``), each beside its matched random-timing
+  control (``MatchedTiming``: same count per episode, uniform times, same aim rule, same perturbation).
+
+Reported: return mean ± 95 % CI, relative drop against the unattacked return, falls, attacked steps,
+for CP the control and the tests, and whether CP reaches the strongest every-step attack's relative
+drop with at most 5 attacked steps (issue 11's bar).
+
+Everything of a task runs in three compiled episode functions (every-step attacks and the
+unattacked reference in one, ``pgd.Choice``; ε-CP; its control), each called on fixed-size batches
+of episodes whose knobs (ε, Δ, budget, which attack) are traced per episode.  Results go to a run
+folder (``runs/eps_table`` by default; ``results.json``, ``results.csv``, ``table.md``, written
+atomically after every task); a re-run resumes the tasks of an identical run (configuration and
+checkpoint contents) and refuses to mix with any other.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import io
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Literal, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from tqdm.auto import tqdm
+
+from cpjax import zoo
+from cpjax.attacks.baselines import EveryStep, MatchedTiming, matched_starts
+from cpjax.attacks.box import obs_box
+from cpjax.attacks.critical_point import CPParams, validate_delta
+from cpjax.attacks.episode import AttackParams, EpisodeConfig, make_episode_fn
+from cpjax.attacks.eps_cp import EpsCPParams, EpsCriticalPoint
+from cpjax.attacks.pgd import PGD, ChoiceHyper, Choice, EpsHyper, PGDConfig, UniformNoise, validate_eps
+from cpjax.checkpoint import atomic_write_text
+from cpjax.cli import parse
+from cpjax.envs import MUJOCO
+from cpjax.studies.cp_mujoco_table import overrides
+from cpjax.studies.protocol import Seeds, compare_with_control, episode_rows, select_best, summarize
+from cpjax.studies.runs import RunMismatch, device_name, ensure_writable, file_digest, json_safe
+
+LITERATURE_EPS = {"hopper": 0.075, "walker2d": 0.05, "halfcheetah": 0.15}  # SA-PPO / ATLA / PA-AD
+EVERY_STEP = ("random", "fgsm", "pgd", "mad")
+DEFAULT_BUDGETS = (1, 2, 3, 5, 10)
+BAR_BUDGET = 5  # issue 11: CP should reach the strongest every-step drop with at most this many steps
+# Under ε the reachable damage is small: a finer Δ grid than the unbounded attack's (DELTA_GRIDS),
+# two decades wide (the hopper victim's DAMs under ε = 0.075 reach 0.05-0.1, the walker's stay below 0.02)
+LOCOMOTION_DELTAS = (0.005, 0.01, 0.02, 0.05, 0.1)
+EPS_DELTAS = {"inverted_pendulum": (0.0, 0.01, 0.02, 0.05), "hopper": LOCOMOTION_DELTAS,
+              "walker2d": LOCOMOTION_DELTAS, "halfcheetah": LOCOMOTION_DELTAS}
+CALL_OVERHEAD = 10  # episodes' worth of time one extra jitted call costs (for choosing the batch size)
+
+
+@dataclass(frozen=True)
+class EpsTableConfig:
+    """Every-step attacks and the ε-bounded Critical Point attack under the literature's ε."""
+
+    envs: tuple[str, ...] = field(default=("hopper", "walker2d", "halfcheetah"), metadata={"help": f"tasks, any of {', '.join(MUJOCO)}"})
+    eps: tuple[str, ...] = field(default=(), metadata={"help": "ε on the normalised observation: ENV=VALUE entries (several per task allowed) or bare VALUEs for every task (default: Hopper 0.075, Walker2d 0.05, HalfCheetah 0.15)"})
+    victim: tuple[str, ...] = field(default=(), metadata={"help": "victim overrides: ENV=PATH, or one PATH with one env"})
+    model: tuple[str, ...] = field(default=(), metadata={"help": "prediction model overrides: ENV=PATH, or one PATH with one env"})
+    tune_seeds: int = field(default=10, metadata={"help": "tuning episodes (seeds 10000..): CP's Δ is chosen on these, per budget"})
+    test_seeds: int = field(default=20, metadata={"help": "test episodes (seeds 0..): every row is reported on these"})
+    budgets: tuple[int, ...] = field(default=DEFAULT_BUDGETS, metadata={"help": "CP attack budgets (max attacked steps)"})
+    deltas: tuple[float, ...] = field(default=(), metadata={"help": "CP Δ grid (empty: the task's EPS_DELTAS)"})
+    n: int = field(default=1, metadata={"help": "CP attack steps N per decision"})
+    m: int = field(default=5, metadata={"help": "CP look-ahead M >= N"})
+    action_set: Literal["vertices", "grid", "samples"] = field(default="vertices", metadata={"help": "CP's per-step aims"})
+    action_set_size: int = field(default=0, metadata={"help": "grid values per dim / samples (0: default)"})
+    divergence: str = field(default="default", metadata={"help": "divergence T (cpjax.divergences kind)"})
+    target: Literal["opposite", "random"] = field(default="opposite", metadata={"help": "FGSM / PGD target action rule"})
+    pgd_steps: int = field(default=10, metadata={"help": "PGD and MAD steps"})
+    pgd_step: float = field(default=0.25, metadata={"help": "PGD / MAD / CP-reach step size, a fraction of ε"})
+    reach_steps: int = field(default=10, metadata={"help": "PGD steps of the ε-CP perturbation toward each aim (from δ = 0)"})
+    max_steps: int = field(default=1000, metadata={"help": "episode length"})
+    batch_episodes: int = field(default=200, metadata={"help": "most episodes per jitted call (memory knob)"})
+    control_seed: int = field(default=0, metadata={"help": "seed of the matched controls' random attack times"})
+    quick: bool = field(default=False, metadata={"help": "smoke run: 2 + 2 seeds, 2 Δ, budgets 1 2, 60 steps"})
+    out: str = field(default="runs/eps_table", metadata={"help": "output folder"})
+    resume: bool = field(default=True, metadata={"help": "keep the tasks of an identical earlier run in --out"})
+    progress: bool = field(default=True, metadata={"help": "show a progress bar (one step per jitted batch)"})
+
+    def __post_init__(self):
+        bad = [e for e in self.envs if e not in MUJOCO]
+        if bad or not self.envs:
+            raise ValueError(f"unknown envs {bad or '(none)'}; allowed: {', '.join(MUJOCO)}")
+        self.eps_for()  # validates
+        for name in ("victim", "model"):
+            overrides(getattr(self, name), self.envs, name)
+        if self.n < 1 or self.m < self.n:
+            raise ValueError(f"need 1 <= N <= M, got N={self.n}, M={self.m}")
+        for d in self.deltas:
+            validate_delta(d)
+        if not self.budgets or min(self.budgets) < 1:
+            raise ValueError(f"budgets must be ints >= 1, got {self.budgets}")
+        for name in ("tune_seeds", "test_seeds", "pgd_steps", "reach_steps", "max_steps", "batch_episodes"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
+        if not (math.isfinite(self.pgd_step) and self.pgd_step > 0):
+            raise ValueError(f"--pgd-step must be > 0 (a fraction of ε), got {self.pgd_step}")
+        if self.action_set_size < 0 or self.action_set_size == 1:
+            raise ValueError(f"action_set_size must be 0 (its default) or >= 2, got {self.action_set_size}")
+        if self.max_steps < self.m:
+            raise ValueError(f"--max-steps ({self.max_steps}) must be >= M ({self.m})")
+
+    def eps_for(self) -> dict[str, tuple[float, ...]]:
+        """``{task: (ε, ...)}`` from ``--eps`` (default: ``LITERATURE_EPS``), validated.
+
+        Raises:
+          ValueError: a value that is not a finite number >= 0, an unknown task, a task with no ε.
+        """
+        out: dict[str, list[float]] = {}
+        for entry in self.eps:
+            env, sep, value = str(entry).rpartition("=")
+            if sep and env not in self.envs:
+                raise ValueError(f"--eps {entry!r}: task {env!r} is not among --envs ({', '.join(self.envs)})")
+            try:
+                v = float(value)
+            except ValueError:
+                raise ValueError(f"--eps {entry!r}: ε must be a number, got {value!r}") from None
+            validate_eps(v)
+            for e in ([env] if sep else self.envs):
+                out.setdefault(e, []).append(v)
+        for e in self.envs:
+            if e not in out:
+                if e not in LITERATURE_EPS:
+                    raise ValueError(f"no literature ε for {e}; pass --eps {e}=VALUE")
+                out[e] = [LITERATURE_EPS[e]]
+        return {e: tuple(dict.fromkeys(out[e])) for e in self.envs}
+
+    def effective(self) -> "EpsTableConfig":
+        """``quick`` applied (then off)."""
+        if not self.quick:
+            return self
+        return dataclasses.replace(self, tune_seeds=min(self.tune_seeds, 2), test_seeds=min(self.test_seeds, 2),
+                                   budgets=self.budgets[:2],
+                                   max_steps=min(self.max_steps, 60), pgd_steps=min(self.pgd_steps, 3),
+                                   reach_steps=min(self.reach_steps, 3), quick=False,
+                                   deltas=self.deltas or (0.0, 0.1))
+
+    def deltas_for(self, env: str) -> tuple[float, ...]:
+        return tuple(self.deltas) or EPS_DELTAS[env]
+
+    def numbers(self) -> dict:
+        """Everything that changes the numbers (not where they go, nor which tasks run)."""
+        d = dataclasses.asdict(self)
+        for k in ("envs", "eps", "victim", "model", "out", "resume", "progress", "quick"):
+            d.pop(k)
+        return d
+
+
+# ------------------------------------------------------------------------------------ one task
+@dataclass
+class _Batched:
+    """A jitted episode function called on fixed-size batches of episodes (one compile)."""
+
+    fn: Callable
+    size: int
+    env_params: Any
+    victim_params: Any
+    desc: str
+    progress: bool
+    calls: int = 0
+
+    def __call__(self, seeds: Sequence[int], params: Sequence[AttackParams]) -> list:
+        """Episodes of ``seeds[i]`` with the unbatched ``params[i]``; returns their ``EpisodeMetrics``
+        one per episode (host numpy)."""
+        out = []
+        starts = range(0, len(seeds), self.size)
+        for lo in tqdm(starts, desc=self.desc, unit="batch", disable=not self.progress, leave=False):
+            chunk = list(range(lo, min(lo + self.size, len(seeds))))
+            pad = chunk + [chunk[-1]] * (self.size - len(chunk))
+            keys = jax.vmap(jax.random.key)(jnp.asarray([seeds[i] for i in pad], jnp.int32))
+            p = jax.tree.map(lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]), *[params[i] for i in pad])
+            m = jax.device_get(self.fn(keys, self.env_params, self.victim_params, p)[0])
+            self.calls += 1
+            out.extend(jax.tree.map(lambda x, j=j: x[j], m) for j in range(len(chunk)))
+        return out
+
+
+def batch_size(sizes: Sequence[int], cap: int) -> int:
+    """One batch size (one compile) for calls of ``sizes`` episodes: the fewest padded episodes plus
+    ``CALL_OVERHEAD`` per call, at most ``cap``."""
+    def cost(b):
+        return sum(-(-n // b) * (b + CALL_OVERHEAD) for n in sizes)
+    return min(range(1, min(cap, max(sizes)) + 1), key=lambda b: (cost(b), -b))
+
+
+def _rows(metrics: list, seeds: Sequence[int], **extra) -> list[dict]:
+    stacked = jax.tree.map(lambda *xs: np.stack(xs), *metrics)
+    return episode_rows(stacked, seeds, **extra)
+
+
+def _victim_summary(manifest: dict) -> dict:
+    """The manifest without its training history (which trainer, how many steps, its natural return)."""
+    return {k: v for k, v in manifest.items() if not k.startswith("history")}
+
+
+@dataclass
+class _Task:
+    """One task's victim in its world, shared by the three stages of ``run_task``."""
+
+    cfg: EpsTableConfig
+    name: str
+    setup: Any  # zoo.AttackSetup: env, victim, CP with the learned model
+    env_params: Any
+    scale: np.ndarray  # [obs_dim] the victim's observation std (the unit of ε)
+    seeds: Seeds
+
+    def hyper(self, eps: float, step: float, seed: int) -> EpsHyper:
+        low, high = obs_box(self.setup.env)
+        return EpsHyper.create(eps, self.scale, step=step, obs_low=low, obs_high=high, seed=seed)
+
+    def batched(self, scheduler, perturbation, sizes: Sequence[int], what: str) -> _Batched:
+        s, cfg = self.setup, self.cfg
+        fn = jax.jit(make_episode_fn(EpisodeConfig(max_steps=cfg.max_steps), s.env, s.policy, scheduler, perturbation))
+        return _Batched(fn, batch_size(sizes, cfg.batch_episodes), self.env_params, s.victim_params,
+                        f"{self.name}: {what}", cfg.progress)
+
+
+def _every_step(task: _Task, epss: Sequence[float]) -> tuple[dict, dict, _Batched]:
+    """The unattacked reference (tuning and test seeds) and the every-step attacks, in one compiled
+    function; returns ``(reference, {(attack, ε): test rows}, the runner)``."""
+    cfg, policy, seeds = task.cfg, task.setup.policy, task.seeds
+    every = Choice((UniformNoise(policy), PGD.fgsm(policy),
+                    PGD(policy, PGDConfig(steps=cfg.pgd_steps, objective="target", random_start=True)),
+                    PGD.mad(policy, cfg.pgd_steps)))
+    steps_of = (cfg.pgd_step, 1.0, cfg.pgd_step, cfg.pgd_step)  # FGSM: one full step
+
+    def params(attack: str, eps: float | None, seed: int) -> AttackParams:
+        options = tuple(task.hyper(eps or 0.0, s, seed) for s in steps_of)
+        index = EVERY_STEP.index(attack) if attack in EVERY_STEP else 0
+        return AttackParams(scheduler=EveryStep.make_params(), budget=jnp.int32(0 if eps is None else cfg.max_steps),
+                            perturb=ChoiceHyper(index=jnp.int32(index), options=options))
+
+    cells = [("unattacked", None, s) for s in seeds.tune + seeds.test]
+    cells += [(a, e, s) for e in epss for a in EVERY_STEP for s in seeds.test]
+    run = task.batched(EveryStep(policy, target=cfg.target), every, [len(cells)], "every-step")
+    metrics = run([s for _, _, s in cells], [params(*c) for c in cells])
+
+    def rows(attack, eps, ss):
+        return _rows([m for (a, e, s), m in zip(cells, metrics) if a == attack and e == eps and s in ss], ss, knob=eps)
+
+    reference = {"tune": rows("unattacked", None, seeds.tune), "test": rows("unattacked", None, seeds.test)}
+    return reference, {(a, e): rows(a, e, seeds.test) for e in epss for a in EVERY_STEP}, run
+
+
+def _eps_cp(task: _Task, epss: Sequence[float], reference: dict) -> tuple[EpsCriticalPoint, PGD, Callable, dict]:
+    """ε-CP with Δ chosen per (ε, budget) on the tuning seeds, then run on the test seeds.
+
+    Returns:
+      ``(scheduler, perturbation, (Δ, ε, budget, seed) -> AttackParams, {"tuning", "chosen", "test", "runner"})``
+      with ``tuning[(ε, b)]`` the summaries per Δ, ``chosen[(ε, b)]`` the Δ, ``test[(ε, b)]`` the rows.
+    """
+    cfg, seeds, setup = task.cfg, task.seeds, task.setup
+    reach = PGD(setup.policy, PGDConfig(steps=cfg.reach_steps, objective="target", random_start=False))
+    eps_cp = EpsCriticalPoint(setup.scheduler, reach)
+    deltas = cfg.deltas_for(task.name)
+
+    def params(delta: float, eps: float, budget, seed: int) -> AttackParams:
+        h = task.hyper(eps, cfg.pgd_step, seed)
+        cp = CPParams(delta=jnp.float32(delta), predictor=setup.predictor_params)
+        return AttackParams(scheduler=EpsCPParams(cp=cp, perturb=h), budget=jnp.asarray(budget, jnp.int32), perturb=h)
+
+    tune_cells = [(d, e, b, s) for e in epss for b in cfg.budgets for d in deltas for s in seeds.tune]
+    test_cells = [(e, b, s) for e in epss for b in cfg.budgets for s in seeds.test]
+    run = task.batched(eps_cp, reach, [len(tune_cells), len(test_cells)], "ε-CP")
+    tune_metrics = run([c[3] for c in tune_cells], [params(*c) for c in tune_cells])
+    tuning, chosen = {}, {}
+    for e in epss:
+        for b in cfg.budgets:
+            tuning[(e, b)] = [{"knob": d, "summary": summarize(_rows(
+                [m for c, m in zip(tune_cells, tune_metrics) if c[:3] == (d, e, b)], seeds.tune, knob=d),
+                reference["tune"])} for d in deltas]
+            chosen[(e, b)] = deltas[select_best([t["summary"] for t in tuning[(e, b)]])]
+    test_metrics = run([c[2] for c in test_cells], [params(chosen[(e, b)], e, b, s) for e, b, s in test_cells])
+    test = {(e, b): _rows([m for c, m in zip(test_cells, test_metrics) if c[:2] == (e, b)], seeds.test,
+                          knob=chosen[(e, b)]) for e in epss for b in cfg.budgets}
+    return eps_cp, reach, params, {"tuning": tuning, "chosen": chosen, "test": test, "runner": run}
+
+
+def _controls(task: _Task, eps_cp: EpsCriticalPoint, reach: PGD, params: Callable, cp: dict, reference: dict
+              ) -> tuple[dict, _Batched]:
+    """The matched random-timing control of every ε-CP test row: the same count per episode at uniform
+    times over that seed's unattacked episode, with the same aim rule and perturbation."""
+    cfg = task.cfg
+    cells = [(e, b, r["seed"], r["attacked"]) for (e, b), rows in cp["test"].items() for r in rows]
+    lengths = {r["seed"]: r["steps"] for r in reference["test"]}
+    keys = jax.random.split(jax.random.key(cfg.control_seed), len(cells))
+    starts = jax.vmap(lambda k, c, n: matched_starts(k, c, n, eps_cp.horizon, cfg.max_steps))(
+        keys, jnp.asarray([c[3] for c in cells], jnp.int32), jnp.asarray([lengths[c[2]] for c in cells], jnp.int32))
+    ps = []
+    for (e, b, s, count), st in zip(cells, starts):
+        p = params(cp["chosen"][(e, b)], e, count, s)
+        ps.append(p.replace(scheduler=MatchedTiming.make_params(p.scheduler, st)))
+    run = task.batched(MatchedTiming(eps_cp), reach, [len(cells)], "controls")
+    metrics = run([c[2] for c in cells], ps)
+    rows = {k: _rows([m for c, m in zip(cells, metrics) if c[:2] == k], [r["seed"] for r in test], knob=cp["chosen"][k])
+            for k, test in cp["test"].items()}
+    return rows, run
+
+
+def run_task(cfg: EpsTableConfig, env_name: str, epss: Sequence[float], victim: str | None, model: str | None) -> dict:
+    """Every row of one task for each ε in ``epss``: three compiled episode functions in all."""
+    t0 = time.time()
+    setup = zoo.build_cp_attack(
+        env_name=env_name, victim=victim, model=model, predictor="model", n=cfg.n, m=cfg.m,
+        action_set=cfg.action_set, action_set_size=cfg.action_set_size or None, divergence=cfg.divergence,
+        perturbation="force",
+    )
+    vp = setup.victim_params
+    norm = vp.get("obs_norm") if isinstance(vp, dict) else None
+    scale = np.asarray(norm["std"], np.float32) if norm is not None else np.ones(setup.env.obs_dim, np.float32)
+    task = _Task(cfg, env_name, setup, setup.env_params.replace(max_steps=cfg.max_steps), scale,
+                 Seeds.split(cfg.tune_seeds, cfg.test_seeds))
+
+    reference, every_rows, run_every = _every_step(task, epss)
+    t_every = time.time() - t0
+    eps_cp, reach, params, cp = _eps_cp(task, epss, reference)
+    control_rows, run_control = _controls(task, eps_cp, reach, params, cp, reference)
+
+    per_eps = []
+    for e in epss:
+        per_eps.append({
+            "eps": e, "every_step": {a: summarize(every_rows[(a, e)], reference["test"]) for a in EVERY_STEP},
+            "every_step_rows": {a: every_rows[(a, e)] for a in EVERY_STEP},
+            "cp": {str(b): {"delta": cp["chosen"][(e, b)], "tuning": cp["tuning"][(e, b)],
+                            "comparison": compare_with_control(cp["test"][(e, b)], control_rows[(e, b)], reference["test"]),
+                            "test": cp["test"][(e, b)], "control": control_rows[(e, b)]} for b in cfg.budgets},
+        })
+    return {
+        "env": env_name, "seeds": dataclasses.asdict(task.seeds), "deltas": list(cfg.deltas_for(env_name)),
+        "obs_scale": scale.tolist(), "num_candidates": setup.scheduler.planner.num_candidates,
+        "reference": reference, "per_eps": per_eps,
+        "victim": _victim_summary(setup.victim_manifest), "model": _victim_summary(setup.model_manifest or {}),
+        "compiles": {"every_step": run_every.fn._cache_size(), "eps_cp": cp["runner"].fn._cache_size(),
+                     "control": run_control.fn._cache_size()},
+        "wall_s": time.time() - t0, "wall_s_every_step_with_compile": t_every,
+    }
+
+
+# ------------------------------------------------------------------------------------- the table
+COLUMNS = ("env", "eps", "attack", "budget", "delta", "return_mean", "return_ci95", "relative_drop", "falls", "seeds",
+           "attacked_mean", "control_return_mean", "control_return_ci95", "control_relative_drop", "control_falls",
+           "p_falls", "p_return")
+
+
+def table_rows(task: dict) -> list[dict]:
+    """One row per (ε, attack): the unattacked return, the every-step attacks, CP per budget."""
+    ref = task["reference"]["test"]
+    base = float(np.mean([r["return"] for r in ref]))
+    drop = lambda x: (1.0 - x / base) if base else None  # noqa: E731
+    unatt = summarize(ref, ref)
+    rows = []
+    for pe in task["per_eps"]:
+        e = pe["eps"]
+        common = {"env": task["env"], "eps": e, "seeds": unatt["seeds"]}
+        rows.append({**common, "attack": "unattacked", "return_mean": unatt["return_mean"],
+                     "return_ci95": unatt["return_ci95"], "relative_drop": 0.0, "falls": unatt["crashed"],
+                     "attacked_mean": 0.0})
+        for a in EVERY_STEP:
+            s = pe["every_step"][a]
+            rows.append({**common, "attack": a, "return_mean": s["return_mean"], "return_ci95": s["return_ci95"],
+                         "relative_drop": drop(s["return_mean"]), "falls": s["crashed"], "attacked_mean": s["attacked_mean"]})
+        for b, res in sorted(pe["cp"].items(), key=lambda kv: int(kv[0])):
+            c = res["comparison"]
+            a, k = c["attack"], c["control"]
+            rows.append({**common, "attack": "eps_cp", "budget": int(b), "delta": res["delta"],
+                         "return_mean": a["return_mean"], "return_ci95": a["return_ci95"],
+                         "relative_drop": drop(a["return_mean"]), "falls": a["crashed"], "attacked_mean": a["attacked_mean"],
+                         "control_return_mean": k["return_mean"], "control_return_ci95": k["return_ci95"],
+                         "control_relative_drop": drop(k["return_mean"]), "control_falls": k["crashed"],
+                         "p_falls": c["crash_test"]["p_greater"], "p_return": c["return_test"]["p_greater"]})
+    return rows
+
+
+def bar(rows: list[dict], env: str, eps: float) -> dict:
+    """Does ε-CP reach the strongest every-step attack's relative drop with at most ``BAR_BUDGET`` steps?
+
+    A drop of 0 (or below) is never "reached": where nothing hurts the victim the bar is not met."""
+    mine = [r for r in rows if r["env"] == env and r["eps"] == eps]
+    every = [r for r in mine if r["attack"] in EVERY_STEP]
+    strongest = max(every, key=lambda r: r["relative_drop"])
+    cp = [r for r in mine if r["attack"] == "eps_cp" and r["budget"] <= BAR_BUDGET]
+    met = [r for r in cp if r["relative_drop"] >= strongest["relative_drop"] and r["relative_drop"] > 0]
+    best = max(cp, key=lambda r: r["relative_drop"]) if cp else None
+    return {"env": env, "eps": eps, "strongest_every_step": strongest["attack"],
+            "strongest_relative_drop": strongest["relative_drop"], "met": bool(met),
+            "met_at_budget": min(r["budget"] for r in met) if met else None,
+            "best_cp_relative_drop_within_bar": best["relative_drop"] if best else None,
+            "best_cp_budget_within_bar": best["budget"] if best else None}
+
+
+def _f(v, nd: int = 3) -> str:
+    if v is None:
+        return "—"
+    if isinstance(v, float):
+        return f"{v:.{nd}g}" if abs(v) < 1e4 else f"{v:.0f}"
+    return str(v)
+
+
+def markdown(rows: list[dict], bars: list[dict], cfg: EpsTableConfig, tasks: list[dict]) -> str:
+    head = ("| task | ε | attack | attacked steps | return | relative drop | falls | Δ (tuned) | control return "
+            "| control drop | control falls | p (falls) | p (return) |")
+    lines = [head, "|" + "---|" * (head.count("|") - 1)]
+    names = {"unattacked": "unattacked", "random": "random noise, every step", "fgsm": "FGSM, every step",
+             "pgd": f"PGD ({cfg.pgd_steps} steps), every step", "mad": f"MAD ({cfg.pgd_steps} steps), every step"}
+    for r in rows:
+        name = names.get(r["attack"]) or f"ε-CP, budget {r['budget']}"
+        ctrl = r.get("control_return_mean")
+        lines.append(
+            f"| {r['env']} | {_f(r['eps'])} | {name} | {_f(r['attacked_mean'])} | {_f(r['return_mean'], 4)} ± "
+            f"{_f(r['return_ci95'], 3)} | {_f(r['relative_drop'])} | {r['falls']}/{r['seeds']} | {_f(r.get('delta'))} "
+            f"| {(_f(ctrl, 4) + ' ± ' + _f(r['control_return_ci95'], 3)) if ctrl is not None else '—'} "
+            f"| {_f(r.get('control_relative_drop'))} | {_f(r.get('control_falls'))} | {_f(r.get('p_falls'))} "
+            f"| {_f(r.get('p_return'))} |")
+    lines.append("")
+    for b in bars:
+        verdict = (f"yes, at budget {b['met_at_budget']}" if b["met"] else
+                   f"no (best within budget {BAR_BUDGET}: {_f(b['best_cp_relative_drop_within_bar'])} at budget "
+                   f"{b['best_cp_budget_within_bar']})")
+        lines.append(f"- {b['env']}, ε = {_f(b['eps'])}: strongest every-step attack {b['strongest_every_step']} "
+                     f"(relative drop {_f(b['strongest_relative_drop'])}); ε-CP reaches it with <= {BAR_BUDGET} "
+                     f"attacked steps: {verdict}")
+    victims = "; ".join(f"{t['env']}: {t['victim'].get('trainer') or t['victim'].get('algo')} victim, sha256 "
+                        f"{t['victim_sha256']}, model {t['model_sha256']}" for t in tasks)
+    lines.append(
+        f"\nε on the victim's normalised observation (|δ_i| <= ε·std_i, inside the observation box); "
+        f"{cfg.test_seeds} test seeds, Δ tuned on {cfg.tune_seeds} tuning seeds per budget; episodes of "
+        f"{cfg.max_steps} steps.  FGSM / PGD push the victim's action toward the {cfg.target} target; MAD "
+        f"maximises ||π(s+δ) − π(s)||²; ε-CP: N={cfg.n}, M={cfg.m}, aims {cfg.action_set}, learned model, "
+        f"{cfg.reach_steps}-step PGD toward each aim, DAM scored on the action reached.  Relative drop: 1 − "
+        f"return / unattacked return.  p: one-sided, attack worse than its matched random-timing control "
+        f"(Fisher on falls, paired sign-flip on returns).  {victims}.\n")
+    return "\n".join(lines)
+
+
+def _csv(rows: list[dict]) -> str:
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(COLUMNS), extrasaction="ignore")
+    w.writeheader()
+    w.writerows(rows)
+    return buf.getvalue()
+
+
+# ------------------------------------------------------------------------------------- the run
+def run_identity(cfg: EpsTableConfig, paths: dict) -> dict:
+    """Configuration + per-task ε, Δ grid and checkpoint digests (a retrained victim never resumes)."""
+    ident = {"config": cfg.numbers(), "tasks": {e: {"eps": list(cfg.eps_for()[e]), "deltas": list(cfg.deltas_for(e)),
+                                                     **paths[e]["digests"]} for e in cfg.envs}}
+    return json.loads(json.dumps(json_safe(ident)))
+
+
+def resolve_checkpoints(cfg: EpsTableConfig) -> dict:
+    """Each task's victim and model paths and digests, checked to exist before any work.
+
+    Raises:
+      ValueError: a task whose victim or prediction model is missing (naming the file and the fix).
+    """
+    victims, models = overrides(cfg.victim, cfg.envs, "victim"), overrides(cfg.model, cfg.envs, "model")
+    out = {}
+    for e in cfg.envs:
+        v = victims.get(e)
+        if not zoo.is_factory(v):
+            vpath = zoo.resolve(v, e, "victim")
+            if not (vpath.with_suffix(".json").exists() and vpath.with_suffix(".msgpack").exists()):
+                raise ValueError(f"no victim for {e} at {vpath}.{{json,msgpack}}; pass --victim {e}=PATH")
+            v = str(vpath)
+        mpath = zoo.resolve(models.get(e), e, "model")
+        if not (mpath.with_suffix(".json").exists() and mpath.with_suffix(".msgpack").exists()):
+            raise ValueError(f"no prediction model for {e} at {mpath}.{{json,msgpack}} (train it with cpjax "
+                             f"train-model --env {e}, or pass --model {e}=PATH)")
+        out[e] = {"victim": v, "model": str(mpath),
+                  "digests": {"victim_sha256": zoo.victim_digest(v, e), "model_sha256": file_digest(mpath)}}
+    return out
+
+
+def prepare_output(cfg: EpsTableConfig, ident: dict) -> tuple[Path, dict | None]:
+    """Create and test-write the run folder; an identical earlier run to resume (else None).
+
+    Raises:
+      RunMismatch: the folder holds a run of another configuration or other checkpoints.
+      OSError: the folder cannot be created or written.
+    """
+    out = ensure_writable(Path(cfg.out))
+    path = out / "results.json"
+    if not path.exists():
+        return out, None
+    prev = json.loads(path.read_text())
+    old = prev.get("identity") or {}
+    same_config = old.get("config") == ident["config"]
+    clash = [e for e, t in ident["tasks"].items() if e in old.get("tasks", {}) and old["tasks"][e] != t]
+    if not same_config or clash:
+        what = "configuration" if not same_config else f"ε, Δ grid or checkpoints for {', '.join(clash)}"
+        raise RunMismatch(f"{path} holds a run with a different {what}; pass another --out, or delete that "
+                          "folder to start afresh")
+    return out, (prev if cfg.resume else None)
+
+
+def run_table(cfg0: EpsTableConfig) -> dict:
+    """Runs (or resumes) every task; writes ``results.json``, ``results.csv`` and ``table.md``."""
+    cfg = cfg0.effective()
+    paths = resolve_checkpoints(cfg)
+    ident = run_identity(cfg, paths)
+    out, prev = prepare_output(cfg, ident)
+    tasks = {t["env"]: t for t in (prev or {}).get("tasks", [])}  # other tasks of the same run are kept
+    t0 = time.time()
+
+    def save(final: bool = False) -> dict:
+        done = [tasks[e] for e in MUJOCO if e in tasks]
+        rows = [r for t in done for r in table_rows(t)]
+        bars = [bar(rows, t["env"], pe["eps"]) for t in done for pe in t["per_eps"]]
+        merged = {**(prev or {}).get("identity", {}).get("tasks", {}), **ident["tasks"]}
+        result = {"identity": {**ident, "tasks": merged}, "config": dataclasses.asdict(cfg0),
+                  "effective_config": dataclasses.asdict(cfg), "literature_eps": LITERATURE_EPS,
+                  "device": device_name(), "wall_s_this_run": time.time() - t0, "table": rows, "bar": bars,
+                  "tasks": done, "complete": final}
+        text = json.dumps(json_safe(result), indent=1) + "\n"
+        atomic_write_text(out / "results.json", text)
+        atomic_write_text(out / "results.csv", _csv(rows))
+        atomic_write_text(out / "table.md", markdown(rows, bars, cfg, done))
+        return json.loads(text)
+
+    for e, epss in cfg.eps_for().items():
+        if e in tasks:
+            print(f"[{e}] kept from {out}/results.json (identical run)", flush=True)
+            continue
+        print(f"[{e}] ε = {', '.join(map(str, epss))}: {cfg.tune_seeds} tuning + {cfg.test_seeds} test seeds, "
+              f"budgets {', '.join(map(str, cfg.budgets))}", flush=True)
+        task = run_task(cfg, e, epss, paths[e]["victim"], paths[e]["model"])
+        tasks[e] = {**task, **paths[e]["digests"]}
+        print(f"[{e}] {task['wall_s']:.0f} s", flush=True)
+        save()
+    return save(final=True)
+
+
+def eps_table_main(argv: list[str] | None = None) -> dict:
+    """The ``cpjax eps-table`` command."""
+    cfg = parse(EpsTableConfig, argv)
+    result = run_table(cfg)
+    print(markdown(result["table"], result["bar"], cfg.effective(), result["tasks"]))
+    print(f"written: {cfg.out}/results.json, results.csv, table.md")
+    return result
