@@ -128,7 +128,7 @@ VERBS: dict[str, tuple[str, str, str]] = {
     "frames": ("cpjax.studies.frames", "frames_main",
                "frames of a CP-attacked MuJoCo episode beside the unattacked one (PNG filmstrip, GIF)"),
     "cp-table": ("cpjax.studies.cp_mujoco_table", "table_main",
-                 "CP budget table on the MuJoCo tasks (pre-protocol; to be rebuilt with issue 11)"),
+                 "CP on the MuJoCo tasks: one protocol sweep per (task, predictor), collated into one table"),
     "eps-table": ("cpjax.studies.eps_table", "eps_table_main",
                   "every-step attacks and the ε-bounded CP under the literature's ε (MuJoCo, the protocol)"),
 }
