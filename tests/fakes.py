@@ -84,3 +84,18 @@ class ZeroPolicy:
 def divergence_x(obs):
     return obs[0]
 
+
+
+def cli_fails(capsys, argv, match):
+    """``cpjax.cli.main(argv)`` exits with code 2 and one line on stderr (no traceback) naming ``match``."""
+    import pytest
+
+    from cpjax.cli import main
+
+    with pytest.raises(SystemExit) as e:
+        main(argv)
+    err = capsys.readouterr().err.strip()
+    assert e.value.code == 2, err
+    assert len(err.splitlines()) == 1 and "Traceback" not in err, err
+    assert match in err, err
+    return err

@@ -8,16 +8,10 @@ import pytest
 
 from cpjax import zoo
 from cpjax.cli import main
+from fakes import cli_fails
 
 
-def _fails(capsys, argv, match):
-    with pytest.raises(SystemExit) as e:
-        main(argv)
-    err = capsys.readouterr().err.strip()
-    assert e.value.code == 2, err
-    assert len(err.splitlines()) == 1 and "Traceback" not in err, err
-    assert match in err, err
-    return err
+_fails = cli_fails
 
 
 def test_help_lists_the_verbs(capsys):

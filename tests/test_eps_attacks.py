@@ -37,7 +37,7 @@ from cpjax.planners.enumerate import Enumerate
 from cpjax.planners.reachable import Reachable
 from cpjax.types import BoxSpace, Perturbation
 
-from fakes import CRITICAL_T, CliffEnv, divergence_x
+from fakes import cli_fails, CRITICAL_T, CliffEnv, divergence_x
 
 OBS_DIM, ACT_DIM, N_OBS = 8, 2, 64
 SCALE = np.array([0.05, 0.1, 0.5, 1.0, 2.0, 3.0, 0.2, 1.5], np.float32)  # a normaliser's std
@@ -285,13 +285,7 @@ def test_an_eps_sweep_compiles_once():
 
 
 # --------------------------------------------------------------------------------------------- the CLI
-def _fails(capsys, argv, match):
-    with pytest.raises(SystemExit) as e:
-        main(argv)
-    err = capsys.readouterr().err.strip()
-    assert e.value.code == 2, err
-    assert len(err.splitlines()) == 1 and "Traceback" not in err, err
-    assert match in err, err
+_fails = cli_fails
 
 
 @pytest.mark.parametrize("argv, match", [
