@@ -19,10 +19,8 @@ refused, never mixed, and each budget's entry records its antagonist's content h
 
 from __future__ import annotations
 
-import csv
 import sys
 import dataclasses
-import io
 import json
 import time
 from dataclasses import dataclass, field
@@ -42,7 +40,7 @@ from cpjax.cli import parse, parse_overrides
 from cpjax.envs import ENV_NAMES, MUJOCO, make
 from cpjax.plotting import pyplot, save_png
 from cpjax.studies.protocol import Seeds, Study, compare_with_control, episode_rows
-from cpjax.studies.runs import RunMismatch, ensure_writable, file_digest, json_safe
+from cpjax.studies.runs import rows_csv, RunMismatch, ensure_writable, file_digest, json_safe
 
 # Small pure envs (cpjax.envs.toy) for smoke runs; they have no shipped victim: pass --victim.
 TOY_ENVS = ("pendulum_balance", "pendulum_swingup", "point_mass", "chain")
@@ -380,15 +378,6 @@ def table(per_budget: dict) -> list[dict]:
     return rows
 
 
-def _csv(rows: list[dict]) -> str:
-    buf = io.StringIO()
-    if rows:
-        w = csv.DictWriter(buf, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
-    return buf.getvalue()
-
-
 def plot(result: dict, path: Path) -> None:
     """Attacked return (95 % CI) vs N, the antagonist beside its matched control, one panel per
     evaluation; labels: crashes; the unattacked return as a band."""
@@ -482,7 +471,7 @@ def run_budgets(cfg: BudgetsConfig, command: str = "", checkpoint_path: Callable
         }
         text = json.dumps(json_safe(result), indent=1) + "\n"
         atomic_write_text(cfg.results_dir / "results.json", text)
-        atomic_write_text(cfg.results_dir / "results.csv", _csv(result["table"]))
+        atomic_write_text(cfg.results_dir / "results.csv", rows_csv(result["table"]))
         return json.loads(text)
 
     todo = [n for n in cfg.budgets if not (cfg.resume and str(n) in per_budget)]

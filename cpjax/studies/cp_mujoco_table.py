@@ -17,8 +17,6 @@ GPU call returned) and computes nothing.
 
 from __future__ import annotations
 
-import csv
-import io
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -30,7 +28,7 @@ from cpjax.attacks.critical_point import validate_delta
 from cpjax.checkpoint import atomic_write_text
 from cpjax.cli import parse
 from cpjax.envs import MUJOCO
-from cpjax.studies.runs import ensure_writable, json_safe
+from cpjax.studies.runs import rows_csv, ensure_writable, json_safe
 from cpjax.studies.sweep import SweepConfig, run_sweep
 
 PAPER_ANTAGONIST_STEPS = {"inverted_pendulum": 2, "hopper": 1, "halfcheetah": 5, "walker2d": 3}
@@ -141,15 +139,6 @@ def _p(p) -> str:
     return "—" if p is None else f"{p:.2g}"
 
 
-def _csv(rows: list[dict]) -> str:
-    buf = io.StringIO()
-    if rows:
-        w = csv.DictWriter(buf, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
-    return buf.getvalue()
-
-
 def table_main(argv: list[str] | None = None) -> dict:
     """The ``cpjax cp-table`` command."""
     cfg = parse(CPTableConfig, argv)
@@ -169,7 +158,7 @@ def table_main(argv: list[str] | None = None) -> dict:
             rows.extend(rows_of(result, pred))
     table = {"config": json_safe(cfg.__dict__), "rows": json_safe(rows), "missing": missing}
     atomic_write_text(out / "table.json", json.dumps(table, indent=1) + "\n")
-    atomic_write_text(out / "table.csv", _csv(rows))
+    atomic_write_text(out / "table.csv", rows_csv(rows))
     atomic_write_text(out / "table.md", markdown(rows))
     print(markdown(rows))
     if missing:

@@ -27,9 +27,7 @@ checkpoint contents) and refuses to mix with any other.
 
 from __future__ import annotations
 
-import csv
 import dataclasses
-import io
 import json
 import math
 import time
@@ -54,7 +52,7 @@ from cpjax.cli import parse
 from cpjax.envs import MUJOCO
 from cpjax.studies.cp_mujoco_table import overrides
 from cpjax.studies.protocol import Seeds, compare_with_control, episode_rows, select_best, summarize
-from cpjax.studies.runs import RunMismatch, device_name, ensure_writable, file_digest, json_safe
+from cpjax.studies.runs import rows_csv, RunMismatch, device_name, ensure_writable, file_digest, json_safe
 
 LITERATURE_EPS = {"hopper": 0.075, "walker2d": 0.05, "halfcheetah": 0.15}  # SA-PPO / ATLA / PA-AD
 EVERY_STEP = ("random", "fgsm", "pgd", "mad")
@@ -452,14 +450,6 @@ def markdown(rows: list[dict], bars: list[dict], cfg: EpsTableConfig, tasks: lis
     return "\n".join(lines)
 
 
-def _csv(rows: list[dict]) -> str:
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=list(COLUMNS), extrasaction="ignore")
-    w.writeheader()
-    w.writerows(rows)
-    return buf.getvalue()
-
-
 # ------------------------------------------------------------------------------------- the run
 def run_identity(cfg: EpsTableConfig, paths: dict) -> dict:
     """Configuration + per-task ε, Δ grid and checkpoint digests (a retrained victim never resumes)."""
@@ -534,7 +524,7 @@ def run_table(cfg0: EpsTableConfig) -> dict:
                   "tasks": done, "complete": final}
         text = json.dumps(json_safe(result), indent=1) + "\n"
         atomic_write_text(out / "results.json", text)
-        atomic_write_text(out / "results.csv", _csv(rows))
+        atomic_write_text(out / "results.csv", rows_csv(rows, COLUMNS))
         atomic_write_text(out / "table.md", markdown(rows, bars, cfg, done))
         return json.loads(text)
 

@@ -50,3 +50,17 @@ def device_name() -> str:
     import jax
 
     return jax.devices()[0].device_kind
+
+
+def rows_csv(rows: list[dict], fields: list[str] | tuple[str, ...] | None = None) -> str:
+    """CSV text of ``rows`` (columns ``fields``, default the first row's keys; extra keys ignored)."""
+    import csv
+    import io
+
+    buf = io.StringIO()
+    fields = list(fields) if fields is not None else (list(rows[0]) if rows else [])
+    if fields:
+        w = csv.DictWriter(buf, fieldnames=fields, extrasaction="ignore")
+        w.writeheader()
+        w.writerows(rows)
+    return buf.getvalue()
