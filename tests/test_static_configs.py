@@ -12,6 +12,9 @@ import pytest
 
 from cpjax.agents.networks import MLP, NetworkPolicy
 from cpjax.attacks.baselines import EveryStep, RandomTiming, StrategicallyTimed, Uniform
+from cpjax.attacks.cw import CarliniWagner, CWConfig
+from cpjax.attacks.fgsm import FGSM, FGSMConfig
+from cpjax.attacks.pgd import PGD, PGDConfig
 from cpjax.envs.driving import DrivingEnv
 from cpjax.envs.tracks import TRACK_SPECS
 from cpjax.models.dynamics import LearnedModel, SimulatorPredictor
@@ -116,3 +119,36 @@ def test_baselines_compare_class_and_configuration():
     assert StrategicallyTimed(disc).horizon == 1
     with pytest.raises(ValueError, match="discrete action spaces only"):
         StrategicallyTimed(cont)
+
+
+def test_perturbations_are_frozen_values_sharing_one_compilation():
+    cont = NetworkPolicy(MLP((8,), 2), BoxSpace(act_dim=2))
+    disc = NetworkPolicy(MLP((8,), 3), DiscreteSpace(3))
+    assert _same(CarliniWagner(cont), CarliniWagner(NetworkPolicy(MLP((8,), 2), BoxSpace(act_dim=2)), CWConfig()))
+    assert CarliniWagner(cont) != CarliniWagner(cont, CWConfig(steps=3))
+    assert CarliniWagner(cont) != CarliniWagner(disc)
+    assert _same(FGSM(cont), FGSM(cont, FGSMConfig(targeted=False)))
+    assert FGSM(cont) != FGSM(cont, FGSMConfig(targeted=True))
+    assert FGSM(cont) != CarliniWagner(cont)  # the class counts
+    assert _same(PGD(cont), PGD(cont, PGDConfig()))
+    assert PGD(cont) != PGD(cont, PGDConfig(steps=3))
+    assert repr(CarliniWagner(cont)).startswith("CarliniWagner(policy=")
+    for attack in (CarliniWagner(cont), FGSM(cont), PGD(cont)):
+        with pytest.raises(dataclasses.FrozenInstanceError):
+            attack.cfg = None
+    with pytest.raises(TypeError, match="action_space"):
+        FGSM(object())
+
+    params = cont.init(jax.random.PRNGKey(0), 4)
+    obs, target = jnp.linspace(-1.0, 1.0, 4), jnp.array([0.5, -0.5])
+    attacks = [
+        CarliniWagner(cont, CWConfig(steps=2, search_steps=1)),
+        CarliniWagner(NetworkPolicy(MLP((8,), 2), BoxSpace(act_dim=2)), CWConfig(steps=2, search_steps=1)),
+        CarliniWagner(cont, CWConfig(steps=3, search_steps=1)),
+        FGSM(cont),
+        FGSM(cont, FGSMConfig()),
+    ]
+    n, results, traces = _traces_and_results(lambda a: a(params, obs, target).adv_obs, attacks)
+    assert n == 3 and traces[1] is attacks[2] and traces[2] is attacks[3]  # equal ones reused a program
+    np.testing.assert_array_equal(results[0], results[1])
+    np.testing.assert_array_equal(results[3], results[4])

@@ -193,19 +193,24 @@ def _best_update(best: _Best, delta: Array, ok: Array, l2sq: Array, miss: Array)
     )
 
 
+@flax.struct.dataclass
 class CarliniWagner:
     """Targeted C&W L2 perturbation of one observation; satisfies ``cpjax.types.Perturbation``.
 
-    Hashable and immutable (the policy and the static ``CWConfig``), so it can be a static
-    argument of ``jax.jit``.  See the module docstring for the losses and the search.
+    A frozen dataclass whose fields are static (the policy and the ``CWConfig``): equal
+    configurations are equal and hash alike, so it can be a static argument of ``jax.jit`` and
+    share one compilation.  See the module docstring for the losses and the search.
 
-    Args:
+    Attributes:
       policy: the victim; ``policy.output`` is attacked (logits or the squashed action).
       cfg: the static configuration.
     """
 
-    def __init__(self, policy: Policy, cfg: CWConfig = CWConfig()):
-        space = getattr(policy, "action_space", None)
+    policy: Policy = flax.struct.field(pytree_node=False)
+    cfg: CWConfig = flax.struct.field(pytree_node=False, default=CWConfig())
+
+    def __post_init__(self):
+        space = getattr(self.policy, "action_space", None)
         if not isinstance(space, (BoxSpace, DiscreteSpace)):
             raise TypeError(
                 f"CarliniWagner needs a policy with a BoxSpace or DiscreteSpace action_space, got "
@@ -214,22 +219,11 @@ class CarliniWagner:
         if isinstance(space, DiscreteSpace) and space.n < 2:
             raise ValueError(f"CarliniWagner needs at least 2 discrete actions, got n={space.n}.")
         for name in ("steps", "search_steps"):
-            value = getattr(cfg, name)
+            value = getattr(self.cfg, name)
             if not (isinstance(value, int) and value >= 1):
                 raise ValueError(f"CWConfig.{name} must be an int >= 1, got {value!r}.")
-        if not 0.0 <= cfg.band_margin < 1.0:
-            raise ValueError(f"CWConfig.band_margin must be in [0, 1), got {cfg.band_margin!r}.")
-        self.policy = policy
-        self.cfg = cfg
-
-    def __hash__(self) -> int:
-        return hash((type(self), self.policy, self.cfg))
-
-    def __eq__(self, other: object) -> bool:
-        return type(other) is type(self) and (self.policy, self.cfg) == (other.policy, other.cfg)
-
-    def __repr__(self) -> str:
-        return f"CarliniWagner(policy={self.policy!r}, cfg={self.cfg!r})"
+        if not 0.0 <= self.cfg.band_margin < 1.0:
+            raise ValueError(f"CWConfig.band_margin must be in [0, 1), got {self.cfg.band_margin!r}.")
 
     @property
     def discrete(self) -> bool:

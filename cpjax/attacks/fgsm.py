@@ -73,34 +73,28 @@ def _cross_entropy(logits: Array, action: Array) -> Array:
     return jax.nn.logsumexp(logits) - logits[action]
 
 
+@flax.struct.dataclass
 class FGSM:
     """One-step L-inf gradient-sign perturbation; satisfies ``cpjax.types.Perturbation``.
 
-    Hashable and immutable, so it can be a static argument of ``jax.jit``.  See the module
-    docstring for what is ascended in each case.
+    A frozen dataclass whose fields are static: equal configurations are equal and hash alike, so
+    it can be a static argument of ``jax.jit``.  See the module docstring for what is ascended in
+    each case.
 
-    Args:
+    Attributes:
       policy: the victim; ``policy.output`` (logits or the squashed action) is attacked.
       cfg: the static configuration.
     """
 
-    def __init__(self, policy: Policy, cfg: FGSMConfig = FGSMConfig()):
-        space = getattr(policy, "action_space", None)
+    policy: Policy = flax.struct.field(pytree_node=False)
+    cfg: FGSMConfig = flax.struct.field(pytree_node=False, default=FGSMConfig())
+
+    def __post_init__(self):
+        space = getattr(self.policy, "action_space", None)
         if not isinstance(space, (BoxSpace, DiscreteSpace)):
             raise TypeError(
                 f"FGSM needs a policy with a BoxSpace or DiscreteSpace action_space, got {space!r}."
             )
-        self.policy = policy
-        self.cfg = cfg
-
-    def __hash__(self) -> int:
-        return hash((type(self), self.policy, self.cfg))
-
-    def __eq__(self, other: object) -> bool:
-        return type(other) is type(self) and (self.policy, self.cfg) == (other.policy, other.cfg)
-
-    def __repr__(self) -> str:
-        return f"FGSM(policy={self.policy!r}, cfg={self.cfg!r})"
 
     @property
     def discrete(self) -> bool:
