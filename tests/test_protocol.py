@@ -158,3 +158,26 @@ def test_a_known_critical_moment_beats_its_control_and_the_grid_compiles_once():
 def test_monte_carlo_p_value_is_never_zero():
     p = sign_flip_test(np.full(40, 5.0), n_resamples=999)["p_greater"]
     assert p == pytest.approx(1 / 1000)
+
+
+def test_the_grid_run_together_gives_the_per_value_results():
+    """``together=True`` runs every Δ of the grid in one batched call: the same tuning summaries,
+    the same choice and the same test rows as one call per value."""
+    env = CliffEnv()
+    policy = ZeroPolicy(env.action_space)
+    cp = CriticalPoint(CPConfig(horizon_n=1, horizon_m=1), SimulatorPredictor(env), policy, divergence_x,
+                       Enumerate(grid_actions(env.action_space, 5), horizon=1))
+    study = Study(env, env.default_params, policy, None, cp, None, None, max_steps=12, force=True)
+    seeds = Seeds.split(6, 6)
+    knob = lambda d: CPParams(jnp.float32(d), env.default_params)  # noqa: E731
+    grid = [0.05, 5.0, 50.0]
+    seen = []
+    apart = study.tune_and_test(knob, grid, seeds, budget=1)
+    together = study.tune_and_test(knob, grid, seeds, budget=1, together=True, on_value=lambda v, s: seen.append(v),
+                                   cached={0.05: apart["tuning"][0]["summary"]})
+    assert seen == [5.0, 50.0]  # the cached value is not run again
+    assert [t["summary"] for t in together["tuning"]] == [t["summary"] for t in apart["tuning"]]
+    assert together["chosen"] == apart["chosen"] and together["test"] == apart["test"]
+    per_value = study.run_grid("attack", seeds.tune, [knob(d) for d in grid], 1)
+    assert [int(m.attacked.sum()) for m in per_value] == [int(study.run("attack", seeds.tune, knob(d), 1).attacked.sum())
+                                                          for d in grid]

@@ -204,6 +204,26 @@ class Study:
             m, _ = call_padded(self._fn(which), self._mesh, args, (0, None, None, 0), out_axis=(0, 1))
         return m
 
+    def run_grid(self, which: str, seeds: Sequence[int], sched_params: Sequence[Any], budget,
+                 hypers: Sequence[Any] | None = None) -> list[EpisodeMetrics]:
+        """Episodes of ``seeds`` for every parameter tree of ``sched_params`` in ONE batched call
+        (``len(sched_params) * len(seeds)`` episodes): the grid's values run together rather than
+        one call per value.  Returns one ``EpisodeMetrics`` per value, as ``run`` would (equal up to
+        float rounding: the batch is larger)."""
+        b, v = len(seeds), len(sched_params)
+        hypers = [self.perturb_hyper] * v if hypers is None else [self.perturb_hyper if h is None else h for h in hypers]
+        stack = lambda trees: jax.tree.map(lambda *xs: jnp.concatenate(xs), *trees)  # noqa: E731
+        keys = jax.vmap(jax.random.key)(jnp.asarray(list(seeds) * v, jnp.int32))
+        params = AttackParams(scheduler=stack([broadcast(p, b) for p in sched_params]),
+                              perturb=stack([broadcast(h, b) for h in hypers]),
+                              budget=jnp.broadcast_to(jnp.asarray(budget, jnp.int32), (v * b,)))
+        args = (keys, self.env_params, self.victim_params, params)
+        if getattr(self, "_mesh", None) is None:
+            m, _ = self._fn(which)(*args)
+        else:
+            m, _ = call_padded(self._fn(which), self._mesh, args, (0, None, None, 0), out_axis=(0, 1))
+        return [jax.tree.map(lambda x, i=i: x[i * b:(i + 1) * b] if jnp.ndim(x) else x, m) for i in range(v)]
+
     def reference(self, seeds: Sequence[int]) -> list[dict]:
         """The unattacked episodes of ``seeds`` (same code path, never attacks)."""
         return episode_rows(self.run("none", seeds, {}, 0), seeds, knob=None)
@@ -234,6 +254,7 @@ class Study:
         cached: dict | None = None,
         knob_hyper: Callable[[float], Any] | None = None,
         control: bool = True,
+        together: bool = False,
     ) -> dict:
         """Choose the knob on the tuning seeds, report it on the test seeds beside its control.
 
@@ -249,6 +270,8 @@ class Study:
           knob_hyper: knob value -> the perturbation's hyper-parameters, for a knob of the
             perturbation (FGSM's ε); default: the study's fixed ones.
           control: run the matched control (not for an every-step attack, which has no timing).
+          together: run the grid's (uncached) values in one batched call (``run_grid``): faster where
+            one call does not fill the device (a GPU); ``on_value`` is then called after that call.
         Returns:
           ``{"seeds", "budget", "tuning": [{knob, summary}], "chosen", "test": rows,
           "control": rows, "comparison", "reference"}``.
@@ -257,11 +280,15 @@ class Study:
         tuning = []
         cached = cached or {}
         hyper = knob_hyper or (lambda v: None)
+        todo = [v for v in grid if v not in cached]
+        metrics = (dict(zip(todo, self.run_grid("attack", seeds.tune, [knob_params(v) for v in todo], budget,
+                                                [hyper(v) for v in todo])))
+                   if together and todo else {})
         for v in grid:
             if v in cached:
                 tuning.append({"knob": v, "summary": cached[v]})
                 continue
-            m = self.run("attack", seeds.tune, knob_params(v), budget, hyper(v))
+            m = metrics[v] if v in metrics else self.run("attack", seeds.tune, knob_params(v), budget, hyper(v))
             s = summarize(episode_rows(m, seeds.tune, knob=v), reference["tune"])
             tuning.append({"knob": v, "summary": s})
             if on_value is not None:

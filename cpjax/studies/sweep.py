@@ -67,6 +67,8 @@ class SweepConfig:
     cw_steps: int = field(default=60, metadata={"help": "C&W inner Adam steps"})
     cw_search: int = field(default=4, metadata={"help": "C&W binary search steps over c"})
     control_seed: int = field(default=0, metadata={"help": "seed of the matched control's random attack times"})
+    together: bool = field(default=False, metadata={"help": "run the Δ grid's values in one batched call (faster on a GPU; "
+                                                           "the batch size can move float rounding, so it is part of the run's identity)"})
     out: str = field(default="runs/sweep_delta", metadata={"help": "output folder (a subfolder per env)"})
     resume: bool = field(default=True, metadata={"help": "continue an identical earlier run in --out"})
     progress: bool = field(default=True, metadata={"help": "show a progress bar"})
@@ -118,6 +120,8 @@ class SweepConfig:
         d = dataclasses.asdict(self)
         for k in ("out", "resume", "progress", "quick", "devices", "frames"):
             d.pop(k)
+        if not d["together"]:  # the default: identities of runs made before the option stay valid
+            d.pop("together")
         return d
 
 
@@ -206,7 +210,7 @@ def run_sweep(cfg: SweepConfig) -> dict:
             save()
 
         bar.update(len([d for d in cfg.deltas if repr(d) in cached]))
-        res = study.tune_and_test(knob, cfg.deltas, seeds, budget, on_value=on_value,
+        res = study.tune_and_test(knob, cfg.deltas, seeds, budget, on_value=on_value, together=cfg.together,
                                   reference=state["reference"], cached={float(k): v for k, v in cached.items()})
         res.pop("reference")
         state["budgets"][b] = res
