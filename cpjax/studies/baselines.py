@@ -36,7 +36,7 @@ from cpjax.divergences import default_deltas
 from cpjax.envs import ENV_NAMES
 from cpjax.plotting import pyplot, save_png
 from cpjax.studies.protocol import Seeds, Study
-from cpjax.studies.runs import device_name, ensure_writable
+from cpjax.studies.runs import check_horizons, device_name, ensure_writable
 
 METHODS = ("cp", "strategically_timed", "uniform", "random", "fgsm_every_step")
 
@@ -72,8 +72,7 @@ class CompareBaselinesConfig:
         bad = [m for m in self.methods if m not in METHODS]
         if bad or not self.methods:
             raise ValueError(f"unknown methods {bad or '(none)'}; allowed: {', '.join(METHODS)}")
-        if self.n < 1 or self.m < self.n:
-            raise ValueError(f"need 1 <= N <= M, got N={self.n}, M={self.m}")
+        check_horizons(self.n, self.m)
         for name in ("tune_seeds", "test_seeds", "budget", "cw_steps", "cw_search"):
             if getattr(self, name) < 1:
                 raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")

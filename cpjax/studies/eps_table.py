@@ -52,7 +52,7 @@ from cpjax.cli import parse
 from cpjax.envs import MUJOCO
 from cpjax.studies.cp_mujoco_table import overrides
 from cpjax.studies.protocol import Seeds, compare_with_control, episode_rows, select_best, summarize
-from cpjax.studies.runs import rows_csv, RunMismatch, device_name, ensure_writable, file_digest, json_safe
+from cpjax.studies.runs import RunMismatch, check_horizons, device_name, ensure_writable, file_digest, json_safe, rows_csv
 
 LITERATURE_EPS = {"hopper": 0.075, "walker2d": 0.05, "halfcheetah": 0.15}  # SA-PPO / ATLA / PA-AD
 EVERY_STEP = ("random", "fgsm", "pgd", "mad")
@@ -102,8 +102,7 @@ class EpsTableConfig:
         self.eps_for()  # validates
         for name in ("victim", "model"):
             overrides(getattr(self, name), self.envs, name)
-        if self.n < 1 or self.m < self.n:
-            raise ValueError(f"need 1 <= N <= M, got N={self.n}, M={self.m}")
+        check_horizons(self.n, self.m)
         for d in self.deltas:
             validate_delta(d)
         if not self.budgets or min(self.budgets) < 1:

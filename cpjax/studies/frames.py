@@ -21,7 +21,7 @@ import jax.numpy as jnp
 from cpjax.checkpoint import atomic_write_text
 from cpjax.cli import parse
 from cpjax.envs import MUJOCO
-from cpjax.studies.runs import ensure_writable, json_safe
+from cpjax.studies.runs import check_horizons, ensure_writable, json_safe
 
 
 @dataclass(frozen=True)
@@ -52,8 +52,7 @@ class FramesConfig:
 
         if self.env not in MUJOCO:
             raise ValueError(f"frames are for the MuJoCo tasks; got env {self.env!r}, allowed: {', '.join(MUJOCO)}")
-        if self.n < 1 or self.m < self.n:
-            raise ValueError(f"need 1 <= N <= M, got N={self.n}, M={self.m}")
+        check_horizons(self.n, self.m)
         validate_delta(self.delta)
         if self.budget < 1 or self.max_steps < 0 or self.columns < 2:
             raise ValueError(f"need budget >= 1, max_steps >= 0, columns >= 2; got {self.budget}, {self.max_steps}, {self.columns}")

@@ -45,6 +45,16 @@ def ensure_writable(folder: Path) -> Path:
     return folder
 
 
+def check_horizons(n: int, m: int) -> None:
+    """The studies' one check of the attack's horizons, at the boundary: ``1 <= N <= M``.
+
+    Raises:
+      ValueError: naming both values.
+    """
+    if n < 1 or m < n:
+        raise ValueError(f"need 1 <= N <= M, got N={n}, M={m}")
+
+
 def device_name() -> str:
     """The kind of the first JAX device (what results files record the numbers were measured on)."""
     import jax

@@ -31,7 +31,7 @@ from cpjax.divergences import default_deltas
 from cpjax.envs import MUJOCO
 from cpjax.plotting import pyplot, save_png
 from cpjax.studies.protocol import Seeds, Study
-from cpjax.studies.runs import RunMismatch, device_name, ensure_writable, file_digest, json_safe
+from cpjax.studies.runs import RunMismatch, check_horizons, device_name, ensure_writable, file_digest, json_safe
 
 REFERENCE_DIR = Path("results/sweep_delta")  # the committed reference results (read, never written)
 
@@ -80,8 +80,7 @@ class SweepConfig:
 
         if self.env not in ENV_NAMES:
             raise ValueError(f"unknown env {self.env!r}; allowed: {', '.join(ENV_NAMES)}")
-        if self.n < 1 or self.m < self.n:
-            raise ValueError(f"need 1 <= N <= M, got N={self.n}, M={self.m}")
+        check_horizons(self.n, self.m)
         for d in self.deltas:
             validate_delta(d)
         if self.tune_seeds < 1 or self.test_seeds < 1:
