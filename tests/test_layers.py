@@ -52,6 +52,60 @@ def test_attacks_know_no_concrete_env():
     assert _offenders(_files("attacks"), ("cpjax.envs",)) == []
 
 
+# ----------------------------------------------------------- no script imports another script
+ROOT = PACKAGE.parent
+SCRIPT_DIRS = ("experiments", "benchmarks")
+_LOADERS = {"import_module", "__import__", "spec_from_file_location", "SourceFileLoader", "run_path",
+            "run_module", "exec_module", "load_source"}
+
+
+def _script_names() -> set[str]:
+    """What importing a script could be spelled as: the folders and every script's stem."""
+    return set(SCRIPT_DIRS) | {p.stem for d in SCRIPT_DIRS for p in (ROOT / d).glob("*.py")}
+
+
+def _script_imports(source: str) -> list[str]:
+    """How ``source`` reaches a script: an import of one, a loader called on one, any ``sys.path`` edit."""
+    names = _script_names()
+    mentions = lambda node: [c.value for c in ast.walk(node) if isinstance(c, ast.Constant)  # noqa: E731
+                             and isinstance(c.value, str) and any(n in c.value for n in SCRIPT_DIRS)]
+    found = []
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.Import):
+            found += [f"import {a.name}" for a in node.names if a.name.split(".")[0] in names]
+        elif isinstance(node, ast.ImportFrom) and node.module and node.module.split(".")[0] in names:
+            found.append(f"from {node.module} import ...")
+        elif isinstance(node, ast.Call):
+            f = node.func
+            fname = f.attr if isinstance(f, ast.Attribute) else getattr(f, "id", "")
+            if fname in _LOADERS and (mentions(node) or any(
+                    isinstance(a, ast.Constant) and str(a.value).split(".")[0] in names for a in node.args)):
+                found.append(f"{fname}(...) of a script")
+        elif isinstance(node, ast.Attribute) and node.attr == "path" and getattr(node.value, "id", "") == "sys":
+            found.append("sys.path")
+    return found
+
+
+def test_the_detector_sees_each_way_of_importing_a_script():
+    for source in ("import experiments.sweep_delta", "from train_antagonist import make_env",
+                   "import benchmarks.scaling as s", "importlib.import_module('experiments.train_antagonist')",
+                   "importlib.util.spec_from_file_location('t', ROOT / 'experiments' / 'train_antagonist.py')",
+                   "runpy.run_path(str(ROOT / 'benchmarks/scaling.py'))", "sys.path.insert(0, 'experiments')",
+                   "import sys\nsys.path.append(str(here))"):
+        assert _script_imports(source), source
+    for source in ("from cpjax.studies.sweep import sweep_main", "import fakes",
+                   "runpy.run_path(str(ROOT / 'examples' / 'custom_planner.py'))", "x = 'experiments/'"):
+        assert not _script_imports(source), source
+
+
+def test_no_script_imports_another_script():
+    files = [p for d in ("experiments", "benchmarks", "tests", "examples", "cpjax") for p in sorted((ROOT / d).rglob("*.py"))]
+    assert len(files) > 50
+    bad = [f"{p.relative_to(ROOT)}: {how}" for p in files if p.name != "test_layers.py"
+           for how in _script_imports(p.read_text())]
+    assert bad == []
+
+
 def test_obs_box_reads_the_env_or_is_unbounded():
     class Boxed:
         obs_low, obs_high = np.array([-1.0, 0.0]), np.array([1.0, np.inf])
