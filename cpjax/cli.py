@@ -127,6 +127,8 @@ VERBS: dict[str, tuple[str, str, str]] = {
     "train-antagonist": ("cpjax.studies.antagonist", "train_main", "train one antagonist"),
     "compare-predictors": ("cpjax.studies.compare_predictors", "compare_predictors_main",
                            "learned model vs the simulator: do they rank CP's candidates alike? (MuJoCo)"),
+    "compare-planners": ("cpjax.studies.planners", "compare_planners_main",
+                         "best DAM vs compute per planner (enumeration, random shooting, CEM, gradient)"),
     "frames": ("cpjax.studies.frames", "frames_main",
                "frames of a CP-attacked MuJoCo episode beside the unattacked one (PNG filmstrip, GIF)"),
     "cp-table": ("cpjax.studies.cp_mujoco_table", "table_main",

@@ -4,27 +4,15 @@
     nice python experiments/compare_planners.py                       # CPU-sized (minutes)
     python experiments/compare_planners.py --states 10 --scale 4 --out runs/planners/gpu.json
 
-Writes ``--out`` (JSON) and prints one line per planner.  See cpjax.studies.planners.
+Writes ``--out`` (JSON; default runs/planners/compare_planners_cpu.json, the committed reference is
+results/planners/) and prints one line per planner.  ``cpjax compare-planners`` is the same command.
+See cpjax.studies.planners.
 """
 
 from __future__ import annotations
 
-import json
-
-from cpjax.checkpoint import atomic_write_text
-from cpjax.cli import main_guard, parse
-from cpjax.studies.planners import ComparePlannersConfig, run_comparison, summary_lines
-
-
-def main(argv: list[str] | None = None) -> dict:
-    cfg = parse(ComparePlannersConfig, argv)
-    result = run_comparison(cfg)
-    for line in summary_lines(result):
-        print(line)
-    atomic_write_text(cfg.out, json.dumps(result, indent=1, default=float))
-    print(f"written: {cfg.out}")
-    return result
-
+from cpjax.cli import main_guard
+from cpjax.studies.planners import compare_planners_main as main
 
 if __name__ == "__main__":
     main_guard(main)

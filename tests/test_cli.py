@@ -15,10 +15,20 @@ _fails = cli_fails
 
 
 def test_help_lists_the_verbs(capsys):
+    from cpjax.cli import VERBS
+
     main(["--help"])
     out = capsys.readouterr().out
-    for verb in ("sweep", "baselines", "critical-moments", "train-victim", "train-model"):
-        assert verb in out
+    for verb in ("sweep", "baselines", "critical-moments", "train-victim", "train-model", "antagonists",
+                 "train-antagonist", "compare-predictors", "compare-planners", *VERBS):
+        assert f"  {verb} " in out
+
+
+@pytest.mark.parametrize("verb", ["sweep", "compare-planners", "compare-predictors", "critical-moments"])
+def test_each_verb_has_help(capsys, verb):
+    with pytest.raises(SystemExit) as e:
+        main([verb, "--help"])
+    assert e.value.code == 0 and f"cpjax {verb}" in capsys.readouterr().out
 
 
 @pytest.mark.parametrize("argv, match", [
@@ -33,6 +43,8 @@ def test_help_lists_the_verbs(capsys):
     (["train-victim", "--total-steps", "-5"], "--total-steps must be >= 0"),
     (["train-model", "--epochs", "0"], "--epochs must be >= 1"),
     (["critical-moments", "--predictors", "oracle"], "unknown predictors ['oracle']"),
+    (["compare-planners", "--states", "0"], "--states must be >= 1, got 0"),
+    (["compare-planners", "--cases", "pong:model"], "unknown case 'pong:model'"),
 ])
 def test_bad_values_are_named(capsys, argv, match):
     _fails(capsys, argv, match)

@@ -11,8 +11,10 @@ feasible, i.e. the exact optimum over that grid (a continuous planner may exceed
 
 from __future__ import annotations
 
+import json
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -20,9 +22,12 @@ import numpy as np
 
 from cpjax import zoo
 from cpjax.attacks.critical_point import CPConfig, CPParams, CriticalPoint
+from cpjax.checkpoint import atomic_write_text
+from cpjax.cli import parse
 from cpjax.planners.cem import CEM
 from cpjax.planners.enumerate import Enumerate, RandomShooting, grid_actions, steering_grid
 from cpjax.planners.gradient import GradientPlanner
+from cpjax.studies.runs import ensure_writable, json_safe
 
 # (env, predictor) -> {N: enumeration grid sizes per action dimension, the last one the reference}
 ENUM_GRIDS = {
@@ -46,7 +51,8 @@ class ComparePlannersConfig:
     seed: int = field(default=0, metadata={"help": "episode seed of the victim's trajectory"})
     scale: int = field(default=1, metadata={"help": "multiplies every iterative planner's budget"})
     repeats: int = field(default=2, metadata={"help": "timed calls per planner (best reported)"})
-    out: str = field(default="results/planners/compare_planners_cpu.json", metadata={"help": "output JSON"})
+    out: str = field(default="runs/planners/compare_planners_cpu.json",
+                     metadata={"help": "output JSON (the committed one: results/planners/compare_planners_cpu.json)"})
 
     def __post_init__(self):
         for c in self.cases.split(","):
@@ -166,3 +172,15 @@ def summary_lines(result: dict) -> list[str]:
                      f"cand-steps={r['candidate_steps']:>8d} DAM/ref={r['ratio_mean']:.3f} "
                      f"{r['seconds_per_decision'] * 1e3:8.2f} ms")
     return lines
+
+
+def compare_planners_main(argv: list[str] | None = None) -> dict:
+    """The ``cpjax compare-planners`` command: run, print one line per planner, write ``--out``."""
+    cfg = parse(ComparePlannersConfig, argv)
+    ensure_writable(Path(cfg.out).parent)  # before any work
+    result = run_comparison(cfg)
+    for line in summary_lines(result):
+        print(line)
+    atomic_write_text(cfg.out, json.dumps(json_safe(result), indent=1, default=float))
+    print(f"written: {cfg.out}")
+    return result
