@@ -23,6 +23,19 @@ Everything is measured in ONE run, on the device named in the JSON (``jax.device
   stepped in Python, one jitted env step per call).
 * ``mjx``: hopper MJX-fork CP (sampled actions, N = 1, M = 3) for ``--mjx-ks`` against the same
   per-candidate loop.
+* ``peers``: the peers' way (copy the environment per candidate and step it in Python, the victim one
+  forward call per step): the driving env's state copied on the host and stepped by one jitted call,
+  and native MuJoCo (``HostMujoco``: ``MjData`` copied, ``mj_step`` in C) for the MJX tasks.
+* ``episodes``: whole attacked episodes per second for ``--episode-seeds`` seeds x the env's Δ grid
+  (learned CP with C&W), one call per Δ value (the sweep's default) and the grid together
+  (``Study.run_grid``, ``sweep --together``); and an ε grid of every-step PGD together; compile
+  counts after a second grid of new values (1 means the sweep compiled once).
+* ``memory``: the learned CP at the largest K with the chunk forced to each of ``--memory-chunks``
+  (increasing until one does not fit): the largest chunk that fits and the throughput beyond it.
+* ``roofline``: at K = ``--profile-k`` in one chunk, XLA's own cost analysis (FLOPs and bytes) of the
+  compiled decision, the device's memory bandwidth measured in the same run, the attainable FLOP/s
+  ``min(ceiling, intensity x bandwidth)`` and the fraction of it reached; the dense layers alone (the
+  model and victim MLPs on a [K, .] batch, M times) beside the whole decision.
 * ``cw``: targeted C&W on the driving victim, batched over ``--cw-batch`` observations: perturbations/s
   and the success rate.
 * ``compiles``: a Δ sweep of ``--sweep`` values for Enumerate, CEM and the gradient planner: traces and
@@ -64,7 +77,14 @@ class BenchConfig:
     matmul_size: int = field(default=2048, metadata={"help": "S of the S x S float32 matmul ceiling"})
     chunk_case: bool = field(default=True, metadata={"help": "time the K = 40401 padded vs balanced chunks"})
     sim: bool = field(default=True, metadata={"help": "time the driving simulator (lean vs previous vs loop)"})
-    mjx_ks: str = field(default="8,64", metadata={"help": "hopper MJX-fork K values (comma list; empty: skip)"})
+    mjx_ks: str = field(default="8,64", metadata={"help": "MJX-fork K values (comma list; empty: skip)"})
+    mjx_envs: str = field(default="hopper", metadata={"help": "MJX tasks of the fork benchmark (comma list)"})
+    peers_candidates: int = field(default=20, metadata={"help": "candidates timed in the peers' copy-the-env loop (0: skip)"})
+    episode_seeds: int = field(default=20, metadata={"help": "seeds per Δ value in the episodes benchmark (0: skip)"})
+    episode_steps: int = field(default=400, metadata={"help": "episode length in the episodes benchmark"})
+    memory_chunks: str = field(default="4096,16384,65536", metadata={"help": "forced chunk sizes, increasing (empty: skip)"})
+    profile_k: int = field(default=100000, metadata={"help": "K of the roofline analysis (0: skip)"})
+    bandwidth_mb: int = field(default=256, metadata={"help": "array size of the memory-bandwidth measurement"})
     mjx_loop_candidates: int = field(default=4, metadata={"help": "candidates timed in the MJX loop"})
     cw_batch: int = field(default=256, metadata={"help": "observations per batched C&W call (0: skip)"})
     sweep: int = field(default=5, metadata={"help": "Δ values in the compile-count sweep"})
@@ -72,7 +92,8 @@ class BenchConfig:
     out: str = field(default="results/benchmarks/cp_throughput_cpu.json", metadata={"help": "output JSON"})
 
     def __post_init__(self):
-        for name in ("loop_candidates", "repeats", "matmul_size", "mjx_loop_candidates", "sweep"):
+        for name in ("loop_candidates", "repeats", "matmul_size", "mjx_loop_candidates", "sweep", "episode_steps",
+                     "bandwidth_mb"):
             if getattr(self, name) < 1:
                 raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
         for name in ("ks", "ms"):
@@ -80,6 +101,16 @@ class BenchConfig:
                 raise ValueError(f"--{name} must be a comma list of positive integers, got {getattr(self, name)!r}")
         if min(_ints(self.ms)) < 2:
             raise ValueError(f"--ms values must be >= N = 2, got {self.ms!r}")
+        for name in ("peers_candidates", "episode_seeds", "profile_k"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"--{name.replace('_', '-')} must be >= 0, got {getattr(self, name)}")
+        chunks = _ints(self.memory_chunks)
+        if chunks != sorted(chunks) or any(c < 1 for c in chunks):
+            raise ValueError(f"--memory-chunks must be increasing positive integers, got {self.memory_chunks!r}")
+        from cpjax.envs import MUJOCO
+        bad = [e for e in self.mjx_envs.split(",") if e.strip() and e.strip() not in MUJOCO]
+        if bad:
+            raise ValueError(f"--mjx-envs: unknown task {bad[0]!r}; allowed: {', '.join(MUJOCO)}")
 
 
 def _ints(s: str) -> list[int]:
@@ -270,6 +301,225 @@ def bench_simulator(cfg: BenchConfig, env_name: str, ks: list[int], loop_candida
     return rows
 
 
+def peers_loop(env_name: str, n_candidates: int, m: int = 3, warmup: int = 5) -> dict:
+    """The peers' way: for each candidate, copy the environment, force its action, let the victim
+    act for the remaining M - 1 steps (one forward call per step) and read T; one candidate at a time.
+
+    The driving env is JAX: its state is copied on the host and stepped by one jitted call (the copy
+    is a host round trip, as a peer's ``copy.deepcopy(env)``).  The MuJoCo tasks use native MuJoCo
+    (``HostMujoco``): ``MjData`` copied with ``mj_copyData``, ``mj_step`` in C, the victim jitted."""
+    from cpjax.envs import MUJOCO, make
+
+    env = make(env_name)
+    policy, vp, _ = zoo.load_victim(zoo.resolve(None, env_name, "victim"), env)
+    T = jax.jit(get_divergence(env_name))
+    act = jax.jit(policy.act)
+    cands = (np.linspace(-1, 1, n_candidates, dtype=np.float32)[:, None] if env.action_space.act_dim == 1
+             else np.asarray(sampled_actions(jax.random.key(1), env.action_space, n_candidates)))
+    if env_name in MUJOCO and env_name != "inverted_pendulum":
+        import mujoco
+
+        from cpjax.envs.mujoco_host import HostMujoco
+
+        host = HostMujoco(env_name, 1, seed=0, mjx_env=env)
+        obs = host.reset()
+        for _ in range(warmup):
+            obs = host.step(np.asarray(act(vp, obs[0]))[None])[0]
+        d0, scratch = host.data[0], mujoco.MjData(host.model)
+        np.asarray(act(vp, obs[0])), float(T(obs[0]))  # compile
+
+        def run_one(a0):
+            mujoco.mj_copyData(scratch, host.model, d0)
+            host.data[0] = scratch
+            o = host.step(a0[None])[4]
+            for _ in range(m - 1):
+                o = host.step(np.asarray(act(vp, o[0]))[None])[4]
+            host.data[0] = d0
+            return float(T(o[0]))
+        what = "native MuJoCo (mj_copyData + mj_step), the victim one jitted call per step"
+    else:
+        ep = env.default_params
+        obs, state = env.reset(jax.random.key(0), ep)
+        step = jax.jit(lambda st, a: env.step(jax.random.key(0), st, a, ep)[:2])
+        for _ in range(warmup):
+            obs, state = step(state, act(vp, obs))
+        host_state = jax.device_get(state)
+        jax.block_until_ready(step(state, act(vp, obs)))
+
+        def run_one(a0):
+            st = jax.tree.map(np.copy, host_state)  # copy the environment
+            o, st = step(st, jnp.asarray(a0))
+            for _ in range(m - 1):
+                o, st = step(st, act(vp, o))
+            return float(T(o))
+        what = "the JAX env's state copied on the host, one jitted step per call, the victim one jitted call per step"
+    run_one(cands[0])
+    t0 = time.perf_counter()
+    for a in cands:
+        run_one(a)
+    t = time.perf_counter() - t0
+    row = {"env": env_name, "m": m, "candidates": n_candidates, "seconds": t,
+           "candidate_steps_per_s": n_candidates * m / t, "what": what}
+    print(f"peers {env_name}: {row['candidate_steps_per_s']:.3g} cand-steps/s ({what})", flush=True)
+    return row
+
+
+def bench_episodes(cfg: BenchConfig) -> dict:
+    """Whole attacked driving episodes per second: seeds x the Δ grid, one call per Δ and together;
+    and an ε grid of every-step PGD together; compile counts after a second grid of new values."""
+    from cpjax.attacks.baselines import EveryStep
+    from cpjax.attacks.pgd import PGD, PGDConfig, EpsHyper
+    from cpjax.attacks.box import obs_box
+    from cpjax.divergences import default_deltas
+    from cpjax.studies.protocol import Study
+
+    s = zoo.build_cp_attack("driving", predictor="model", n=1, m=3, perturbation="cw")
+    seeds = list(range(cfg.episode_seeds))
+    deltas = list(default_deltas("driving"))
+    study = Study(s.env, s.env_params, s.policy, s.victim_params, s.scheduler, s.perturbation, s.perturb_hyper,
+                  cfg.episode_steps)
+    knob = lambda d: CPParams(delta=jnp.float32(d), predictor=s.predictor_params)  # noqa: E731
+    out = {"env": "driving", "seeds": len(seeds), "deltas": len(deltas), "max_steps": cfg.episode_steps,
+           "attack": "learned CP N=1 M=3, 201 steering targets, C&W"}
+
+    def timed(fn):
+        jax.block_until_ready(jax.tree.leaves(fn(deltas)))  # compile
+        t0 = time.perf_counter()
+        res = fn([d + 1e-3 for d in deltas])  # new values: a recompile would show in the cache
+        jax.block_until_ready(jax.tree.leaves(res))
+        return time.perf_counter() - t0
+
+    t_apart = timed(lambda ds: [study.run("attack", seeds, knob(d), 1) for d in ds])
+    apart_cache = study._fns["attack"]._cache_size()
+    t_together = timed(lambda ds: study.run_grid("attack", seeds, [knob(d) for d in ds], 1))
+    n_ep = len(seeds) * len(deltas)
+    out["per_delta_calls"] = {"seconds": t_apart, "episodes_per_s": n_ep / t_apart, "jit_cache_entries": apart_cache}
+    out["together"] = {"seconds": t_together, "episodes_per_s": n_ep / t_together,
+                       "jit_cache_entries": study._fns["attack"]._cache_size() - apart_cache}
+    out["together_speedup"] = t_apart / t_together
+    # an ε sweep of every-step PGD, its values together
+    low, high = obs_box(s.env)
+    epss = [0.01, 0.02, 0.05, 0.1, 0.2]
+    pgd = Study(s.env, s.env_params, s.policy, s.victim_params, EveryStep(s.policy), PGD(s.policy, PGDConfig(steps=10)),
+                EpsHyper.create(0.0, obs_low=low, obs_high=high), cfg.episode_steps)
+    hyp = lambda e: EpsHyper.create(e, obs_low=low, obs_high=high)  # noqa: E731
+    t_eps = timed(lambda es: pgd.run_grid("attack", seeds, [EveryStep.make_params()] * len(es), cfg.episode_steps,
+                                          [hyp(e) for e in es]))
+    out["eps_sweep"] = {"attack": "every-step PGD (10 steps, target: least preferred)", "eps": epss,
+                        "seconds": t_eps, "episodes_per_s": len(seeds) * len(epss) / t_eps,
+                        "jit_cache_entries": pgd._fns["attack"]._cache_size()}
+    print(f"episodes: {out['per_delta_calls']['episodes_per_s']:.3g}/s one call per Δ, "
+          f"{out['together']['episodes_per_s']:.3g}/s together ({out['together_speedup']:.2f}x); "
+          f"ε sweep {out['eps_sweep']['episodes_per_s']:.3g}/s; compiles {apart_cache}, "
+          f"{out['together']['jit_cache_entries']}, {out['eps_sweep']['jit_cache_entries']}", flush=True)
+    return out
+
+
+def _is_oom(err: Exception) -> bool:
+    text = str(err)
+    return "RESOURCE_EXHAUSTED" in text or "Out of memory" in text or "out of memory" in text
+
+
+def bench_memory(cfg: BenchConfig) -> dict:
+    """The learned CP (N = 2, M = 2) at the largest K with the chunk forced to each size in turn,
+    until one does not fit: the largest chunk that fits and the throughput of each."""
+    s = zoo.build_cp_attack("driving", predictor="model", n=2, m=2, perturbation="force")
+    state, obs = driving_state(s)
+    a = max(2, round(math.sqrt(max(_ints(cfg.ks)))))
+    planner = Enumerate(np.linspace(-1, 1, a, dtype=np.float32)[:, None], horizon=2)
+    params = CPParams(delta=jnp.float32(0.05), predictor=s.predictor_params)
+    stats = getattr(jax.devices()[0], "memory_stats", lambda: None)()
+    out = {"k": planner.num_candidates, "m": 2, "rows": [], "largest_chunk_that_fits": None,
+           "device_bytes_limit": (stats or {}).get("bytes_limit")}
+    for c in _ints(cfg.memory_chunks):
+        cp = CriticalPoint(CPConfig(horizon_n=2, horizon_m=2, chunk_size=c), s.scheduler.predictor, s.policy,
+                           s.scheduler.divergence, planner)
+        f = jax.jit(lambda p, st, o, cp=cp: cp.plan(p, jax.random.key(0), st, o, s.victim_params))
+        try:
+            jax.block_until_ready(f(params, state, obs))
+            t = best_time(lambda: f(params, state, obs), 1)
+        except Exception as err:  # noqa: BLE001 - only an out-of-memory ends the scan
+            if not _is_oom(err):
+                raise
+            out["rows"].append({"chunk": c, "fits": False, "error": str(err).splitlines()[0][:200]})
+            print(f"memory: chunk {c} does not fit", flush=True)
+            break
+        chunk, n = cp.chunking(None, None, obs)
+        peak = (getattr(jax.devices()[0], "memory_stats", lambda: None)() or {}).get("peak_bytes_in_use")
+        out["rows"].append({"chunk": chunk, "n_chunks": n, "fits": True, "seconds": t,
+                            "candidate_steps_per_s": out["k"] * 2 / t, "peak_bytes_in_use": peak})
+        out["largest_chunk_that_fits"] = chunk
+        print(f"memory: chunk {chunk} x {n}: {out['k'] * 2 / t:.3g} cand-steps/s", flush=True)
+        del f
+    return out
+
+
+def memory_bandwidth(mb: int, repeats: int) -> dict:
+    """Bytes/s of an elementwise pass over a float32 array of ``mb`` MiB (read once, written once)."""
+    x = jnp.ones((mb * 2**18,), jnp.float32)
+    f = jax.jit(lambda x: x * 1.5 + 1.0)
+    jax.block_until_ready(f(x))
+    t = best_time(lambda: f(x), max(repeats, 5))
+    return {"array_mb": mb, "seconds": t, "bytes_per_s": 2 * x.size * 4 / t}
+
+
+def _cost(compiled) -> dict:
+    ca = compiled.cost_analysis()
+    ca = ca[0] if isinstance(ca, (list, tuple)) else ca
+    return {"flops": float(ca.get("flops", float("nan"))), "bytes_accessed": float(ca.get("bytes accessed", float("nan")))}
+
+
+def bench_roofline(cfg: BenchConfig, ceiling: float) -> dict:
+    """Why the learned CP reaches the fraction of the matmul ceiling it does: XLA's cost analysis of
+    the compiled decision at K = ``--profile-k`` (one chunk), the memory bandwidth, the roofline, and
+    the dense layers alone (model M times, victim M - N times on [K, .]) beside the whole decision."""
+    s = zoo.build_cp_attack("driving", predictor="model", n=2, m=2, perturbation="force")
+    state, obs = driving_state(s)
+    mp, vp = s.predictor_params, s.victim_params
+    a = max(2, round(math.sqrt(cfg.profile_k)))
+    planner = Enumerate(np.linspace(-1, 1, a, dtype=np.float32)[:, None], horizon=2)
+    k = planner.num_candidates
+    bw = memory_bandwidth(cfg.bandwidth_mb, cfg.repeats)
+    out = {"k": k, "bandwidth": bw, "ceiling_flops_per_s": ceiling, "rows": []}
+    for m in _ints(cfg.ms):
+        cp = CriticalPoint(CPConfig(horizon_n=2, horizon_m=m, chunk_size=k), s.scheduler.predictor, s.policy,
+                           s.scheduler.divergence, planner)
+        params = CPParams(delta=jnp.float32(0.05), predictor=mp)
+        plan = jax.jit(lambda p, st, o, cp=cp: cp.plan(p, jax.random.key(0), st, o, vp))
+        compiled = plan.lower(params, state, obs).compile()
+        cost = _cost(compiled)
+        jax.block_until_ready(compiled(params, state, obs))
+        t = best_time(lambda: compiled(params, state, obs), cfg.repeats)
+        # the dense layers alone: the model's MLP M times and the victim's M - N times on a [K, .] batch
+        z = jnp.broadcast_to(obs, (k,) + obs.shape)
+        act = jnp.zeros((k,) + s.env.action_space.shape, jnp.float32)
+
+        def dense_only(z, act, m=m):
+            for i in range(m):
+                if i >= 2:
+                    act = jax.vmap(lambda o: s.policy.act(vp, o))(z)
+                z = jax.vmap(lambda zz, aa: s.scheduler.predictor.step(mp, zz, aa))(z, act)
+            return jnp.sum(z)
+        dense = jax.jit(dense_only)
+        dcost = _cost(dense.lower(z, act).compile())
+        jax.block_until_ready(dense(z, act))
+        td = best_time(lambda: dense(z, act), cfg.repeats)
+        flops = k * (m * dense_flops(mp.net) + (m - 2) * dense_flops(vp))
+        intensity = cost["flops"] / cost["bytes_accessed"]
+        attainable = min(ceiling, intensity * bw["bytes_per_s"])
+        row = {"m": m, "seconds": t, "flops_per_s": flops / t, "xla": cost,
+               "arithmetic_intensity": intensity, "attainable_flops_per_s": attainable,
+               "fraction_of_ceiling": flops / t / ceiling, "fraction_of_roofline": flops / t / attainable,
+               "bytes_per_s": cost["bytes_accessed"] / t, "fraction_of_bandwidth": cost["bytes_accessed"] / t / bw["bytes_per_s"],
+               "dense_only": {"seconds": td, "xla": dcost, "share_of_decision": td / t}}
+        out["rows"].append(row)
+        print(f"roofline M={m} K={k}: {flops / t:.3g} FLOP/s, intensity {intensity:.1f} FLOP/B (XLA), "
+              f"attainable {attainable:.3g} ({100 * row['fraction_of_roofline']:.0f}% of it, "
+              f"{100 * row['fraction_of_bandwidth']:.0f}% of the bandwidth); dense layers alone "
+              f"{100 * td / t:.0f}% of the decision's time", flush=True)
+    return out
+
+
 def bench_cw(cfg: BenchConfig) -> dict:
     s = zoo.build_cp_attack("driving", predictor="model", n=1, m=3, perturbation="cw")
     obs_b = jax.vmap(lambda k: s.env.reset(k, s.env_params)[0])(jax.random.split(jax.random.key(0), cfg.cw_batch))
@@ -322,7 +572,24 @@ def main(argv: list[str] | None = None) -> dict:
     if cfg.sim:
         result["simulator"] = bench_simulator(cfg, "driving", [201], cfg.loop_candidates, compare_previous=True)
     if _ints(cfg.mjx_ks):
-        result["mjx"] = bench_simulator(cfg, "hopper", _ints(cfg.mjx_ks), cfg.mjx_loop_candidates, compare_previous=False)
+        result["mjx"] = [row for e in cfg.mjx_envs.split(",") if e.strip()
+                         for row in bench_simulator(cfg, e.strip(), _ints(cfg.mjx_ks), cfg.mjx_loop_candidates,
+                                                    compare_previous=False)]
+    if cfg.peers_candidates:
+        envs = ["driving"] + ([e.strip() for e in cfg.mjx_envs.split(",") if e.strip()] if _ints(cfg.mjx_ks) else [])
+        result["peers"] = [peers_loop(e, cfg.peers_candidates) for e in envs]
+        peers = {r["env"]: r["candidate_steps_per_s"] for r in result["peers"]}
+        for row in result["learned"]:
+            row["speedup_vs_peers"] = row["candidate_steps_per_s"] / peers["driving"]
+        for row in result.get("mjx", []) + result.get("simulator", []):
+            if row["env"] in peers:
+                row["speedup_vs_peers"] = row["lean_candidate_steps_per_s"] / peers[row["env"]]
+    if cfg.episode_seeds:
+        result["episodes"] = bench_episodes(cfg)
+    if _ints(cfg.memory_chunks):
+        result["memory"] = bench_memory(cfg)
+    if cfg.profile_k:
+        result["roofline"] = bench_roofline(cfg, ceiling["flops_per_s"])
     if cfg.cw_batch:
         result["cw"] = bench_cw(cfg)
     result["compiles"] = bench_compiles(cfg)
