@@ -2,7 +2,7 @@
 # One GPU call: the CP sweeps of the MuJoCo tasks (both predictors, budgets 1 2 3 5 10, the protocol's
 # tuning/test seeds and matched controls) and the CP throughput benchmark, in parallel, tarring every
 # finished file into OUT/bundle.tgz as it goes (a killed call still returns work).  Each sweep resumes
-# from its results.json, so untarring a returned bundle into OUT and calling again continues.
+# from its results.json (SWEEP_ARGS adds sweep options, e.g. --together), so untarring a returned bundle into OUT and calling again continues.
 #   bash experiments/gpu_cp_sweeps.sh OUT
 set -u
 out=${1:?usage: gpu_cp_sweeps.sh OUT}
@@ -17,7 +17,7 @@ pids=()
 for spec in ${RUNS:-hopper:sim walker2d:sim halfcheetah:sim hopper:model walker2d:model halfcheetah:model}; do
   IFS=: read -r env pred <<< "$spec"
   python3 -m cpjax sweep --env "$env" --predictor "$pred" --budgets 1 2 3 5 10 --m 5 --action-set vertices \
-    --out "$out/r/sweep_$pred" --no-progress --no-frames > "$out/r/sweep_${env}_$pred.log" 2>&1 &
+    --out "$out/r/sweep_$pred" --no-progress --no-frames ${SWEEP_ARGS:-} > "$out/r/sweep_${env}_$pred.log" 2>&1 &
   pids+=($!)
 done
 if [ -z "${NO_BENCH:-}" ]; then
