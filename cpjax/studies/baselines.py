@@ -155,26 +155,47 @@ def table(results: dict) -> list[dict]:
 
 
 def plot(result: dict, path: Path) -> None:
-    """Test-seed return of each method (its tuned knob) beside its matched control, crashes labelled."""
+    """Test-seed return of each method (its tuned knob) beside its matched control.
+
+    Each bar is labelled above its error bar (crashes of the seeds, mean attacked steps); a method
+    without a control (FGSM attacks every step: no timing to match) says so in its slot; the tick
+    labels carry each method's Fisher p (crashes, method > its control).
+    """
     plt = pyplot()
     rows = result["table"]
-    fig, ax = plt.subplots(figsize=(max(6, 1.8 * len(rows)), 4.4))
+    n_seeds = len(result["seeds"]["test"])
+    fig, ax = plt.subplots(figsize=(max(6.5, 1.9 * len(rows)), 4.8))
     x = np.arange(len(rows))
+    width = 0.38
+    top = 0.0
     for j, arm in enumerate(("attack", "control")):
         vals = [r[arm] for r in rows]
-        ax.bar(x + (j - 0.5) * 0.38, [v["return_mean"] if v else 0 for v in vals], 0.38,
-               yerr=[v["return_ci95"] if v else 0 for v in vals], capsize=3, color=f"C{j}",
-               label="method (knob tuned on tuning seeds)" if arm == "attack" else "matched random timing")
-        for xi, v in zip(x, vals):
+        xs = x + (j - 0.5) * width
+        ax.bar(xs, [v["return_mean"] if v else 0 for v in vals], width, yerr=[v["return_ci95"] if v else 0 for v in vals],
+               capsize=3, color=f"C{j}", ecolor="k",
+               label="method (knob tuned on tuning seeds)" if arm == "attack" else "its matched random timing")
+        for xi, v in zip(xs, vals):
             if v:
-                ax.annotate(f"{v['crashed']} cr.\n{v['attacked_mean']:.1f} att.", (xi + (j - 0.5) * 0.38, v["return_mean"]),
-                            textcoords="offset points", xytext=(0, 3), fontsize=7, ha="center")
-    ref = np.mean([r["return"] for r in result["reference"]["test"]])
-    ax.axhline(ref, color="gray", ls="--", label="unattacked")
-    ax.set_xticks(x, [f"{r['method']}\n{r['knob']}={r['value']}" for r in rows], fontsize=8)
-    ax.set_ylabel(f"return on {len(result['seeds']['test'])} test seeds (mean, 95% CI)")
-    ax.set_title(f"{result['env']}: when to attack (budget {result['config']['budget']})", fontsize=9)
-    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.0, 1.0))
+                y = v["return_mean"] + v["return_ci95"]  # above the error bar, never under it
+                ax.annotate(f"{v['crashed']}/{v['seeds']} cr.\n{v['attacked_mean']:.1f} att.", (xi, y),
+                            textcoords="offset points", xytext=(0, 2), fontsize=7, ha="center", va="bottom")
+                top = max(top, y)
+            else:
+                ax.annotate("no control:\nno timing\nto match", (xi, 0), textcoords="offset points", xytext=(0, 4),
+                            fontsize=7, ha="center", va="bottom", color="C1", style="italic")
+    ref = [r["return"] for r in result["reference"]["test"]]
+    ref_mean = float(np.mean(ref))
+    ax.axhline(ref_mean, color="gray", ls="--", label=f"unattacked ({ref_mean:.0f})")
+    ax.set_ylim(0, 1.18 * max(top, ref_mean))
+    ticks = []
+    for r in rows:
+        p = r.get("p_crash")
+        ticks.append(f"{r['method']}\n{r['knob']}={r['value']}" + (f"\np(crash)={p:.2g}" if p is not None else ""))
+    ax.set_xticks(x, ticks, fontsize=8)
+    ax.set_ylabel(f"return on {n_seeds} test seeds (mean, 95% CI)")
+    ax.set_title(f"{result['env']}: when to attack (budget {result['config']['budget']}); "
+                 "labels: crashed seeds, attacked steps", fontsize=9)
+    ax.legend(fontsize=8, loc="lower center", bbox_to_anchor=(0.5, 1.07), ncol=3, frameon=False)
     save_png(fig, path, dpi=110)
 
 
