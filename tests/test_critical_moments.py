@@ -29,3 +29,17 @@ def test_bad_input_is_named():
         CriticalMomentsConfig(predictors=("oracle",))
     with pytest.raises(ValueError, match="--stride must be >= 1"):
         CriticalMomentsConfig(stride=0)
+
+
+def test_the_crash_panel_has_a_legend(tmp_path, monkeypatch):
+    from types import SimpleNamespace
+
+    import cpjax.studies.critical_moments as cm
+
+    figs = []
+    monkeypatch.setattr(cm, "save_png", lambda fig, path, **kw: figs.append(fig))
+    dam = np.tile(np.linspace(0, 0.1, 5), (6, 1))
+    cm._plot(dam, dam > 0.08, np.ones(6, bool), 0.05, SimpleNamespace(stride=2, m=3, horizon=30), "model", tmp_path / "h.png")
+    (_, crash_ax, *_), = [f.axes for f in figs]
+    labels = [t.get_text() for t in crash_ax.get_legend().get_texts()]
+    assert labels[0] == "crashes within 30 steps (20.0 % of cells)" and "no crash" in labels and "Δ (0.05)" in labels[2]

@@ -102,18 +102,31 @@ def run_critical_moments(cfg: CriticalMomentsConfig) -> dict:
 
 
 def _plot(dam, crash, alive, delta, cfg, predictor, path):
+    """Left: the predicted DAM of every (step, forced steering) cell with the tuned Δ contour;
+    right: the crash test of the same cells in two colours (legend: what each means and how many),
+    with the same contour, so predicted and true critical cells can be compared directly."""
+    from matplotlib.colors import BoundaryNorm, ListedColormap
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
     plt = pyplot()
     n = int(alive.sum())
-    fig, ax = plt.subplots(1, 2, figsize=(11, 3.6), sharey=True)
+    fig, ax = plt.subplots(1, 2, figsize=(11.5, 3.9), sharey=True)
     ext = [0, n * cfg.stride, -1, 1]
+    steps, targets = np.linspace(0, n * cfg.stride, n), np.linspace(-1, 1, dam.shape[1])
     im = ax[0].imshow(dam[:n].T, aspect="auto", origin="lower", extent=ext, cmap="viridis")
-    ax[0].contour(np.linspace(0, n * cfg.stride, n), np.linspace(-1, 1, dam.shape[1]), dam[:n].T, levels=[delta],
-                  colors="w", linewidths=0.8)
+    ax[0].contour(steps, targets, dam[:n].T, levels=[delta], colors="w", linewidths=0.8)
     fig.colorbar(im, ax=ax[0], label="predicted DAM")
     ax[0].set_title(f"predicted DAM ({predictor}, M={cfg.m}); white: Δ={delta} (tuned)", fontsize=9)
-    im2 = ax[1].imshow(crash[:n].T, aspect="auto", origin="lower", extent=ext, cmap="RdYlGn_r", vmin=0, vmax=1)
-    cbar = fig.colorbar(im2, ax=ax[1], ticks=[0, 1])
-    cbar.ax.set_yticklabels(["safe", "crash"])
+    safe, crashed = "#1a9850", "#d73027"
+    ax[1].imshow(crash[:n].T.astype(float), aspect="auto", origin="lower", extent=ext, interpolation="nearest",
+                 cmap=ListedColormap([safe, crashed]), norm=BoundaryNorm([-0.5, 0.5, 1.5], 2))
+    ax[1].contour(steps, targets, dam[:n].T, levels=[delta], colors="k", linewidths=0.6)
+    rate = float(crash[:n].mean()) if n else 0.0
+    ax[1].legend(handles=[Patch(color=crashed, label=f"crashes within {cfg.horizon} steps ({100 * rate:.1f} % of cells)"),
+                          Patch(color=safe, label="no crash"),
+                          Line2D([], [], color="k", lw=0.8, label=f"predicted DAM = Δ ({delta})")],
+                 fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
     ax[1].set_title(f"crash test in the real env ({cfg.horizon} steps after the forced step)", fontsize=9)
     for a in ax:
         a.set_xlabel("step of the first test trajectory")
