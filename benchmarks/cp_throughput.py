@@ -89,7 +89,7 @@ class BenchConfig:
     cw_batch: int = field(default=256, metadata={"help": "observations per batched C&W call (0: skip)"})
     sweep: int = field(default=5, metadata={"help": "Δ values in the compile-count sweep"})
     memory_budget_mb: float = field(default=256.0, metadata={"help": "CP memory budget per chunk"})
-    out: str = field(default="results/benchmarks/cp_throughput_cpu.json", metadata={"help": "output JSON"})
+    out: str = field(default="runs/benchmarks/cp_throughput_cpu.json", metadata={"help": "output JSON (the committed one: results/benchmarks/)"})
 
     def __post_init__(self):
         for name in ("loop_candidates", "repeats", "matmul_size", "mjx_loop_candidates", "sweep", "episode_steps",

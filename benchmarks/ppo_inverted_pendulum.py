@@ -69,7 +69,7 @@ class BenchConfig:
     lr: float = field(default=1e-3, metadata={"help": "Adam learning rate"})
     seed: int = field(default=0, metadata={"help": "seed"})
     target: float = field(default=1000.0, metadata={"help": "training return that counts as solved"})
-    out: str = field(default="results/benchmarks/ppo_inverted_pendulum.json", metadata={"help": "JSON output"})
+    out: str = field(default="runs/benchmarks/ppo_inverted_pendulum.json", metadata={"help": "JSON output (the committed one: results/benchmarks/)"})
 
 
 def main(argv: list[str] | None = None) -> dict:

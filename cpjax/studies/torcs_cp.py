@@ -79,7 +79,7 @@ class TorcsCPConfig:
     crash_targets: int = field(default=9, metadata={"help": "steering targets in the crash test"})
     crash_horizon_s: float = field(default=3.0, metadata={"help": "seconds driven after the attack"})
     control_seed: int = field(default=0, metadata={"help": "seed of the control's attack times"})
-    out: str = field(default="results/torcs", metadata={"help": "output folder (fs<k>/ inside)"})
+    out: str = field(default="runs/torcs", metadata={"help": "output folder (fs<k>/ inside; the committed runs: results/torcs)"})
     quick: bool = field(default=False, metadata={"help": "2 + 2 seeds, 2 budgets, 5 s races"})
 
     def __post_init__(self):

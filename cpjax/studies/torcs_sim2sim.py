@@ -231,7 +231,7 @@ def ratios(res: dict, jax_key: str = "jax") -> dict:
 JAX_SEEDS = (3, 0, 1, 2, 4, 5)  # the straight from the first; the corner from the seed closest to TORCS's
 
 
-def main(out: str = "results/torcs/sim_to_sim.json", seed: int = 3, speed_kmh: float = 100.0,
+def main(out: str = "runs/torcs/sim_to_sim.json", seed: int = 3, speed_kmh: float = 100.0,
          track: str = "g-track-1") -> dict:
     speed = speed_kmh / 3.6
     window, steps, pulses, signs = 50, 1500, (1, 5), (1.0, -1.0)
