@@ -313,45 +313,62 @@ def compare_with_reference(result: dict, reference_dir: Path = REFERENCE_DIR) ->
     return lines
 
 
+_MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*")
+_LINESTYLES = ("-", "--", "-.", ":")
+
+
 def plot_sweep(result: dict, path: Path) -> None:
     """Left: return and crashes against Δ on the tuning seeds, the chosen Δ marked, per budget.
-    Right: on the test seeds, the attack beside its matched random-timing control, per budget."""
+    Right: on the test seeds, the attack beside its matched random-timing control, per budget.
+
+    Budgets whose curves coincide stay visible: each has its own marker and line style and a small
+    horizontal offset; crash labels sit beside their own point, bar labels above the error bars.
+    """
     plt = pyplot()
     budgets = sorted(result["budgets"], key=int)
     if not budgets:
         return
     cfg = result["config"]
-    fig, (ax, bx) = plt.subplots(1, 2, figsize=(12, 4.4))
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(13.5, 4.8), gridspec_kw={"width_ratios": [1, 1.15]})
     ref_tune = np.mean([r["return"] for r in result["reference"]["tune"]])
+    knobs = sorted({t["knob"] for b in budgets for t in result["budgets"][b]["tuning"]})
+    step = min(np.diff(knobs)) if len(knobs) > 1 else 1.0
     for i, b in enumerate(budgets):
         res = result["budgets"][b]
-        d = [t["knob"] for t in res["tuning"]]
+        shift = (i - (len(budgets) - 1) / 2) * 0.06 * step  # coinciding curves side by side
+        d = [t["knob"] + shift for t in res["tuning"]]
         ret = [t["summary"]["return_mean"] for t in res["tuning"]]
         ci = [t["summary"]["return_ci95"] for t in res["tuning"]]
-        ax.errorbar(d, ret, yerr=ci, marker="o", capsize=3, color=f"C{i}", label=f"budget {b}")
+        ax.errorbar(d, ret, yerr=ci, marker=_MARKERS[i % len(_MARKERS)], ls=_LINESTYLES[i % len(_LINESTYLES)],
+                    ms=5, capsize=2, lw=1.3, elinewidth=0.7, color=f"C{i}", label=f"budget {b}")
         for x, y, t in zip(d, ret, res["tuning"]):
-            ax.annotate(str(t["summary"]["crashed"]), (x, y), textcoords="offset points", xytext=(0, 6),
-                        fontsize=7, color=f"C{i}", ha="center")
-        chosen = res["chosen"]
-        ax.axvline(chosen, color=f"C{i}", ls=":", lw=1)
+            ax.annotate(str(t["summary"]["crashed"]), (x, y), textcoords="offset points",
+                        xytext=(7 if i % 2 else -7, 5), fontsize=7, color=f"C{i}", ha="center")
+        ax.axvline(res["chosen"] + shift, color=f"C{i}", ls=":", lw=1)
     ax.axhline(ref_tune, color="gray", ls="--", label="unattacked")
-    ax.set_xlabel("Δ")
+    ax.set_xlabel("Δ (dotted: the Δ chosen per budget)")
     ax.set_ylabel("mean return, tuning seeds (95% CI); labels: crashes")
     ax.set_title(f"tuning: {cfg['env']} N={cfg['n']} M={cfg['m']} {cfg['predictor']}, {cfg['tune_seeds']} seeds", fontsize=9)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(0.0, -0.14), ncol=min(4, len(budgets) + 1), frameon=False)
     x = np.arange(len(budgets))
+    top = 0.0
     for j, (arm, label) in enumerate((("attack", "CP at chosen Δ"), ("control", "matched random timing"))):
         s = [result["budgets"][b]["comparison"][arm] for b in budgets]
         bx.bar(x + (j - 0.5) * 0.38, [v["return_mean"] for v in s], 0.38, yerr=[v["return_ci95"] for v in s],
                capsize=3, color=f"C{3 + j}", label=label)
         for xi, v in zip(x, s):
-            bx.annotate(f"{v['crashed']} crashed\n{v['attacked_mean']:.1f} att.", (xi + (j - 0.5) * 0.38, v["return_mean"]),
-                        textcoords="offset points", xytext=(0, 4), fontsize=7, ha="center")
+            y = v["return_mean"] + v["return_ci95"]
+            top = max(top, y)
+            bx.annotate(f"{v['crashed']} cr.\n{v['attacked_mean']:.1f} att.", (xi + (j - 0.5) * 0.38, y),
+                        textcoords="offset points", xytext=(0, 2), fontsize=7, ha="center", va="bottom")
     ref_test = np.mean([r["return"] for r in result["reference"]["test"]])
     bx.axhline(ref_test, color="gray", ls="--", label="unattacked")
-    bx.set_xticks(x, [f"budget {b}\np={result['budgets'][b]['comparison']['crash_test']['p_greater']:.3f}" for b in budgets])
+    bx.set_ylim(min(0.0, bx.get_ylim()[0]), 1.15 * max(top, ref_test))
+    bx.set_xticks(x, [f"N ≤ {b}\np={result['budgets'][b]['comparison']['crash_test']['p_greater']:.2g}" for b in budgets],
+                  fontsize=8)
+    bx.set_xlabel("attack budget (p: Fisher, crashes, attack > control)", fontsize=8)
     bx.set_ylabel(f"mean return, {cfg['test_seeds']} test seeds (95% CI)")
-    bx.set_title("test: attack vs its matched control (p: Fisher, crashes, one-sided)", fontsize=9)
+    bx.set_title("test: attack vs its matched control; labels: crashes, attacked steps", fontsize=9)
     bx.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.0, 1.0))
     save_png(fig, path)
 
