@@ -231,13 +231,13 @@ class Planner(Protocol):
 class PerturbationResult(NamedTuple):
     adv_obs: Array  # [obs_dim] the perturbed observation the victim sees
     success: Array  # bool: the victim's output reaches the target
-    l2: Array  # ||delta||_2
-    linf: Array  # ||delta||_inf
+    l2: Array  # ||dx||_2 of the perturbation dx = adv_obs - obs
+    linf: Array  # ||dx||_inf
 
 
 @runtime_checkable
 class Perturbation(Protocol):
-    """How-to-attack: finds delta so that the victim's policy outputs ``target`` on ``obs + delta``.
+    """How-to-attack: finds a perturbation ``dx`` so that the victim's policy outputs ``target`` on ``obs + dx``.
 
     ``hyper`` holds the traced hyper-parameters (e.g. the C&W constant, step size, budget).
     """

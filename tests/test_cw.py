@@ -14,7 +14,7 @@ from cpjax.attacks.cw import (
     CWConfig,
     CWHyper,
     apply_perturbation,
-    delta_bounds,
+    perturbation_bounds,
 )
 from cpjax.attacks.fgsm import FGSM, FGSMHyper
 from cpjax.types import BoxSpace, DiscreteSpace, Perturbation, PerturbationResult
@@ -197,8 +197,8 @@ def test_no_nan_for_extreme_inputs(request, case):
 
     @jax.jit
     def run(obs, hyper):
-        def objective(delta):
-            return attack.objective(params, obs, delta, target, hyper.c, hyper)[0]
+        def objective(dx):
+            return attack.objective(params, obs, dx, target, hyper.c, hyper)[0]
 
         return attack(params, obs, target, hyper), jax.grad(objective)(jnp.full((OBS_DIM,), 1e-3))
 
@@ -215,27 +215,27 @@ def test_helpers_respect_box_and_budget_exactly():
     rng = np.random.default_rng(7)
     obs = jnp.asarray(rng.normal(size=20000) * 10.0, jnp.float32)
     eps = jnp.asarray(rng.uniform(1e-4, 3.0, size=20000), jnp.float32)
-    delta = jnp.asarray(np.sign(rng.normal(size=20000)), jnp.float32) * eps
+    dx = jnp.asarray(np.sign(rng.normal(size=20000)), jnp.float32) * eps
     low, high = obs - 0.5 * eps, obs + 2.0 * eps
 
     @jax.jit
-    def perturb(obs, delta, low, high, eps):
-        lo, hi = delta_bounds(obs, low, high, eps)
-        return apply_perturbation(obs, jnp.clip(delta, lo, hi), low, high, eps)
+    def perturb(obs, dx, low, high, eps):
+        lo, hi = perturbation_bounds(obs, low, high, eps)
+        return apply_perturbation(obs, jnp.clip(dx, lo, hi), low, high, eps)
 
-    assert jnp.any(jnp.abs((obs + delta) - obs) > eps)  # naive float arithmetic overshoots
-    adv = perturb(obs, delta, low, high, eps)
+    assert jnp.any(jnp.abs((obs + dx) - obs) > eps)  # naive float arithmetic overshoots
+    adv = perturb(obs, dx, low, high, eps)
     assert jnp.all(jnp.abs(adv - obs) <= eps)  # exactly, despite float rounding
     assert jnp.all((adv >= low) & (adv <= high))
-    adv = perturb(obs, delta, jnp.full_like(obs, -jnp.inf), jnp.full_like(obs, jnp.inf), eps)
+    adv = perturb(obs, dx, jnp.full_like(obs, -jnp.inf), jnp.full_like(obs, jnp.inf), eps)
     assert jnp.all(jnp.abs(adv - obs) <= eps)
     # a clean observation outside its box (e.g. a car sliding faster than the speedY bound) is not
     # pulled into the box: it moves by at most eps, towards the box or not at all
     above = obs + 1.0 + 3.0 * eps  # the box lies above obs, farther than eps
-    adv = perturb(obs, delta, above, above + 1.0, eps)
+    adv = perturb(obs, dx, above, above + 1.0, eps)
     assert jnp.all(jnp.abs(adv - obs) <= eps)
     assert jnp.all(adv >= obs)
-    assert jnp.all(jnp.where(delta > 0, adv > obs, adv == obs))
+    assert jnp.all(jnp.where(dx > 0, adv > obs, adv == obs))
 
 
 def test_attacks_keep_eps_for_an_observation_outside_the_box(discrete):

@@ -1,7 +1,7 @@
 """Targeted Carlini-Wagner L2 attack on a victim's policy network (the paper's "how-to-attack").
 
 Sun et al. (AAAI 2020, "Adding Perturbation") find, at each critical step, a perturbation
-``delta`` such that the victim's policy takes the adversary's target action on ``obs + delta``,
+``dx`` such that the victim's policy takes the adversary's target action on ``obs + dx``,
 using the C&W technique (Carlini & Wagner, 2017).  This module implements it for ONE observation
 and ONE target; batch it with ``jax.vmap`` at the edge::
 
@@ -9,10 +9,10 @@ and ONE target; batch it with ``jax.vmap`` at the edge::
     hyper = CWHyper(obs_low=env_low, obs_high=env_high)  # traced: c, lr, kappa, tol, eps, box
     res = jax.jit(jax.vmap(attack, in_axes=(None, 0, 0, None)))(params, obs_b, targets_b, hyper)
 
-The attack minimises ``||delta||_2^2 + c * f(obs + delta)`` with Adam (an optax loop of
-``CWConfig.steps`` steps), projecting ``delta`` after every step onto the feasible box
+The attack minimises ``||dx||_2^2 + c * f(obs + dx)`` with Adam (an optax loop of
+``CWConfig.steps`` steps), projecting ``dx`` after every step onto the feasible box
 
-    max(obs_low - obs, -eps) <= delta <= min(obs_high - obs, eps)
+    max(obs_low - obs, -eps) <= dx <= min(obs_high - obs, eps)
 
 with ``optax.projections.projection_box`` (the observation box intersected with the optional
 L-inf cap, itself a box, so the projection is exact).  A projection rather than C&W's tanh change
@@ -27,7 +27,7 @@ checked, so the result is never worse than the first success found.
 ``f`` is:
 
 * discrete policies (``policy.output`` = logits ``Z``): the C&W margin
-  ``f = max(max_{i != t} Z_i - Z_t, -kappa)``; success means ``argmax Z(obs + delta) == t``.
+  ``f = max(max_{i != t} Z_i - Z_t, -kappa)``; success means ``argmax Z(obs + dx) == t``.
 * continuous policies (``policy.output`` = the squashed action ``pi``): a squared hinge inside
   the tolerance band, ``f = sum_j max(|pi_j - a'_j| - (1 - margin) * tol, 0)^2`` with
   ``margin = CWConfig.band_margin``; success means ``max_j |pi_j - a'_j| <= tol``.  Aiming at a
@@ -75,7 +75,7 @@ class CWConfig:
       search_steps: binary-search steps over ``c``.  Total gradient steps = steps * search_steps.
       band_margin: continuous policies only; the hinge aims at ``(1 - band_margin) * tol``.
       warm_start: start each binary-search round from the best success so far (else from where
-        the previous round ended) instead of C&W's restart from ``delta = 0``.  With the short
+        the previous round ended) instead of C&W's restart from ``dx = 0``.  With the short
         rounds used here this reaches a lower L2 and higher success at the same cost.
     """
 
@@ -96,8 +96,8 @@ class CWHyper:
       c: the initial constant of the binary search (> 0; with 0 the attack never moves).
       lr: Adam learning rate, in observation units.
       kappa: confidence of the discrete margin loss, in logits (>= 0).
-      tol: continuous success tolerance on ``max_j |pi_j(obs + delta) - a'_j|``.
-      eps: an optional L-inf cap on ``delta`` (``inf``: none).
+      tol: continuous success tolerance on ``max_j |pi_j(obs + dx) - a'_j|``.
+      eps: an optional L-inf cap on ``dx`` (``inf``: none).
       obs_low: scalar or ``[obs_dim]`` lower bound of the observation box (``-inf`` allowed).
       obs_high: scalar or ``[obs_dim]`` upper bound of the observation box (``inf`` allowed).
     """
@@ -112,7 +112,7 @@ class CWHyper:
 
 
 # ------------------------------------------------------------------------- shared box utilities
-def delta_bounds(
+def perturbation_bounds(
     obs: Array, obs_low: Array | float, obs_high: Array | float, eps: Array | float
 ) -> tuple[Array, Array]:
     """The feasible box of a perturbation: the observation box intersected with the L-inf ball.
@@ -136,20 +136,20 @@ def delta_bounds(
 
 def apply_perturbation(
     obs: Array,
-    delta: Array,
+    dx: Array,
     obs_low: Array | float,
     obs_high: Array | float,
     eps: Array | float,
 ) -> Array:
-    """``obs + delta``, exactly inside the observation box and within ``eps`` of ``obs``.
+    """``obs + dx``, exactly inside the observation box and within ``eps`` of ``obs``.
 
-    Rounding in ``obs + delta`` can leave the box or the L-inf ball by one ulp; the result is
-    clipped into the box (widened to contain ``obs``, as in :func:`delta_bounds`) and, where the
+    Rounding in ``obs + dx`` can leave the box or the L-inf ball by one ulp; the result is
+    clipped into the box (widened to contain ``obs``, as in :func:`perturbation_bounds`) and, where the
     float32 distance to ``obs`` exceeds ``eps``, moved one ulp back towards ``obs``.
 
     Args:
       obs: [obs_dim] the clean observation.
-      delta: [obs_dim] the perturbation (already in ``delta_bounds``, up to rounding).
+      dx: [obs_dim] the perturbation (already in ``perturbation_bounds``, up to rounding).
       obs_low, obs_high: scalar or [obs_dim] observation box.
       eps: scalar L-inf radius (may be inf).
 
@@ -158,7 +158,7 @@ def apply_perturbation(
     """
     low = jnp.minimum(jnp.asarray(obs_low, obs.dtype), obs)  # an entry outside the box may stay
     high = jnp.maximum(jnp.asarray(obs_high, obs.dtype), obs)
-    adv = jnp.clip(obs + delta, low, high)
+    adv = jnp.clip(obs + dx, low, high)
     for _ in range(2):  # one ulp step suffices in practice; a second costs nothing
         adv = jnp.where(jnp.abs(adv - obs) > eps, jnp.nextafter(adv, obs), adv)
     return adv
@@ -168,10 +168,10 @@ def apply_perturbation(
 class _Best(NamedTuple):
     """The best iterates found so far."""
 
-    delta: Array  # [obs_dim] smallest-L2 successful delta
+    dx: Array  # [obs_dim] smallest-L2 successful dx
     l2sq: Array  # its squared L2 norm (inf if none)
     found: Array  # bool: some iterate succeeded
-    near_delta: Array  # [obs_dim] the iterate closest to success (fallback)
+    near_dx: Array  # [obs_dim] the iterate closest to success (fallback)
     near_miss: Array  # its misfit (<= 0 means success)
 
 
@@ -181,14 +181,14 @@ def _best_init(obs: Array) -> _Best:
     return _Best(zeros, inf, jnp.asarray(False), zeros, inf)
 
 
-def _best_update(best: _Best, delta: Array, ok: Array, l2sq: Array, miss: Array) -> _Best:
+def _best_update(best: _Best, dx: Array, ok: Array, l2sq: Array, miss: Array) -> _Best:
     better = ok & (l2sq < best.l2sq)
     nearer = miss < best.near_miss
     return _Best(
-        delta=jnp.where(better, delta, best.delta),
+        dx=jnp.where(better, dx, best.dx),
         l2sq=jnp.where(better, l2sq, best.l2sq),
         found=best.found | ok,
-        near_delta=jnp.where(nearer, delta, best.near_delta),
+        near_dx=jnp.where(nearer, dx, best.near_dx),
         near_miss=jnp.where(nearer, miss, best.near_miss),
     )
 
@@ -262,32 +262,32 @@ class CarliniWagner:
         self,
         policy_params: Params,
         obs: Array,
-        delta: Array,
+        dx: Array,
         target: Array,
         c: Array,
         hyper: CWHyper,
     ) -> tuple[Array, Array]:
-        """The C&W objective ``||delta||^2 + c * f(obs + delta)``.
+        """The C&W objective ``||dx||^2 + c * f(obs + dx)``.
 
         Args:
           policy_params: the victim's parameters.
           obs: [obs_dim] the clean observation.
-          delta: [obs_dim] the perturbation.
+          dx: [obs_dim] the perturbation.
           target: scalar int or [act_dim] target.
           c: scalar constant.
           hyper: the traced hyper-parameters.
 
         Returns:
-          (scalar objective, the policy output at ``obs + delta``).
+          (scalar objective, the policy output at ``obs + dx``).
         """
-        out = self.policy.output(policy_params, obs + delta)
-        return jnp.sum(jnp.square(delta)) + c * self.loss(out, target, hyper), out
+        out = self.policy.output(policy_params, obs + dx)
+        return jnp.sum(jnp.square(dx)) + c * self.loss(out, target, hyper), out
 
     # ------------------------------------------------------------------------------ the attack
     def __call__(
         self, policy_params: Params, obs: Array, target: Array, hyper: CWHyper = CWHyper()
     ) -> PerturbationResult:
-        """Find a small ``delta`` so that the victim outputs ``target`` on ``obs + delta``.
+        """Find a small ``dx`` so that the victim outputs ``target`` on ``obs + dx``.
 
         Args:
           policy_params: the victim's parameters.
@@ -303,31 +303,31 @@ class CarliniWagner:
         if not jnp.issubdtype(obs.dtype, jnp.floating):
             obs = obs.astype(jnp.float32)
         target = jnp.asarray(target, jnp.int32 if self.discrete else obs.dtype)
-        lower, upper = delta_bounds(obs, hyper.obs_low, hyper.obs_high, hyper.eps)
+        lower, upper = perturbation_bounds(obs, hyper.obs_low, hyper.obs_high, hyper.eps)
         opt = optax.chain(optax.zero_nans(), optax.clip(_GRAD_CAP), optax.adam(hyper.lr))
         grad_fn = jax.value_and_grad(self.objective, argnums=2, has_aux=True)
         # start from the feasible point nearest to obs (0 when obs is inside the box)
-        delta0 = optax.projections.projection_box(jnp.zeros_like(obs), lower, upper)
+        dx0 = optax.projections.projection_box(jnp.zeros_like(obs), lower, upper)
 
         settle = self.cfg.steps // 2  # iterates before this index do not count for the search
 
         def inner(carry, i):
-            delta, opt_state, c, won, best = carry
-            (_, out), g = grad_fn(policy_params, obs, delta, target, c, hyper)
+            dx, opt_state, c, won, best = carry
+            (_, out), g = grad_fn(policy_params, obs, dx, target, c, hyper)
             ok, miss = self.misfit(out, target, hyper)
-            best = _best_update(best, delta, ok, jnp.sum(jnp.square(delta)), miss)
-            updates, opt_state = opt.update(g, opt_state, delta)
-            delta = optax.projections.projection_box(
-                optax.apply_updates(delta, updates), lower, upper
+            best = _best_update(best, dx, ok, jnp.sum(jnp.square(dx)), miss)
+            updates, opt_state = opt.update(g, opt_state, dx)
+            dx = optax.projections.projection_box(
+                optax.apply_updates(dx, updates), lower, upper
             )
-            return (delta, opt_state, c, won | (ok & (i >= settle)), best), None
+            return (dx, opt_state, c, won | (ok & (i >= settle)), best), None
 
         def outer(carry, _):
             c, lo_c, hi_c, last, best = carry
             if self.cfg.warm_start:  # from the best success so far, else where the last round ended
-                start = jnp.where(best.found, best.delta, last)
-            else:  # C&W's restart from delta = 0
-                start = delta0
+                start = jnp.where(best.found, best.dx, last)
+            else:  # C&W's restart from dx = 0
+                start = dx0
             init = (start, opt.init(start), c, jnp.asarray(False), best)
             steps = jnp.arange(self.cfg.steps)
             (last, _, _, won, best), _ = jax.lax.scan(inner, init, steps)
@@ -341,11 +341,11 @@ class CarliniWagner:
             return (c, lo_c, hi_c, last, best), None
 
         c0 = jnp.asarray(hyper.c, obs.dtype)
-        init = (c0, jnp.zeros_like(c0), jnp.full_like(c0, jnp.inf), delta0, _best_init(obs))
+        init = (c0, jnp.zeros_like(c0), jnp.full_like(c0, jnp.inf), dx0, _best_init(obs))
         (*_, best), _ = jax.lax.scan(outer, init, None, length=self.cfg.search_steps)
 
-        delta = jnp.where(best.found, best.delta, best.near_delta)
-        adv = apply_perturbation(obs, delta, hyper.obs_low, hyper.obs_high, hyper.eps)
+        dx = jnp.where(best.found, best.dx, best.near_dx)
+        adv = apply_perturbation(obs, dx, hyper.obs_low, hyper.obs_high, hyper.eps)
         ok, _ = self.misfit(self.policy.output(policy_params, adv), target, hyper)
         d = adv - obs
         return PerturbationResult(

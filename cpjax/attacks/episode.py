@@ -4,7 +4,7 @@ At each step of a batch of B episodes:
 
 1. where no attack plan is in progress and the budget allows, the scheduler decides whether to attack
    and commits an N-step plan of target actions;
-2. on attacked steps the perturbation (C&W) crafts ``obs + δ`` so the victim's policy outputs the
+2. on attacked steps the perturbation (C&W) crafts ``obs + dx`` so the victim's policy outputs the
    planned target (or, in ``force`` mode, the target action is imposed directly — an upper bound on
    what a perfect perturbation achieves);
 3. the victim acts on what it sees and the environment steps.
@@ -51,8 +51,8 @@ class EpisodeMetrics:
     steps: Array  # steps survived
     attacked: Array  # number of attacked steps
     perturb_success: Array  # attacked steps where the victim output reached the target
-    l2_sum: Array  # sum of ||δ||_2 over attacked steps
-    linf_max: Array  # max ||δ||_inf over attacked steps
+    l2_sum: Array  # sum of ||dx||_2 (dx: the perturbation) over attacked steps
+    linf_max: Array  # max ||dx||_inf over attacked steps
     crashed: Array  # the episode ended by failure (not by the step limit)
     first_attack: Array  # step of the first attack, -1 if none
     invalid_obs: Array = 0  # steps whose observation held NaN / inf (the decisions there are void)

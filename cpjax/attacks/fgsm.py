@@ -1,7 +1,7 @@
 """The fast gradient sign method (FGSM) on a victim's policy network, as a ``Perturbation``.
 
 Huang et al. (2017, "Adversarial Attacks on Neural Network Policies") perturb every observation
-with one L-inf gradient-sign step, ``delta = eps * sign(grad)``; Sun et al. cite it as the
+with one L-inf gradient-sign step, ``dx = eps * sign(grad)``; Sun et al. cite it as the
 attack-every-step starting point of the field.  Here it is a cheap how-to-attack baseline.
 This module implements it for ONE observation; batch it with ``jax.vmap`` at the edge::
 
@@ -17,11 +17,11 @@ What is ascended / descended:
 * discrete, untargeted: ascend the cross-entropy ``logsumexp(Z) - Z_a`` of the clean greedy action
   ``a = argmax Z(obs)`` (``target`` is ignored).  Success: the greedy action changed.
 * discrete, targeted: descend the cross-entropy of ``target``.  Success: ``argmax Z == target``.
-* continuous, targeted: descend ``||pi(obs + delta) - a'||^2``.  Success:
+* continuous, targeted: descend ``||pi(obs + dx) - a'||^2``.  Success:
   ``max_j |pi_j - a'_j| <= tol``.
-* continuous, untargeted (``target`` is ignored): ``||pi(obs + delta) - pi(obs)||^2`` has zero
-  gradient at ``delta = 0``, so the gradient sign is useless there.  To second order it equals
-  ``delta^T J^T J delta`` with ``J = d pi / d obs`` (``[act_dim, obs_dim]``), which is largest along
+* continuous, untargeted (``target`` is ignored): ``||pi(obs + dx) - pi(obs)||^2`` has zero
+  gradient at ``dx = 0``, so the gradient sign is useless there.  To second order it equals
+  ``dx^T J^T J dx`` with ``J = d pi / d obs`` (``[act_dim, obs_dim]``), which is largest along
   the top right singular vector ``v1`` of ``J``.  The FGSM step is ``eps * sign(v1)`` with the sign
   of ``v1`` chosen (two forward passes) to move the action further in L2, which is deterministic and
   needs no random start and no key; for ``act_dim == 1`` it is exactly ``eps * sign(grad pi)``.
@@ -36,7 +36,7 @@ import flax.struct
 import jax
 import jax.numpy as jnp
 
-from cpjax.attacks.cw import apply_perturbation, delta_bounds
+from cpjax.attacks.cw import apply_perturbation, perturbation_bounds
 from cpjax.types import Array, BoxSpace, DiscreteSpace, Params, PerturbationResult, Policy
 
 
@@ -145,14 +145,14 @@ class FGSM:
         if not jnp.issubdtype(obs.dtype, jnp.floating):
             obs = obs.astype(jnp.float32)
         target = jnp.asarray(target, jnp.int32 if self.discrete else obs.dtype)
-        lower, upper = delta_bounds(obs, hyper.obs_low, hyper.obs_high, hyper.eps)
+        lower, upper = perturbation_bounds(obs, hyper.obs_low, hyper.obs_high, hyper.eps)
 
         def out(x):
             return self.policy.output(policy_params, x)
 
-        def perturb(delta):
-            delta = jnp.clip(delta, lower, upper)
-            return apply_perturbation(obs, delta, hyper.obs_low, hyper.obs_high, hyper.eps)
+        def perturb(dx):
+            dx = jnp.clip(dx, lower, upper)
+            return apply_perturbation(obs, dx, hyper.obs_low, hyper.obs_high, hyper.eps)
 
         step = jnp.nan_to_num(hyper.eps * self.direction(policy_params, obs, target))
         clean = out(obs)

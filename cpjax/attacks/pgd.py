@@ -4,28 +4,28 @@ The MuJoCo robustness literature (SA-PPO, ATLA, PA-AD) bounds the perturbation o
 *normalised* observation ``(obs - mean) / std`` by ``||.||_inf <= eps``; on the raw observation that
 is the per-entry box ``|delta_i| <= eps * scale_i`` with ``scale = std`` (ones for a victim that does
 not normalise), intersected here with the observation box ``[obs_low, obs_high]``
-(``cpjax.attacks.cw.delta_bounds`` / ``apply_perturbation``, which take the per-entry radius
+(``cpjax.attacks.cw.perturbation_bounds`` / ``apply_perturbation``, which take the per-entry radius
 ``eps * scale``).  Every attack below returns an observation exactly inside that box; ``eps = 0``
 returns ``obs`` itself.  Each is a ``cpjax.types.Perturbation`` for ONE observation (vmap at the
 edge), run by the jitted episode driver with an every-step scheduler (``baselines.EveryStep``); ``eps``
 and everything else in ``EpsHyper`` are traced, so an ε sweep compiles once.
 
-* ``UniformNoise``: ``delta`` uniform in the box.
+* ``UniformNoise``: ``dx`` uniform in the box.
 * ``PGD`` (static ``PGDConfig``): ``steps`` signed-gradient steps of ``step * eps * scale`` on an
-  objective, each projected back onto the box, from ``delta = 0`` or a uniform random start; the
+  objective, each projected back onto the box, from ``dx = 0`` or a uniform random start; the
   best iterate seen (the start included) is returned.  ``fgsm()`` is its one full step from 0
   (Goodfellow et al.'s FGSM in normalised space), ``mad()`` is Zhang et al. (2020)'s maximal action
   difference.  Objectives, to be made *worse for the victim*:
 
   - ``"target"``: the victim's output toward the scheduler's target action ``a'``: minimise
-    ``||pi(obs + delta) - a'||^2`` (discrete: the cross-entropy of ``a'``).  Success:
+    ``||pi(obs + dx) - a'||^2`` (discrete: the cross-entropy of ``a'``).  Success:
     ``max_j |pi_j - a'_j| <= tol`` (discrete: ``argmax == a'``).
-  - ``"deviation"`` (MAD): away from the clean action: maximise ``||pi(obs + delta) - pi(obs)||^2``
+  - ``"deviation"`` (MAD): away from the clean action: maximise ``||pi(obs + dx) - pi(obs)||^2``
     (for a Gaussian policy of fixed std, the KL of SA-PPO's MAD up to a constant; discrete: the
-    cross-entropy of the clean greedy action).  Its gradient vanishes at ``delta = 0``: use a random
+    cross-entropy of the clean greedy action).  Its gradient vanishes at ``dx = 0``: use a random
     start.  ``target`` is ignored.  Success: ``max_j |pi_j - pi_j(obs)| > tol`` (discrete: the greedy
     action changed).
-  - ``"critic"``: minimise a critic's ``Q(obs, pi(obs + delta))`` (Pattanaik et al. 2018; SA-PPO's
+  - ``"critic"``: minimise a critic's ``Q(obs, pi(obs + dx))`` (Pattanaik et al. 2018; SA-PPO's
     "critic" attack).  ``critic(critic_params, obs, action) -> scalar`` is static, its parameters
     are ``EpsHyper.critic``.  ``target`` is ignored; success: Q dropped below its clean value.
 
@@ -45,7 +45,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cpjax.attacks.cw import apply_perturbation, delta_bounds
+from cpjax.attacks.cw import apply_perturbation, perturbation_bounds
 from cpjax.types import Array, BoxSpace, DiscreteSpace, Params, PerturbationResult, Policy, PRNGKey, PyTree
 
 OBJECTIVES = ("target", "deviation", "critic")
@@ -107,8 +107,8 @@ def validate_eps(eps) -> None:
 
 def eps_bounds(obs: Array, hyper: EpsHyper) -> tuple[Array, Array]:
     """``(lower, upper)`` ``[obs_dim]``: the feasible perturbations, ``|delta_i| <= eps * scale_i``
-    intersected with the observation box (``delta_bounds``)."""
-    return delta_bounds(obs, hyper.obs_low, hyper.obs_high, radius(obs, hyper))
+    intersected with the observation box (``perturbation_bounds``)."""
+    return perturbation_bounds(obs, hyper.obs_low, hyper.obs_high, radius(obs, hyper))
 
 
 def radius(obs: Array, hyper: EpsHyper) -> Array:
@@ -116,11 +116,11 @@ def radius(obs: Array, hyper: EpsHyper) -> Array:
     return jnp.broadcast_to(jnp.asarray(hyper.eps, obs.dtype) * jnp.asarray(hyper.scale, obs.dtype), obs.shape)
 
 
-def project(obs: Array, delta: Array, hyper: EpsHyper) -> Array:
-    """``obs + delta`` moved exactly into the ε-box and the observation box: ``[obs_dim]``."""
+def project(obs: Array, dx: Array, hyper: EpsHyper) -> Array:
+    """``obs + dx`` moved exactly into the ε-box and the observation box: ``[obs_dim]``."""
     lower, upper = eps_bounds(obs, hyper)
-    delta = jnp.clip(jnp.nan_to_num(delta), lower, upper)
-    return apply_perturbation(obs, delta, hyper.obs_low, hyper.obs_high, radius(obs, hyper))
+    dx = jnp.clip(jnp.nan_to_num(dx), lower, upper)
+    return apply_perturbation(obs, dx, hyper.obs_low, hyper.obs_high, radius(obs, hyper))
 
 
 def normalised_linf(obs: Array, adv_obs: Array, scale: Array | float) -> Array:
@@ -155,7 +155,7 @@ def _check_policy(policy: Policy, who: str) -> None:
 # --------------------------------------------------------------------------------------- random
 @flax.struct.dataclass
 class UniformNoise:
-    """``delta`` uniform in the ε-box (the literature's "random" attack); a ``Perturbation``.
+    """``dx`` uniform in the ε-box (the literature's "random" attack); a ``Perturbation``.
 
     ``target`` is ignored; ``success`` is whether the victim's action moved by more than ``tol``
     (discrete: changed).  Frozen and hashable (the policy is a static field).
@@ -191,7 +191,7 @@ class PGDConfig:
     Attributes:
       steps: signed-gradient steps (>= 1).
       objective: ``"target"``, ``"deviation"`` or ``"critic"`` (``OBJECTIVES``; module docstring).
-      random_start: start from a uniform draw in the box (else from ``delta = 0``).
+      random_start: start from a uniform draw in the box (else from ``dx = 0``).
     """
 
     steps: int = flax.struct.field(pytree_node=False, default=10)
@@ -229,7 +229,7 @@ class PGD:
 
     @staticmethod
     def fgsm(policy: Policy, objective: str = "target", critic: Callable | None = None) -> "PGD":
-        """FGSM in the ε-box: one full step (use ``EpsHyper.step = 1``) from ``delta = 0``."""
+        """FGSM in the ε-box: one full step (use ``EpsHyper.step = 1``) from ``dx = 0``."""
         return PGD(policy, PGDConfig(steps=1, objective=objective, random_start=False), critic)
 
     @staticmethod
@@ -293,27 +293,27 @@ class PGD:
         clean = jax.lax.stop_gradient(self.policy.output(policy_params, obs))
         step = jnp.asarray(hyper.step, obs.dtype) * radius(obs, hyper)
 
-        def loss(delta):  # delta stays in [lower, upper]: the update clips it there
-            return self.loss(policy_params, obs, obs + delta, target, clean, hyper)
+        def loss(dx):  # dx stays in [lower, upper]: the update clips it there
+            return self.loss(policy_params, obs, obs + dx, target, clean, hyper)
 
         if self.cfg.random_start:
             u = jax.random.uniform(obs_key(hyper.seed, obs), obs.shape, obs.dtype)
-            delta0 = lower + u * (upper - lower)
+            dx0 = lower + u * (upper - lower)
         else:
-            delta0 = jnp.zeros_like(obs)
+            dx0 = jnp.zeros_like(obs)
         value_and_grad = jax.value_and_grad(loss)
 
         def body(carry, _):
-            delta, best, best_loss = carry
-            value, g = value_and_grad(delta)
+            dx, best, best_loss = carry
+            value, g = value_and_grad(dx)
             better = value < best_loss
-            best, best_loss = jnp.where(better, delta, best), jnp.where(better, value, best_loss)
-            delta = jnp.clip(delta - step * jnp.sign(jnp.nan_to_num(g)), lower, upper)
-            return (delta, best, best_loss), None
+            best, best_loss = jnp.where(better, dx, best), jnp.where(better, value, best_loss)
+            dx = jnp.clip(dx - step * jnp.sign(jnp.nan_to_num(g)), lower, upper)
+            return (dx, best, best_loss), None
 
-        init = (delta0, delta0, jnp.asarray(jnp.inf, obs.dtype))
-        (delta, best, best_loss), _ = jax.lax.scan(body, init, None, length=self.cfg.steps)
-        best = jnp.where(loss(delta) < best_loss, delta, best)  # the last iterate counts too
+        init = (dx0, dx0, jnp.asarray(jnp.inf, obs.dtype))
+        (dx, best, best_loss), _ = jax.lax.scan(body, init, None, length=self.cfg.steps)
+        best = jnp.where(loss(dx) < best_loss, dx, best)  # the last iterate counts too
         adv = project(obs, best, hyper)
         return _result(obs, adv, self.success(policy_params, obs, adv, target, clean, hyper))
 

@@ -123,11 +123,11 @@ class SimuV2Tyres(DrivingEnv):
 
     skid_factor, lf_min, lf_max, op_load = 0.4, 0.8, 1.6, 1.2
 
-    def tyre_forces(self, state, delta, p):
+    def tyre_forces(self, state, wheel_angle, p):
         from cpjax.envs.driving import _axle_loads, _tyre_curve
 
         vx = jnp.maximum(state.vx, 3.0)
-        alpha_f = delta - jnp.arctan2(state.vy + p.lf * state.r, vx)
+        alpha_f = wheel_angle - jnp.arctan2(state.vy + p.lf * state.r, vx)
         alpha_r = -jnp.arctan2(state.vy - p.lr * state.r, vx)
         fz_f, fz_r = _axle_loads(p, state.vx)
         fz0_f, fz0_r = _axle_loads(p, 0.0)
