@@ -209,6 +209,30 @@ def build_perturbation(policy: Policy, env: Env, kind: str = "cw", steps: int = 
     raise ValueError(f"unknown perturbation {kind!r}; allowed: cw, fgsm, force")
 
 
+# Candidate sequences per decision beyond which a CP study refuses to start unless told otherwise:
+# 1e8 sequences x M steps is ~10 min per decision at the ~5e5 candidate-steps/s measured on a 2-core
+# CPU (README, "The search engine"); N = 3 on the 201-value steering grid (8.1e6) passes, N = 4 does not.
+MAX_SEQUENCES = 100_000_000
+CPU_CANDIDATE_STEPS_PER_S = 5e5
+
+
+def check_work(actions: int, n: int, m: int, limit: int) -> int:
+    """The number of candidate sequences ``actions ** n`` per decision, refused beyond ``limit``.
+
+    Raises:
+      ValueError: more than ``limit`` (when ``limit >= 0``), naming the count, the estimated time
+        per decision on a CPU and how to lower it or lift the limit.
+    """
+    k = int(actions) ** int(n)
+    if 0 <= limit < k:
+        hours = k * m / CPU_CANDIDATE_STEPS_PER_S / 3600
+        raise ValueError(
+            f"N={n} over {actions} actions per step is {k:.2g} candidate sequences per decision (~{hours:.2g} h "
+            f"per decision on a 2-core CPU), over the limit of {limit:.0e}: lower --n or --action-set-size, "
+            f"or pass --max-sequences -1 to run it anyway")
+    return k
+
+
 def build_cp_attack(
     env_name: str,
     victim: str | None = None,
@@ -226,8 +250,13 @@ def build_cp_attack(
     chunk_size: int = 0,
     env_kwargs: dict | None = None,
     dam: str = "abs",
+    max_sequences: int = 0,
 ) -> AttackSetup:
-    """Assemble env + shipped victim + predictor + CP scheduler + perturbation from names."""
+    """Assemble env + shipped victim + predictor + CP scheduler + perturbation from names.
+
+    ``max_sequences``: refuse (``ValueError``, before any work) an enumeration of more candidate
+    sequences per decision than this (0: ``MAX_SEQUENCES``; negative: no limit).
+    """
     from cpjax.attacks.critical_point import CPConfig, CriticalPoint
     from cpjax.divergences import get_divergence
     from cpjax.envs import make
@@ -248,6 +277,7 @@ def build_cp_attack(
     elif action_set == "steering" and env.action_space.act_dim != 1:
         action_set = "grid"
     acts = make_action_set(env.action_space, action_set, action_set_size)
+    check_work(len(acts), n, m, MAX_SEQUENCES if max_sequences == 0 else max_sequences)
     planner = Enumerate(acts, horizon=n)
     cp = CriticalPoint(CPConfig(horizon_n=n, horizon_m=m, select=select, chunk_size=chunk_size, dam=dam).validate(), pred, policy, get_divergence(env_name, divergence), planner)
     pert, hyper = build_perturbation(policy, env, perturbation, cw_steps, cw_search)

@@ -87,3 +87,13 @@ def test_bring_your_own_victim_by_factory(tmp_path, capsys):
     _fails(capsys, ["sweep", "--victim", "examples.byo_victim:nope", "--out", str(tmp_path / "x")],
            "has no function 'nope'")
     _fails(capsys, ["sweep", "--victim", "no_such_module:f", "--out", str(tmp_path / "y")], "cannot import module")
+
+
+def test_an_enumeration_too_large_to_finish_is_refused_before_work(capsys, tmp_path):
+    # N = 4 on the 201-value steering grid: 1.6e9 sequences per decision, hours each on a CPU
+    err = _fails(capsys, ["sweep", "--n", "4", "--m", "4", "--out", str(tmp_path)],
+                 "N=4 over 201 actions per step is 1.6e+09 candidate sequences per decision")
+    assert "--max-sequences -1" in err
+    from cpjax.zoo import check_work
+
+    assert check_work(201, 3, 3, 10**8) == 201**3 and check_work(201, 4, 4, -1) == 201**4

@@ -74,6 +74,7 @@ class SweepConfig:
     progress: bool = field(default=True, metadata={"help": "show a progress bar"})
     devices: str = field(default="1", metadata={"help": "split each batch of seeds over this many devices ('all' or an int)"})
     frames: bool = field(default=True, metadata={"help": "MuJoCo: render the attacked test episode (frames.png, frames.gif; needs EGL or OSMesa)"})
+    max_sequences: int = field(default=0, metadata={"help": "refuse more candidate sequences per decision than this (0: 1e8, cpjax.zoo.MAX_SEQUENCES; -1: no limit)"})
 
     def __post_init__(self):
         from cpjax.envs import ENV_NAMES
@@ -117,7 +118,7 @@ class SweepConfig:
     def numbers(self) -> dict:
         """Everything that changes the numbers (not the output folder, progress or resume flags)."""
         d = dataclasses.asdict(self)
-        for k in ("out", "resume", "progress", "quick", "devices", "frames"):
+        for k in ("out", "resume", "progress", "quick", "devices", "frames", "max_sequences"):
             d.pop(k)
         if not d["together"]:  # the default: identities of runs made before the option stay valid
             d.pop("together")
@@ -166,6 +167,7 @@ def run_sweep(cfg: SweepConfig) -> dict:
         n=cfg.n, m=cfg.m, select=cfg.select, action_set=cfg.action_set,
         action_set_size=cfg.action_set_size or None, divergence=cfg.divergence,
         perturbation=cfg.perturbation, cw_steps=cfg.cw_steps, cw_search=cfg.cw_search, dam=cfg.dam,
+        max_sequences=cfg.max_sequences,
     )
     force = cfg.perturbation == "force"
     study = Study(setup.env, setup.env_params, setup.policy, setup.victim_params, setup.scheduler,
