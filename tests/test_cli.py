@@ -44,6 +44,8 @@ def test_each_verb_has_help(capsys, verb):
     (["train-model", "--epochs", "0"], "--epochs must be >= 1"),
     (["critical-moments", "--predictors", "oracle"], "unknown predictors ['oracle']"),
     (["compare-planners", "--states", "0"], "--states must be >= 1, got 0"),
+    (["cp-table", "--victim", "hoper=/x"], "unknown env 'hoper'"),
+    (["cp-table", "--envs", "hopper", "walker2d", "--victim", "/x"], "with several envs give ENV=PATH entries"),
     (["compare-planners", "--cases", "pong:model"], "unknown case 'pong:model'"),
 ])
 def test_bad_values_are_named(capsys, argv, match):
@@ -97,3 +99,22 @@ def test_an_enumeration_too_large_to_finish_is_refused_before_work(capsys, tmp_p
     from cpjax.zoo import check_work
 
     assert check_work(201, 3, 3, 10**8) == 201**3 and check_work(201, 4, 4, -1) == 201**4
+
+
+def test_cp_table_reads_every_override_before_the_first_sweep(capsys, tmp_path):
+    # the typo is in the LAST task's victim: nothing may run before it is reported
+    _fails(capsys, ["cp-table", "--envs", "hopper", "walker2d", "--victim", f"walker2d={tmp_path / 'nope'}",
+                    "--out", str(tmp_path / "t")], "nope.json does not exist")
+    assert not (tmp_path / "t" / "sweep_model" / "hopper" / "results.json").exists()
+
+
+def test_ctrl_c_is_one_line_and_exit_code_130(capsys):
+    from cpjax.cli import main_guard
+
+    def interrupted(argv):
+        raise KeyboardInterrupt
+
+    with pytest.raises(SystemExit) as e:
+        main_guard(interrupted, [])
+    err = capsys.readouterr().err.strip()
+    assert e.value.code == 130 and len(err.splitlines()) == 1 and "re-run the same command to resume" in err

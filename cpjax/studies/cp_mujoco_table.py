@@ -139,10 +139,33 @@ def _p(p) -> str:
     return "—" if p is None else f"{p:.2g}"
 
 
+def preflight(cfg: CPTableConfig) -> Path:
+    """Before any sweep: every output folder written to once and every checkpoint override read, so
+    a typo in the last task's ``--victim`` fails now, not after the first tasks' hours of work.
+
+    Raises:
+      OSError: an output folder cannot be written.
+      CheckpointError: an override's manifest is missing or corrupted (the message names the file).
+    """
+    from cpjax import checkpoint, zoo
+
+    out = ensure_writable(Path(cfg.out))
+    if cfg.collect_only:
+        return out
+    for name in ("victim", "model"):
+        for spec in overrides(getattr(cfg, name), cfg.envs, name).values():
+            if not (name == "victim" and zoo.is_factory(spec)):
+                checkpoint.load_manifest(spec)
+    for pred in cfg.predictors:
+        for env in cfg.envs:
+            ensure_writable(Path(cfg.sweep(env, pred).out) / env)
+    return out
+
+
 def table_main(argv: list[str] | None = None) -> dict:
     """The ``cpjax cp-table`` command."""
     cfg = parse(CPTableConfig, argv)
-    out = ensure_writable(Path(cfg.out))
+    out = preflight(cfg)
     rows, missing = [], []
     for env in cfg.envs:
         for pred in cfg.predictors:
