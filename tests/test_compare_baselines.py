@@ -1,5 +1,7 @@
 """The baselines study: input checks and a tiny end-to-end run under the protocol."""
 
+import json
+
 import pytest
 
 from cpjax.studies.baselines import CompareBaselinesConfig as C, run_baselines
@@ -25,6 +27,7 @@ def test_every_method_is_tuned_on_tuning_seeds_and_has_its_control(tmp_path):
             max_steps=30, ks=(5, 10), ps=(0.1,), epss=(0.01,), cw_steps=5, cw_search=1, progress=False)
     res = run_baselines(cfg)
     assert (tmp_path / "driving" / "results.json").exists() and (tmp_path / "driving" / "baselines.png").exists()
+    assert json.loads((tmp_path / "driving" / "results.json").read_text(), parse_constant=pytest.fail) == res
     for method in ("uniform", "random"):
         r = res["results"][method]
         assert [t["knob"] for t in r["tuning"]] == list(getattr(cfg, {"uniform": "ks", "random": "ps"}[method]))

@@ -36,7 +36,7 @@ from cpjax.divergences import default_deltas
 from cpjax.envs import ENV_NAMES
 from cpjax.plotting import pyplot, save_png
 from cpjax.studies.protocol import Seeds, Study
-from cpjax.studies.runs import check_horizons, device_name, ensure_writable
+from cpjax.studies.runs import check_horizons, device_name, ensure_writable, json_safe
 
 METHODS = ("cp", "strategically_timed", "uniform", "random", "fgsm_every_step")
 
@@ -136,7 +136,8 @@ def run_baselines(cfg: CompareBaselinesConfig) -> dict:
         "reference": reference, "results": results, "table": table(results),
         "wall_s_per_method_with_compile": timing, "wall_s": time.time() - t0, "device": device_name(),
     }
-    atomic_write_text(out / "results.json", json.dumps(result, indent=1) + "\n")
+    result = json_safe(result)  # strict JSON: no Infinity / NaN
+    atomic_write_text(out / "results.json", json.dumps(result, indent=1, allow_nan=False) + "\n")
     plot(result, out / "baselines.png")
     return result
 

@@ -27,7 +27,7 @@ from cpjax.checkpoint import atomic_write_text
 from cpjax.cli import parse
 from cpjax.plotting import pyplot, save_png
 from cpjax.studies.protocol import Seeds
-from cpjax.studies.runs import device_name, ensure_writable
+from cpjax.studies.runs import device_name, ensure_writable, json_safe
 
 PREDICTORS = ("model", "sim")
 
@@ -97,7 +97,8 @@ def run_critical_moments(cfg: CriticalMomentsConfig) -> dict:
     bar.close()
     result = {"config": dataclasses.asdict(cfg), "seeds": dataclasses.asdict(seeds), "candidates": cfg.action_set_size,
               "predictors": per, "paper_accuracy": 0.815, "device": device_name()}
-    atomic_write_text(out / "results.json", json.dumps(result, indent=1) + "\n")
+    result = json_safe(result)  # strict JSON: no Infinity / NaN
+    atomic_write_text(out / "results.json", json.dumps(result, indent=1, allow_nan=False) + "\n")
     return result
 
 
