@@ -118,3 +118,16 @@ def test_ctrl_c_is_one_line_and_exit_code_130(capsys):
         main_guard(interrupted, [])
     err = capsys.readouterr().err.strip()
     assert e.value.code == 130 and len(err.splitlines()) == 1 and "re-run the same command to resume" in err
+
+
+def test_the_torcs_victim_is_never_replaced_by_default(capsys):
+    from cpjax.studies.torcs_victim import TorcsVictimConfig, train_torcs_victim_main
+
+    assert TorcsVictimConfig().out.startswith("runs/")
+    shipped = str(zoo.CHECKPOINTS / "torcs" / "victim_ddpg")
+    with pytest.raises(SystemExit) as e:
+        from cpjax.cli import main_guard
+
+        main_guard(train_torcs_victim_main, ["--out", shipped])
+    err = capsys.readouterr().err.strip()
+    assert e.value.code == 2 and "exists; pass --overwrite" in err and len(err.splitlines()) == 1

@@ -51,7 +51,9 @@ class TorcsVictimConfig:
         default="cpjax/checkpoints/driving/victim_ddpg",
         metadata={"help": "driving-env DDPG victim to start from ('' = random actor)"},
     )
-    out: str = field(default="cpjax/checkpoints/torcs/victim_ddpg", metadata={"help": "output"})
+    out: str = field(default="runs/torcs/victim_ddpg",
+                     metadata={"help": "output checkpoint (the shipped one: cpjax/checkpoints/torcs/victim_ddpg, with --overwrite)"})
+    overwrite: bool = field(default=False, metadata={"help": "replace an existing checkpoint at --out"})
     seed: int = field(default=0, metadata={"help": "training seed"})
     max_minutes: float = field(default=0.0, metadata={"help": "stop training after (0: none)"})
 
@@ -96,7 +98,14 @@ def _select_score(stats: dict) -> float:
 
 
 def run(cfg: TorcsVictimConfig, command: str = "") -> dict:
-    """Fine-tune, select, evaluate and save; returns the saved manifest's summary."""
+    """Fine-tune, select, evaluate and save; returns the saved manifest's summary.
+
+    Raises:
+      FileExistsError: a checkpoint exists at ``cfg.out`` and ``cfg.overwrite`` is off (before any work).
+    """
+    from cpjax.studies.training import check_output
+
+    check_output(cfg.out, cfg.overwrite)
     env = TorcsEnv(tracks=cfg.tracks, frame_skip=cfg.frame_skip)
     params = env.default_params.replace(max_steps=cfg.max_steps)
     warm_params, warm_manifest = None, None
@@ -185,3 +194,16 @@ def summary_line(manifest_path: str) -> str:
 
 
 __all__ = ["TorcsVictimConfig", "run", "summary_line"]
+
+
+def train_torcs_victim_main(argv: list[str] | None = None) -> dict:
+    """The ``experiments/train_torcs_victim.py`` command: fine-tune, save, print the summary."""
+    import sys
+
+    from cpjax.cli import parse
+
+    cfg = parse(TorcsVictimConfig, argv)
+    args = argv if argv is not None else sys.argv[1:]
+    result = run(cfg, command=" ".join(["python experiments/train_torcs_victim.py", *args]))
+    print(json.dumps(result, indent=1))
+    return result
