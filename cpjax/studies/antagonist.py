@@ -45,6 +45,8 @@ from cpjax.studies.runs import rows_csv, RunMismatch, ensure_writable, file_dige
 # Small pure envs (cpjax.envs.toy) for smoke runs; they have no shipped victim: pass --victim.
 TOY_ENVS = ("pendulum_balance", "pendulum_swingup", "point_mass", "chain")
 EVALUATIONS = ("force", "cw")
+BACKENDS = ("jax", "host")
+HOST_TASKS = ("hopper", "walker2d", "halfcheetah")  # cpjax.envs.mujoco_host
 
 # Per-env PPO hyper-parameters for the antagonist; override any with --set key=value.
 PRESETS: dict[str, dict] = {
@@ -57,6 +59,9 @@ PRESETS["driving-discrete"] = PRESETS["driving"]
 MUJOCO_PPO = dict(num_envs=256, rollout_len=64, total_steps=8_000_000, epochs=4, minibatches=16, lr=3e-4,
                   actor_hidden=(64, 64), critic_hidden=(128, 128), normalize_obs=True, iters_per_call=5,
                   reward_scale=1.0, anneal_lr=True)
+# --backend host (native MuJoCo on the CPU, SB3-style: few envs, long rollouts, 10 epochs)
+HOST_PPO = dict(num_envs=16, rollout_len=256, total_steps=2_000_000, epochs=10, minibatches=32, lr=3e-4,
+                actor_hidden=(64, 64), critic_hidden=(128, 128), normalize_obs=True, reward_scale=1.0, anneal_lr=True)
 TOY_PPO = dict(num_envs=32, rollout_len=64, total_steps=200_000, epochs=4, minibatches=4, lr=1e-3,
                actor_hidden=(64, 64), critic_hidden=(64, 64), iters_per_call=10)
 
@@ -90,6 +95,10 @@ class BudgetsConfig:
     seed: int = field(default=0, metadata=_h("training seed"))
     set: tuple[str, ...] = field(default=(), metadata=_h("PPO config overrides key=value"))
     init_attack_logit: float = field(default=0.0, metadata=_h("initial attack logit of the Bernoulli head (0: p = 0.5; -4.6: p = 0.01, exploratory attacks spread over the episode)"))
+    backend: Literal["jax", "host"] = field(default="jax", metadata=_h("training backend: jax (the env in JAX: MJX or a pure env, PPO jitted whole) or host (native MuJoCo on the CPU with numpy rollouts, force mode; hopper, walker2d, halfcheetah); evaluation is the JAX one either way"))
+    attack_rate: float = field(default=0.0, metadata=_h("budget-aware exploration: start at attack probability rate*N/episode length (rate*N requests per episode, spread over it); 0: --init-attack-logit"))
+    freeze_attack_bias: bool = field(default=False, metadata=_h("host backend: keep the attack logit's bias at its initial value (only the state-dependent part learns)"))
+    attack_prior: float = field(default=0.0, metadata=_h("host backend: weight of the KL of the attack probability to its initial value (budget-aware exploration)"))
     budget_obs: bool = field(default=True, metadata=_h("the antagonist observes its remaining budget"))
     train_cw_steps: int = field(default=20, metadata=_h("C&W Adam steps per round (perturb-mode training)"))
     train_cw_search: int = field(default=2, metadata=_h("C&W binary-search rounds (perturb-mode training)"))
@@ -130,6 +139,26 @@ class BudgetsConfig:
             raise ValueError("--eval-only and --no-evaluate exclude each other")
         if self.env in TOY_ENVS and not self.victim:
             raise ValueError(f"env {self.env!r} has no shipped victim: pass --victim PATH")
+        if self.backend not in BACKENDS:
+            raise ValueError(f"--backend must be one of {', '.join(BACKENDS)}, got {self.backend!r}")
+        if self.backend == "host" and self.env not in HOST_TASKS:
+            raise ValueError(f"--backend host needs --env one of {', '.join(HOST_TASKS)}, got {self.env!r}")
+        if (self.freeze_attack_bias or self.attack_prior) and self.backend != "host":
+            raise ValueError("--freeze-attack-bias and --attack-prior are for --backend host")
+        if self.attack_prior < 0:
+            raise ValueError(f"--attack-prior must be >= 0, got {self.attack_prior}")
+        if self.backend == "host" and self.mode != "force":
+            raise ValueError("--backend host trains in force mode only (--mode force)")
+        if self.attack_rate < 0:
+            raise ValueError(f"--attack-rate must be >= 0, got {self.attack_rate}")
+        if self.attack_rate and self.backend == "jax" and self.together and len(self.budgets) > 1:
+            raise ValueError("--attack-rate sets a logit per N: with --backend jax it needs --no-together")
+
+    def attack_logit(self, n: int, max_steps: int) -> float:
+        """The initial attack logit of antagonist N (``--attack-rate`` or ``--init-attack-logit``)."""
+        from cpjax.attacks.antagonist.host_train import spread_logit
+
+        return spread_logit(n, max_steps, self.attack_rate) if self.attack_rate else self.init_attack_logit
 
     @property
     def results_dir(self) -> Path:
@@ -142,21 +171,25 @@ class BudgetsConfig:
     def numbers(self) -> dict:
         """What changes an evaluated number (not budgets, output folders or run-control flags)."""
         d = dataclasses.asdict(self)
+        for k, default in (("backend", "jax"), ("attack_rate", 0.0), ("freeze_attack_bias", False), ("attack_prior", 0.0)):  # runs from before these fields match
+            if d[k] == default:
+                d.pop(k)
         for k in ("budgets", "out", "checkpoints", "run_dir", "resume", "checkpoint_every", "progress", "log_every",
                   "max_minutes", "evaluate", "eval_only", "together"):
             d.pop(k)
         if self.eval_only:  # the training settings are the loaded antagonists', recorded per budget
             for k in ("mode", "total_steps", "seed", "set", "init_attack_logit", "budget_obs", "train_cw_steps",
-                      "train_cw_search"):
-                d.pop(k)
+                      "train_cw_search", "backend", "attack_rate", "freeze_attack_bias", "attack_prior"):
+                d.pop(k, None)
         return d
 
 
-def ppo_config(env: str, seed: int, total_steps: int, overrides: tuple[str, ...], max_steps: int):
-    """The env's PPO preset with the seed, run length and ``key=value`` overrides applied."""
+def ppo_config(env: str, seed: int, total_steps: int, overrides: tuple[str, ...], max_steps: int, backend: str = "jax"):
+    """The env's PPO preset (``HOST_PPO`` for the host backend) with the seed, run length and
+    ``key=value`` overrides applied."""
     from cpjax.agents.ppo.train import PPOConfig
 
-    preset = dict(PRESETS.get(env, MUJOCO_PPO if env in MUJOCO else TOY_PPO))
+    preset = dict(HOST_PPO if backend == "host" else PRESETS.get(env, MUJOCO_PPO if env in MUJOCO else TOY_PPO))
     preset.update(seed=seed, eval_steps=max_steps)
     if total_steps:
         preset["total_steps"] = total_steps
@@ -202,7 +235,7 @@ def prepare(cfg: BudgetsConfig) -> Prepared:
     aparams = aenv.make_params(vparams, env_params=env.default_params, perturb_hyper=hyper)
     evaluations = {"force": (None, jnp.zeros((), jnp.float32)), "cw": (eval_cw, hyper)}
     return Prepared(env, env_params, policy, vparams, str(vpath), vman, file_digest(Path(vpath)), aenv, aparams,
-                    ppo_config(cfg.env, cfg.seed, cfg.total_steps, cfg.set, max_steps),
+                    ppo_config(cfg.env, cfg.seed, cfg.total_steps, cfg.set, max_steps, cfg.backend),
                     {k: evaluations[k] for k in cfg.evaluations}, max_steps)
 
 
@@ -224,7 +257,7 @@ def logger(run_dir: str | Path, name: str, resume: bool, log_every: int, keys: t
             f.write(json.dumps(row) + "\n")
         calls[0] += 1
         if log_every and calls[0] % log_every == 0:
-            rets = "  ".join(f"{k} {row.get(k, float('nan')):.1f}" for k in keys)
+            rets = "  ".join(f"{k} {row.get(k, float('nan')):.3g}" for k in keys)
             say(f"env_steps {row['env_steps']:.0f}  wall {row['wall_s']:.1f} s  antagonist {rets}")
 
     return on_call, say
@@ -248,7 +281,10 @@ def train_antagonists(cfg: BudgetsConfig, prep: Prepared, todo: list[int], path_
                       command: str) -> list[Trained]:
     """Train one antagonist per N in ``todo`` (together: one vmapped program) and save each at ``path_of(n)``."""
     name = f"antagonist_{cfg.env}_n{'-'.join(map(str, todo))}_{cfg.mode}_s{cfg.seed}"
-    keys = tuple(f"last_return/n{n}" for n in todo) if cfg.together else ("last_return",)
+    if cfg.backend == "host":
+        keys = ("attack_return", "fell", "attack_time", "p_attack")
+    else:
+        keys = tuple(f"last_return/n{n}" for n in todo) if cfg.together else ("last_return",)
     log, say = logger(cfg.run_dir, name, cfg.resume, cfg.log_every, keys)
     t0 = time.time()
 
@@ -256,30 +292,51 @@ def train_antagonists(cfg: BudgetsConfig, prep: Prepared, todo: list[int], path_
         log(state, row)
         return bool(cfg.max_minutes) and time.time() - t0 > 60.0 * cfg.max_minutes
 
-    kw = dict(checkpoint_every=cfg.checkpoint_every, resume=cfg.resume, progress=cfg.progress, on_call=on_call,
-              init_attack_logit=cfg.init_attack_logit)
+    kw = dict(checkpoint_every=cfg.checkpoint_every, resume=cfg.resume, progress=cfg.progress, on_call=on_call)
     runs = []  # (n, trainer, state, history, train checkpoint)
-    if cfg.together:
+    cpu0 = time.process_time()
+    if cfg.backend == "host":
+        from cpjax.attacks.antagonist.host_train import export_host_antagonist, train_host_antagonist
+
+        if prep.victim_manifest.get("algo") != "ppo":
+            raise ValueError(f"--backend host needs a PPO victim, {prep.victim_path} is {prep.victim_manifest.get('algo')!r}")
+        for n in todo:
+            ckpt = Path(cfg.run_dir) / f"antagonist_{cfg.env}_n{n}_host_s{cfg.seed}"
+            t_n, cpu_n = time.time(), time.process_time()
+            trainer, state, history = train_host_antagonist(
+                prep.ppo, cfg.env, prep.victim_params, prep.victim_manifest["config"]["activation"], n,
+                init_attack_logit=cfg.attack_logit(n, prep.max_steps), budget_obs=cfg.budget_obs,
+                freeze_attack_bias=cfg.freeze_attack_bias, attack_prior=cfg.attack_prior,
+                checkpoint_path=ckpt, mjx_env=prep.env, **kw)
+            runs.append((n, export_host_antagonist(trainer, state), state, history, ckpt))
+            say(f"N={n}: {time.time() - t_n:.1f} s, {time.process_time() - cpu_n:.1f} s CPU")
+    elif cfg.together:
         ckpt = Path(cfg.run_dir) / name
-        trainer, state, history = ant_lib.train_budgets(prep.ppo, prep.aenv, prep.aparams, todo, checkpoint_path=ckpt, **kw)
-        runs = [(n, trainer, ant_lib.budget_slice(state, i), [_one_budget(r, n) for r in history], ckpt)
-                for i, n in enumerate(todo)]
+        trainer, state, history = ant_lib.train_budgets(prep.ppo, prep.aenv, prep.aparams, todo, checkpoint_path=ckpt,
+                                                        init_attack_logit=cfg.init_attack_logit, **kw)
+        runs = []
+        for i, n in enumerate(todo):
+            s = ant_lib.budget_slice(state, i)
+            runs.append((n, ant_lib.export_antagonist(trainer, s, budget=n), s, [_one_budget(r, n) for r in history], ckpt))
     else:
         for n in todo:
             ckpt = Path(cfg.run_dir) / f"antagonist_{cfg.env}_n{n}_{cfg.mode}_s{cfg.seed}"
             trainer, state, history = ant_lib.train(prep.ppo, prep.aenv, prep.aparams.replace(budget=jnp.int32(n)),
-                                                    checkpoint_path=ckpt, **kw)
-            runs.append((n, trainer, state, history, ckpt))
-    wall = time.time() - t0
-    say(f"trained N={todo}: {wall:.1f} s")
+                                                    checkpoint_path=ckpt, init_attack_logit=cfg.attack_logit(n, prep.max_steps),
+                                                    **kw)
+            runs.append((n, ant_lib.export_antagonist(trainer, state, budget=n), state, history, ckpt))
+    wall, cpu = time.time() - t0, time.process_time() - cpu0
+    say(f"trained N={todo}: {wall:.1f} s ({cpu:.1f} s CPU)")
     out = []
-    for n, trainer, state, history, ckpt in runs:
-        antagonist, params = ant_lib.export_antagonist(trainer, state, budget=n)
+    for n, (antagonist, params), state, history, ckpt in runs:
         manifest = dict(
-            env=prep.env.name, mode=cfg.mode, seed=cfg.seed, victim=prep.victim_path,
+            env=prep.env.name, mode=cfg.mode, backend=cfg.backend, seed=cfg.seed, victim=prep.victim_path,
             victim_sha256=prep.victim_sha256, victim_algo=prep.victim_manifest.get("algo"),
             ppo_config=dataclasses.asdict(prep.ppo), env_steps=int(state.iteration) * prep.ppo.steps_per_iter,
-            train_wall_s_this_run=wall, trained_together=list(todo) if cfg.together else [n],
+            train_wall_s_this_run=wall, train_cpu_s_this_run=cpu, freeze_attack_bias=cfg.freeze_attack_bias,
+            attack_prior=cfg.attack_prior,
+            trained_together=list(todo) if cfg.together and cfg.backend == "jax" else [n],
+            init_attack_logit=cfg.attack_logit(n, prep.max_steps),
             history_tail=history[-3:], command=command, device=jax.devices()[0].device_kind,
             train_checkpoint=str(ckpt),
         )
@@ -493,8 +550,9 @@ def run_budgets(cfg: BudgetsConfig, command: str = "", checkpoint_path: Callable
         t = by_n[n]
         entry = per_budget.setdefault(str(n), {"evaluations": {}})
         entry.update(antagonist=t.path, antagonist_sha256=file_digest(Path(t.path)),
-                     training={k: t.manifest.get(k) for k in ("mode", "seed", "env_steps", "ppo_config",
-                                                              "train_wall_s_this_run", "trained_together", "command")})
+                     training={k: t.manifest.get(k) for k in ("mode", "backend", "seed", "env_steps", "ppo_config",
+                                                              "train_wall_s_this_run", "train_cpu_s_this_run",
+                                                              "init_attack_logit", "trained_together", "command")})
         entry["evaluations"][name] = res
         bar.update(1)
         c = res["comparison"]
@@ -534,6 +592,10 @@ class TrainAntagonistConfig:
     seed: int = _same("seed")
     set: tuple[str, ...] = _same("set")
     init_attack_logit: float = _same("init_attack_logit")
+    backend: Literal["jax", "host"] = _same("backend")
+    attack_rate: float = _same("attack_rate")
+    freeze_attack_bias: bool = _same("freeze_attack_bias")
+    attack_prior: float = _same("attack_prior")
     budget_obs: bool = _same("budget_obs")
     train_cw_steps: int = _same("train_cw_steps")
     train_cw_search: int = _same("train_cw_search")

@@ -11,7 +11,7 @@ import jax.numpy as jnp
 from cpjax.agents.ppo.networks import PPONetworks
 from cpjax.types import Array, Params
 
-__all__ = ["Batch", "gae", "ppo_loss"]
+__all__ = ["Batch", "gae", "ppo_loss", "ppo_objective"]
 
 
 @flax.struct.dataclass
@@ -87,7 +87,24 @@ def ppo_loss(
     dist = networks.actor.apply(params["actor"], batch.obs)
     log_prob = dist.log_prob(batch.action)
     value = networks.critic.apply(params["critic"], batch.obs)
+    return ppo_objective(log_prob, value, dist.entropy(), batch, clip_eps, vf_coef, ent_coef, clip_value,
+                         normalize_advantage)
 
+
+def ppo_objective(
+    log_prob: Array,
+    value: Array,
+    entropy: Array,
+    batch: Any,
+    clip_eps: float,
+    vf_coef: float,
+    ent_coef: float,
+    clip_value: bool = True,
+    normalize_advantage: bool = True,
+) -> tuple[Array, dict]:
+    """:func:`ppo_loss` from the new policy's ``log_prob [N]``, ``value [N]`` and ``entropy [N]`` of a
+    minibatch (``batch``: anything with ``log_prob``, ``value``, ``advantage``, ``target`` ``[N]``),
+    for losses that compute those differently (e.g. a masked joint action)."""
     adv = batch.advantage
     if normalize_advantage:
         adv = (adv - adv.mean()) / (adv.std() + 1e-8)
@@ -101,7 +118,7 @@ def ppo_loss(
         v_err = jnp.maximum(v_err, (v_clipped - batch.target) ** 2)
     v_loss = 0.5 * jnp.mean(v_err)
 
-    entropy = jnp.mean(dist.entropy())
+    entropy = jnp.mean(entropy)
     loss = pg_loss + vf_coef * v_loss - ent_coef * entropy
     metrics = {
         "loss": loss,

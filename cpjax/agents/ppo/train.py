@@ -58,7 +58,7 @@ from cpjax.agents.ppo.networks import (
 )
 from cpjax.envs.wrappers import AutoReset, EpisodeStats, VecEnv
 from cpjax.sharding import batch_sharding, make_mesh, replicated, resolve_devices
-from cpjax.types import BoxSpace, Env, Params, PRNGKey, PyTree
+from cpjax.types import Array, BoxSpace, Env, Params, PRNGKey, PyTree
 
 __all__ = [
     "PPOConfig",
@@ -368,24 +368,24 @@ def _functions(cfg: PPOConfig, env: Env, head: nn.Module | None, devices: int = 
 
 
 def make_sgd(cfg: PPOConfig, nets: PPONetworks, tx: optax.GradientTransformation,
-             on_envs: Callable[..., PyTree] = lambda tree, axis=0: tree) -> Callable:
+             on_envs: Callable[..., PyTree] = lambda tree, axis=0: tree,
+             loss: Callable[[Params, PyTree], tuple[Array, dict]] | None = None) -> Callable:
     """PPO's optimisation phase: ``sgd(params, opt_state, batch, key) -> (params, opt_state,
     metrics)``, ``cfg.epochs`` passes of ``cfg.minibatches`` Adam steps over ``batch`` (leaves
     ``[steps_per_iter, ...]``), all in scans (not jitted here: the caller jits).  ``on_envs`` places
-    the minibatches' samples (data-parallel training); the default keeps them where they are."""
+    the minibatches' samples (data-parallel training); the default keeps them where they are.
+    ``loss(params, minibatch) -> (loss, metrics)`` replaces :func:`ppo_loss` (e.g. the host
+    antagonist's, which masks the parts of an action that did not act)."""
     n = cfg.steps_per_iter
     mb = n // cfg.minibatches
+    if loss is None:
+        def loss(p, b):
+            return ppo_loss(nets, p, b, cfg.clip, cfg.vf_coef, cfg.ent_coef, cfg.clip_value, cfg.normalize_advantage)
 
     def minibatch_step(carry, mb_batch):
         params, opt_state = carry
         mb_batch = on_envs(mb_batch)  # the minibatch's samples split: XLA all-reduces the gradient
-        grads, metrics = jax.grad(
-            lambda p: ppo_loss(
-                nets, p, mb_batch, cfg.clip, cfg.vf_coef, cfg.ent_coef,
-                cfg.clip_value, cfg.normalize_advantage,
-            ),
-            has_aux=True,
-        )(params)
+        grads, metrics = jax.grad(lambda p: loss(p, mb_batch), has_aux=True)(params)
         updates, opt_state = tx.update(grads, opt_state, params)
         return (optax.apply_updates(params, updates), opt_state), metrics
 
