@@ -134,3 +134,27 @@ def test_train_exports_to_the_jax_antagonist_is_deterministic_and_resumes(hopper
     assert int(st3.iteration) == 3 and len(hist3) == 1
     with pytest.raises(CheckpointError, match="budget"):
         train_host_antagonist(longer, "hopper", vp, activation, 2, checkpoint_path=ckpt, resume=True, **kw)
+
+
+def test_study_backend_host_trains_saves_and_the_mjx_evaluator_runs_it(tmp_path):
+    """``cpjax antagonists --backend host``: a tiny run saves an antagonist that the JAX evaluator
+    loads and runs on MJX unchanged; bad combinations are refused; the new fields leave older
+    runs' identities alone."""
+    import dataclasses
+
+    from cpjax.studies.antagonist import BudgetsConfig, run_budgets
+
+    cfg = BudgetsConfig(env="hopper", backend="host", budgets=(1,), total_steps=128, attack_rate=4.0, attack_prior=0.3,
+                        set=("num_envs=2", "rollout_len=64", "minibatches=4", "epochs=1"), evaluate=False,
+                        out=str(tmp_path / "out"), run_dir=str(tmp_path / "run"), progress=False)
+    trained = run_budgets(cfg)["trained"]
+    assert trained == [str(tmp_path / "out/hopper/checkpoints/antagonist_n1")]
+    ev = dataclasses.replace(cfg, evaluate=True, eval_only=True, test_seeds=2, eval_steps=12, evaluations=("force",))
+    result = run_budgets(ev)
+    row = result["table"][0]
+    assert row["budget"] == 1 and row["seeds"] == 2 and row["evaluation"] == "force"
+    assert result["per_budget"]["1"]["training"]["backend"] == "host"
+    for bad in (dict(env="inverted_pendulum"), dict(mode="perturb"), dict(backend="jax"), dict(attack_prior=-1.0)):
+        with pytest.raises(ValueError):
+            dataclasses.replace(cfg, **bad)
+    assert {"backend", "attack_rate", "attack_prior", "freeze_attack_bias"}.isdisjoint(BudgetsConfig().numbers())
