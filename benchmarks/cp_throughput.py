@@ -560,47 +560,55 @@ def bench_compiles(cfg: BenchConfig) -> dict:
 
 def main(argv: list[str] | None = None) -> dict:
     cfg = parse(BenchConfig, argv)
+    atomic_write_text(cfg.out, "{}")  # the output location works before any work (rewritten per section)
     dev = jax.devices()[0]
     t_start = time.perf_counter()
     ceiling = matmul_ceiling(cfg.matmul_size, cfg.repeats)
     print(f"device {dev.device_kind} ({dev.platform}); matmul ceiling {ceiling['flops_per_s']:.3g} FLOP/s", flush=True)
     result = {"device": {"kind": dev.device_kind, "platform": dev.platform, "count": jax.device_count()},
               "jax": jax.__version__, "config": cfg.__dict__, "ceiling": ceiling}
-    result["learned"] = bench_learned(cfg, ceiling["flops_per_s"])
-    if cfg.chunk_case:
-        result["chunking"] = bench_chunking(cfg)
-    if cfg.sim:
-        result["simulator"] = bench_simulator(cfg, "driving", [201], cfg.loop_candidates, compare_previous=True)
-    if _ints(cfg.mjx_ks):
-        result["mjx"] = [row for e in cfg.mjx_envs.split(",") if e.strip()
-                         for row in bench_simulator(cfg, e.strip(), _ints(cfg.mjx_ks), cfg.mjx_loop_candidates,
-                                                    compare_previous=False)]
-    if cfg.peers_candidates:
-        envs = ["driving"] + ([e.strip() for e in cfg.mjx_envs.split(",") if e.strip()] if _ints(cfg.mjx_ks) else [])
-        result["peers"] = [peers_loop(e, cfg.peers_candidates) for e in envs]
-        peers = {r["env"]: r["candidate_steps_per_s"] for r in result["peers"]}
-        for row in result["learned"]:
-            row["speedup_vs_peers"] = row["candidate_steps_per_s"] / peers["driving"]
+    result["complete"] = False
+
+    def save() -> None:  # after every section: a killed run keeps what finished
+        result["wall_s"] = time.perf_counter() - t_start
+        atomic_write_text(cfg.out, json.dumps(result, indent=1, default=float))
+
+    def peers_ratios() -> None:
+        peers = {r["env"]: r["candidate_steps_per_s"] for r in result.get("peers", [])}
+        for row in result.get("learned", []):
+            if "driving" in peers:
+                row["speedup_vs_peers"] = row["candidate_steps_per_s"] / peers["driving"]
         for row in result.get("mjx", []) + result.get("simulator", []):
             if row["env"] in peers:
                 row["speedup_vs_peers"] = row["lean_candidate_steps_per_s"] / peers[row["env"]]
-    if cfg.episode_seeds:
-        result["episodes"] = bench_episodes(cfg)
-    if _ints(cfg.memory_chunks):
-        result["memory"] = bench_memory(cfg)
-    if cfg.profile_k:
-        result["roofline"] = bench_roofline(cfg, ceiling["flops_per_s"])
-    if cfg.cw_batch:
-        result["cw"] = bench_cw(cfg)
-    result["compiles"] = bench_compiles(cfg)
+
+    mjx_envs = [e.strip() for e in cfg.mjx_envs.split(",") if e.strip()] if _ints(cfg.mjx_ks) else []
+    sections = [("learned", lambda: bench_learned(cfg, ceiling["flops_per_s"]), True),
+                ("roofline", lambda: bench_roofline(cfg, ceiling["flops_per_s"]), cfg.profile_k > 0),
+                ("memory", lambda: bench_memory(cfg), bool(_ints(cfg.memory_chunks))),
+                ("peers", lambda: [peers_loop(e, cfg.peers_candidates) for e in ["driving"] + mjx_envs],
+                 cfg.peers_candidates > 0),
+                ("chunking", lambda: bench_chunking(cfg), cfg.chunk_case),
+                ("simulator", lambda: bench_simulator(cfg, "driving", [201], cfg.loop_candidates, compare_previous=True),
+                 cfg.sim),
+                ("cw", lambda: bench_cw(cfg), cfg.cw_batch > 0),
+                ("compiles", lambda: bench_compiles(cfg), True),
+                ("episodes", lambda: bench_episodes(cfg), cfg.episode_seeds > 0),
+                ("mjx", lambda: [row for e in mjx_envs for row in bench_simulator(
+                    cfg, e, _ints(cfg.mjx_ks), cfg.mjx_loop_candidates, compare_previous=False)], bool(mjx_envs))]
+    for name, run, wanted in sections:
+        if wanted:
+            result[name] = run()
+            peers_ratios()
+            save()
     ceiling_end = matmul_ceiling(cfg.matmul_size, cfg.repeats)  # the same measurement at the end: load drift
     result["ceiling_end"] = ceiling_end
     # the fraction is of the best ceiling seen (start or end): load only lowers a measurement
     best_ceiling = max(ceiling["flops_per_s"], ceiling_end["flops_per_s"])
     for row in result["learned"]:
         row["fraction_of_ceiling"] = row["flops_per_s"] / best_ceiling
-    result["wall_s"] = time.perf_counter() - t_start
-    atomic_write_text(cfg.out, json.dumps(result, indent=1, default=float))
+    result["complete"] = True
+    save()
     print(f"written {cfg.out} ({result['wall_s']:.0f} s)")
     return result
 
