@@ -129,6 +129,8 @@ VERBS: dict[str, tuple[str, str, str]] = {
                            "learned model vs the simulator: do they rank CP's candidates alike? (MuJoCo)"),
     "compare-planners": ("cpjax.studies.planners", "compare_planners_main",
                          "best DAM vs compute per planner (enumeration, random shooting, CEM, gradient)"),
+    "first-crossing": ("cpjax.studies.first_crossing", "first_crossing_main",
+                       "where along a victim's episode each predictor's best DAM first crosses Δ (MuJoCo, native forks)"),
     "frames": ("cpjax.studies.frames", "frames_main",
                "frames of a CP-attacked MuJoCo episode beside the unattacked one (PNG filmstrip, GIF)"),
     "cp-table": ("cpjax.studies.cp_mujoco_table", "table_main",
