@@ -5,8 +5,8 @@ exceeds Δ, so two predictors that rank the candidates alike can still attack at
 their DAMs sit near Δ.  Along unattacked victim episodes on native MuJoCo (``HostMujoco``: the MJX
 task's model, obs, reward and health checks, ~50x faster on a CPU), at every step, the best DAM over
 the candidates (the box's vertices, N = 1) is computed by the learned model and by the exact
-simulator (the state copied with ``mj_copyData`` and rolled out M steps, the victim acting after the
-forced first step); reported per Δ: each side's first crossing per episode.  Writes
+simulator (the state copied with ``mj_copyData`` and its physics continued M steps, the victim
+acting after the forced first step; no health check or reset inside the fork, as the MJX fork); reported per Δ: each side's first crossing per episode.  Writes
 ``<out>/<env>/results.json`` (strict JSON, checkpoint hashes) and ``first_crossing.png`` (both
 curves of the first episode with the Δ grid).
 """
@@ -88,15 +88,16 @@ def best_dams(cfg: FirstCrossingConfig, seed: int) -> dict:
     cands_np = np.asarray(cands)
 
     def sim_roll(d0, o0, a0):
+        """The fork: physics continued for M steps (no health check, no reset: as the MJX fork)."""
         mujoco.mj_copyData(scratch, host.model, d0)
-        t0 = host.t.copy()
-        host.data[0] = scratch
-        o = o0
+        o = o0[0]
         for i in range(m):
-            a = a0 if (a0 is not None and i == 0) else np.asarray(act(vp, o[0]))
-            o = host.step(np.asarray(a)[None])[4]
-        host.data[0], host.t[:] = d0, t0
-        return float(t_of(o[0]))
+            a = a0 if (a0 is not None and i == 0) else np.asarray(act(vp, o))
+            scratch.ctrl[:] = np.clip(np.asarray(a, np.float64), -1.0, 1.0)
+            for _ in range(host.n_frames):
+                mujoco.mj_step(host.model, scratch)
+            o = host._observe(scratch)  # pylint: disable=protected-access
+        return float(t_of(o))
 
     model_curve, sim_curve, alive = [], [], 0
     for _ in range(cfg.steps):
