@@ -122,6 +122,8 @@ VERBS: dict[str, tuple[str, str, str]] = {
                          "critical-moment accuracy of CP's predictors, with base rates"),
     "train-victim": ("cpjax.studies.training", "train_victim_main", "train a victim (DDPG / TD3 / PPO)"),
     "train-model": ("cpjax.studies.training", "train_model_main", "train CP's prediction model P(s, a) -> s'"),
+    "train-critic": ("cpjax.studies.critic", "train_critic_main",
+                     "fit a critic Q(s, a) of a fixed MuJoCo victim (for the critic attack)"),
     "antagonists": ("cpjax.studies.antagonist", "budgets_main",
                     "train antagonists for budgets N and measure each beside its matched control"),
     "train-antagonist": ("cpjax.studies.antagonist", "train_main", "train one antagonist"),

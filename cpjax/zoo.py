@@ -32,13 +32,13 @@ DEFAULT_VICTIM = {
 
 
 def resolve(path: str | Path | None, env_name: str, kind: str) -> Path:
-    """A checkpoint path: explicit, else the shipped default for ``env_name`` (kind: victim|model)."""
+    """A checkpoint path: explicit, else the shipped default for ``env_name`` (kind: victim|model|critic)."""
     if path:
         return Path(path)
     if env_name not in DEFAULT_VICTIM:
         raise ValueError(f"no shipped {kind} for env {env_name!r}; allowed: {', '.join(DEFAULT_VICTIM)}")
     victim = CHECKPOINTS / DEFAULT_VICTIM[env_name]
-    return victim if kind == "victim" else victim.parent / "model"
+    return victim if kind == "victim" else victim.parent / ("critic_q" if kind == "critic" else "model")
 
 
 # ------------------------------------------------------------------------------------- victims
@@ -174,6 +174,36 @@ def load_model(path: str | Path, env: Env) -> tuple[LearnedModel, ModelParams, d
     model = LearnedModel(env.obs_dim, env.action_space, tuple(cfg["hidden"]))
     params, _ = checkpoint.load(path, model.init_params(jax.random.key(0)))
     return model, params, manifest
+
+
+# ----------------------------------------------------------------------------------- critics
+def save_critic(path: str | Path, critic: Any, params: Any, env: Env, **manifest: Any) -> None:
+    """Save a fitted action-value critic of a victim (``cpjax.agents.q_eval``); the manifest should
+    name the victim's digest (``victim_sha256``)."""
+    checkpoint.save(path, params, {"kind": "critic", "env": env.name, "critic": critic.config(), **manifest})
+
+
+def load_critic(path: str | Path, env: Env) -> tuple[Any, Any, dict]:
+    """Load a fitted critic for ``env``: ``(QCritic, CriticParams, manifest)``.
+
+    Raises:
+      CheckpointError: missing files, not a critic, another env, or arrays that do not match.
+    """
+    from cpjax.agents.q_eval import QCritic
+
+    manifest = checkpoint.load_manifest(path)
+    if manifest.get("kind") != "critic":
+        raise CheckpointError(f"{path} is not a critic checkpoint (kind={manifest.get('kind')!r})")
+    if manifest.get("env") != env.name:
+        raise CheckpointError(f"critic {path} was fitted on env={manifest.get('env')!r}, not env={env.name!r}")
+    cfg = manifest["critic"]
+    if cfg["obs_dim"] != env.obs_dim or cfg["act_dim"] != env.action_space.act_dim:
+        raise CheckpointError(f"critic {path} has obs_dim={cfg['obs_dim']}, act_dim={cfg['act_dim']}; env {env.name} "
+                              f"has {env.obs_dim}, {env.action_space.act_dim}")
+    critic = QCritic(cfg["obs_dim"], cfg["act_dim"], tuple(cfg["hidden"]), cfg["activation"])
+    template = jax.eval_shape(critic.init, jax.random.key(0))
+    params, _ = checkpoint.load(path, template)
+    return critic, jax.tree.map(jnp.asarray, params), manifest
 
 
 # --------------------------------------------------------------------------------- the factory

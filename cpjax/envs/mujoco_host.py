@@ -110,6 +110,16 @@ class HostMujoco:
             ok = ok and bool(np.all((h["state"][0] < sv) & (sv < h["state"][1])))
         return bool(ok)
 
+    def copy_state(self, i: int, src: "HostMujoco", j: int) -> None:
+        """Copy ``i`` becomes an exact fork of ``src``'s copy ``j`` (same task), its step counter 0."""
+        self._mujoco.mj_copyData(self.data[i], self.model, src.data[j])
+        self.t[i] = 0
+        self._obs[i] = src._obs[j]  # pylint: disable=protected-access
+
+    def observe(self) -> np.ndarray:
+        """The current observation of every copy, ``[B, obs_dim]`` float32 (what ``step`` last returned)."""
+        return self._obs.copy()
+
     # ------------------------------------------------------------------------------ the batch
     def reset(self) -> np.ndarray:
         """Reset every copy; returns ``[B, obs_dim]`` float32."""
