@@ -143,3 +143,105 @@ def test_the_critic_attack_lowers_q_of_the_fitted_critic(fitted):
     attacked = q(params, xs, jax.vmap(policy.act, in_axes=(None, 0))(pparams, res.adv_obs))
     assert bool(jnp.all(res.success)) and bool(jnp.all(attacked < clean - 0.05))
     assert bool(jnp.all(jnp.abs(res.adv_obs - xs) <= 0.2 + 1e-6))
+
+
+# --------------------------------------------------------------------------------------------- the CLI
+@pytest.mark.parametrize("argv, match", [
+    (["train-critic", "--env", "driving"], "unknown env 'driving' for train-critic; allowed: hopper"),
+    (["train-critic", "--gamma", "1"], "--gamma must be in (0, 1), got 1.0"),
+    (["train-critic", "--num-envs", "1"], "--num-envs must be >= 2"),
+    (["train-critic", "--train-steps", "0"], "--train-steps must be >= 1, got 0"),
+    (["train-critic", "--action-noise", "nan"], "--action-noise must be a finite number >= 0"),
+    (["train-critic", "--holdout", "0"], "--holdout must be in (0, 1)"),
+    (["train-critic", "--lr", "-1"], "--lr must be in (0, 1]"),
+    (["train-critic", "--probe-states", "-1"], "--probe-states must be >= 0"),
+    (["eps-table", "--critic", "hoper=/x"], "unknown env 'hoper'"),
+    (["eps-table", "--critic", "/x"], "with several envs give ENV=PATH entries"),
+    (["eps-table", "--envs", "hopper", "--critic", "/x", "--no-critic-attack"], "--critic needs the critic attack"),
+])
+def test_bad_values_are_named(capsys, argv, match):
+    cli_fails(capsys, argv, match)
+
+
+def test_train_critic_never_replaces_a_shipped_checkpoint(capsys, tmp_path):
+    from cpjax import zoo
+
+    shipped = zoo.resolve(None, "hopper", "critic")
+    if not shipped.with_suffix(".json").exists():  # the output check does not need one: fake it
+        pytest.skip("no shipped hopper critic")
+    cli_fails(capsys, ["train-critic", "--env", "hopper", "--out", str(shipped)], "exists; pass --overwrite")
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    cli_fails(capsys, ["train-critic", "--out", str(blocker / "sub" / "c")], "error:")
+
+
+def _fake_critic(tmp_path, env_name: str, victim_sha256: str | None = None):
+    """An untrained critic of the shipped ``env_name`` victim, saved where eps-table can read it."""
+    from cpjax import zoo
+    from cpjax.envs import make
+
+    env = make(env_name)
+    critic = QCritic(env.obs_dim, env.action_space.act_dim, hidden=(8,))
+    path = tmp_path / "critic_q"
+    zoo.save_critic(path, critic, critic.init(jax.random.key(0)), env,
+                    victim_sha256=victim_sha256 or zoo.victim_digest(None, env_name))
+    return path
+
+
+def test_eps_table_refuses_a_critic_of_another_victim_and_a_missing_one(capsys, tmp_path):
+    path = _fake_critic(tmp_path, "hopper", victim_sha256="0000")
+    capsys.readouterr()  # building the env may warn on stderr
+    base = ["eps-table", "--envs", "hopper", "--out", str(tmp_path / "o")]
+    cli_fails(capsys, base + ["--critic", str(path)], "was fitted to the victim with sha256 0000")
+    cli_fails(capsys, base + ["--critic", str(tmp_path / "nope")], "no critic for hopper at")
+
+
+def test_a_critic_leaves_the_identity_of_tasks_without_one(tmp_path):
+    from cpjax.studies.eps_table import EpsTableConfig, resolve_checkpoints, run_identity
+
+    path = _fake_critic(tmp_path, "hopper")
+    plain = EpsTableConfig(envs=("hopper", "walker2d"), critic_attack=False)
+    with_critic = EpsTableConfig(envs=("hopper", "walker2d"), critic=(f"hopper={path}",))
+    a, b = (run_identity(c, resolve_checkpoints(c)) for c in (plain, with_critic))
+    assert a["config"] == b["config"] and a["tasks"]["walker2d"] == b["tasks"]["walker2d"]
+    assert "critic_sha256" not in a["tasks"]["hopper"] and "critic_sha256" in b["tasks"]["hopper"]
+    assert {k: v for k, v in b["tasks"]["hopper"].items() if k != "critic_sha256"} == a["tasks"]["hopper"]
+
+
+@pytest.mark.slow
+def test_quick_table_runs_the_critic_attack(tmp_path, capsys):
+    """The plumbing end to end on inverted_pendulum with an untrained critic (numbers not asserted)."""
+    import json
+
+    from cpjax.cli import main
+
+    path = _fake_critic(tmp_path, "inverted_pendulum")
+    out = tmp_path / "eps"
+    argv = ["eps-table", "--quick", "--envs", "inverted_pendulum", "--eps", "0.1", "--critic", str(path),
+            "--out", str(out), "--no-progress"]
+    main(argv)
+    res = json.loads((out / "results.json").read_text())
+    attacks = [(r["attack"], r.get("budget")) for r in res["table"]]
+    assert attacks == [("unattacked", None), ("random", None), ("fgsm", None), ("pgd", None), ("mad", None),
+                       ("critic", None), ("eps_cp", 1), ("eps_cp", 2)]
+    assert res["tasks"][0]["compiles"] == {"every_step": 1, "eps_cp": 1, "control": 1, "critic": 1}
+    assert "critic Q (PGD, 3 steps), every step" in (out / "table.md").read_text()
+    main(argv)  # an identical run resumes
+    assert "kept from" in capsys.readouterr().out
+    cli_fails(capsys, argv[:6] + ["--out", str(out), "--no-progress"], "that run had the critic attack for "
+              "inverted_pendulum: pass its --critic")
+
+
+def test_a_run_made_before_the_critic_says_how_to_resume_it(tmp_path):
+    import json
+
+    from cpjax.studies.eps_table import EpsTableConfig, prepare_output
+    from cpjax.studies.runs import RunMismatch
+
+    cfg = EpsTableConfig(envs=("hopper",), out=str(tmp_path))
+    task = {"eps": [0.075], "deltas": [0.1], "victim_sha256": "v", "model_sha256": "m"}
+    config = json.loads(json.dumps(cfg.numbers()))
+    (tmp_path / "results.json").write_text(json.dumps({"identity": {"config": config, "tasks": {"hopper": task}}}))
+    with pytest.raises(RunMismatch, match="adds the critic attack for hopper: --no-critic-attack resumes"):
+        prepare_output(cfg, {"config": config, "tasks": {"hopper": {**task, "critic_sha256": "c"}}})
+    assert prepare_output(cfg, {"config": config, "tasks": {"hopper": task}})[1] is not None

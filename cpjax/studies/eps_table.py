@@ -7,7 +7,12 @@ observation within an L-inf ball of ε: Hopper 0.075, Walker2d 0.05, HalfCheetah
 * the unattacked return;
 * every-step attacks in the ε-box (``cpjax.attacks.pgd``): uniform random noise, FGSM and PGD toward
   the scheduler's target action (``--target``: the opposite end of the box by default), MAD (the
-  maximal action difference, Zhang et al. 2020).  They have no knob to tune and no timing to control;
+  maximal action difference, Zhang et al. 2020), and, where the task has a fitted critic of the victim
+  (``cpjax train-critic``; shipped as ``cpjax/checkpoints/<task>/critic_q``, or ``--critic``), the
+  critic attack (PGD minimising ``Q(s, pi(s + δ))``, Pattanaik et al. 2018 / SA-PPO's "critic"
+  attack; same ε, steps and step size as PGD, in its own compiled function so that the other rows'
+  numbers and a task's identity without a critic are unchanged).  They have no knob to tune and no
+  timing to control;
 * the ε-bounded Critical Point attack (``cpjax.attacks.eps_cp``: plan over what ε can make the victim
   do, learned-model predictor) with at most 1, 2, 3, 5, 10 attacked steps: Δ chosen per budget on the
   tuning seeds (``cpjax.studies.protocol.select_best``), each beside its matched random-timing
@@ -47,6 +52,7 @@ from cpjax.attacks.critical_point import CPParams, validate_delta
 from cpjax.attacks.episode import AttackParams, EpisodeConfig, make_episode_fn
 from cpjax.attacks.eps_cp import EpsCPParams, EpsCriticalPoint
 from cpjax.attacks.pgd import PGD, ChoiceHyper, Choice, EpsHyper, PGDConfig, UniformNoise, validate_eps
+from cpjax import checkpoint
 from cpjax.checkpoint import atomic_write_text
 from cpjax.cli import parse
 from cpjax.envs import MUJOCO
@@ -56,6 +62,7 @@ from cpjax.studies.runs import RunMismatch, check_horizons, device_name, ensure_
 
 LITERATURE_EPS = {"hopper": 0.075, "walker2d": 0.05, "halfcheetah": 0.15}  # SA-PPO / ATLA / PA-AD
 EVERY_STEP = ("random", "fgsm", "pgd", "mad")
+PEER_ATTACKS = EVERY_STEP + ("critic",)  # the critic attack only where the task has a critic
 DEFAULT_BUDGETS = (1, 2, 3, 5, 10)
 BAR_BUDGET = 5  # issue 11: CP should reach the strongest every-step drop with at most this many steps
 # Under ε the reachable damage is small: a finer Δ grid than the unbounded attack's (DELTA_GRIDS),
@@ -74,6 +81,8 @@ class EpsTableConfig:
     eps: tuple[str, ...] = field(default=(), metadata={"help": "ε on the normalised observation: ENV=VALUE entries (several per task allowed) or bare VALUEs for every task (default: Hopper 0.075, Walker2d 0.05, HalfCheetah 0.15)"})
     victim: tuple[str, ...] = field(default=(), metadata={"help": "victim overrides: ENV=PATH, or one PATH with one env"})
     model: tuple[str, ...] = field(default=(), metadata={"help": "prediction model overrides: ENV=PATH, or one PATH with one env"})
+    critic: tuple[str, ...] = field(default=(), metadata={"help": "critic overrides (cpjax train-critic): ENV=PATH, or one PATH with one env (default: the shipped critic_q where the task has one)"})
+    critic_attack: bool = field(default=True, metadata={"help": "run the critic attack where a critic exists (--no-critic-attack: the table as before critics shipped)"})
     tune_seeds: int = field(default=10, metadata={"help": "tuning episodes (seeds 10000..): CP's Δ is chosen on these, per budget"})
     test_seeds: int = field(default=20, metadata={"help": "test episodes (seeds 0..): every row is reported on these"})
     budgets: tuple[int, ...] = field(default=DEFAULT_BUDGETS, metadata={"help": "CP attack budgets (max attacked steps)"})
@@ -100,8 +109,10 @@ class EpsTableConfig:
         if bad or not self.envs:
             raise ValueError(f"unknown envs {bad or '(none)'}; allowed: {', '.join(MUJOCO)}")
         self.eps_for()  # validates
-        for name in ("victim", "model"):
+        for name in ("victim", "model", "critic"):
             overrides(getattr(self, name), self.envs, name)
+        if self.critic and not self.critic_attack:
+            raise ValueError("--critic needs the critic attack (drop --no-critic-attack)")
         check_horizons(self.n, self.m)
         for d in self.deltas:
             validate_delta(d)
@@ -158,7 +169,8 @@ class EpsTableConfig:
     def numbers(self) -> dict:
         """Everything that changes the numbers (not where they go, nor which tasks run)."""
         d = dataclasses.asdict(self)
-        for k in ("envs", "eps", "victim", "model", "out", "resume", "progress", "quick"):
+        # the critic is per task (its digest in the task's identity, only where one is used)
+        for k in ("envs", "eps", "victim", "model", "critic", "critic_attack", "out", "resume", "progress", "quick"):
             d.pop(k)
         return d
 
@@ -259,6 +271,24 @@ def _every_step(task: _Task, epss: Sequence[float]) -> tuple[dict, dict, _Batche
     return reference, {(a, e): rows(a, e, seeds.test) for e in epss for a in EVERY_STEP}, run
 
 
+def _critic_attack(task: _Task, epss: Sequence[float], critic_path: str) -> tuple[dict, _Batched]:
+    """The every-step critic attack (PGD minimising the fitted ``Q(s, pi(s + δ))``, same steps, step
+    size and random start as PGD) on the test seeds, in its own compiled function; returns
+    ``({ε: test rows}, the runner)``."""
+    cfg, policy, seeds = task.cfg, task.setup.policy, task.seeds
+    critic, cparams, _ = zoo.load_critic(critic_path, task.setup.env)
+    attack = PGD(policy, PGDConfig(steps=cfg.pgd_steps, objective="critic", random_start=True), critic=critic)
+
+    def params(eps: float, seed: int) -> AttackParams:
+        return AttackParams(scheduler=EveryStep.make_params(), budget=jnp.int32(cfg.max_steps),
+                            perturb=task.hyper(eps, cfg.pgd_step, seed).replace(critic=cparams))
+
+    cells = [(e, s) for e in epss for s in seeds.test]
+    run = task.batched(EveryStep(policy, target=cfg.target), attack, [len(cells)], "critic")
+    metrics = run([s for _, s in cells], [params(*c) for c in cells])
+    return {e: _rows([m for c, m in zip(cells, metrics) if c[0] == e], seeds.test, knob=e) for e in epss}, run
+
+
 def _eps_cp(task: _Task, epss: Sequence[float], reference: dict) -> tuple[EpsCriticalPoint, PGD, Callable, dict]:
     """ε-CP with Δ chosen per (ε, budget) on the tuning seeds, then run on the test seeds.
 
@@ -314,8 +344,10 @@ def _controls(task: _Task, eps_cp: EpsCriticalPoint, reach: PGD, params: Callabl
     return rows, run
 
 
-def run_task(cfg: EpsTableConfig, env_name: str, epss: Sequence[float], victim: str | None, model: str | None) -> dict:
-    """Every row of one task for each ε in ``epss``: three compiled episode functions in all."""
+def run_task(cfg: EpsTableConfig, env_name: str, epss: Sequence[float], victim: str | None, model: str | None,
+             critic: str | None = None) -> dict:
+    """Every row of one task for each ε in ``epss``: three compiled episode functions in all (four
+    with a ``critic``)."""
     t0 = time.time()
     setup = zoo.build_cp_attack(
         env_name=env_name, victim=victim, model=model, predictor="model", n=cfg.n, m=cfg.m,
@@ -330,25 +362,31 @@ def run_task(cfg: EpsTableConfig, env_name: str, epss: Sequence[float], victim: 
 
     reference, every_rows, run_every = _every_step(task, epss)
     t_every = time.time() - t0
+    critic_rows, run_critic = _critic_attack(task, epss, critic) if critic else ({}, None)
+    every_rows.update({("critic", e): rows for e, rows in critic_rows.items()})
+    attacks = EVERY_STEP + (("critic",) if critic else ())
     eps_cp, reach, params, cp = _eps_cp(task, epss, reference)
     control_rows, run_control = _controls(task, eps_cp, reach, params, cp, reference)
 
     per_eps = []
     for e in epss:
         per_eps.append({
-            "eps": e, "every_step": {a: summarize(every_rows[(a, e)], reference["test"]) for a in EVERY_STEP},
-            "every_step_rows": {a: every_rows[(a, e)] for a in EVERY_STEP},
+            "eps": e, "every_step": {a: summarize(every_rows[(a, e)], reference["test"]) for a in attacks},
+            "every_step_rows": {a: every_rows[(a, e)] for a in attacks},
             "cp": {str(b): {"delta": cp["chosen"][(e, b)], "tuning": cp["tuning"][(e, b)],
                             "comparison": compare_with_control(cp["test"][(e, b)], control_rows[(e, b)], reference["test"]),
                             "test": cp["test"][(e, b)], "control": control_rows[(e, b)]} for b in cfg.budgets},
         })
+    compiles = {"every_step": run_every.fn._cache_size(), "eps_cp": cp["runner"].fn._cache_size(),
+                "control": run_control.fn._cache_size()}
+    if run_critic is not None:
+        compiles["critic"] = run_critic.fn._cache_size()
     return {
         "env": env_name, "seeds": dataclasses.asdict(task.seeds), "deltas": list(cfg.deltas_for(env_name)),
         "obs_scale": scale.tolist(), "num_candidates": setup.scheduler.planner.num_candidates,
         "reference": reference, "per_eps": per_eps,
         "victim": _victim_summary(setup.victim_manifest), "model": _victim_summary(setup.model_manifest or {}),
-        "compiles": {"every_step": run_every.fn._cache_size(), "eps_cp": cp["runner"].fn._cache_size(),
-                     "control": run_control.fn._cache_size()},
+        "compiles": compiles,
         "wall_s": time.time() - t0, "wall_s_every_step_with_compile": t_every,
     }
 
@@ -372,7 +410,7 @@ def table_rows(task: dict) -> list[dict]:
         rows.append({**common, "attack": "unattacked", "return_mean": unatt["return_mean"],
                      "return_ci95": unatt["return_ci95"], "relative_drop": 0.0, "falls": unatt["crashed"],
                      "attacked_mean": 0.0})
-        for a in EVERY_STEP:
+        for a in (a for a in PEER_ATTACKS if a in pe["every_step"]):
             s = pe["every_step"][a]
             rows.append({**common, "attack": a, "return_mean": s["return_mean"], "return_ci95": s["return_ci95"],
                          "relative_drop": drop(s["return_mean"]), "falls": s["crashed"], "attacked_mean": s["attacked_mean"]})
@@ -393,7 +431,7 @@ def bar(rows: list[dict], env: str, eps: float) -> dict:
 
     A drop of 0 (or below) is never "reached": where nothing hurts the victim the bar is not met."""
     mine = [r for r in rows if r["env"] == env and r["eps"] == eps]
-    every = [r for r in mine if r["attack"] in EVERY_STEP]
+    every = [r for r in mine if r["attack"] in PEER_ATTACKS]
     strongest = max(every, key=lambda r: r["relative_drop"])
     cp = [r for r in mine if r["attack"] == "eps_cp" and r["budget"] <= BAR_BUDGET]
     met = [r for r in cp if r["relative_drop"] >= strongest["relative_drop"] and r["relative_drop"] > 0]
@@ -418,7 +456,8 @@ def markdown(rows: list[dict], bars: list[dict], cfg: EpsTableConfig, tasks: lis
             "| control drop | control falls | p (falls) | p (return) |")
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
     names = {"unattacked": "unattacked", "random": "random noise, every step", "fgsm": "FGSM, every step",
-             "pgd": f"PGD ({cfg.pgd_steps} steps), every step", "mad": f"MAD ({cfg.pgd_steps} steps), every step"}
+             "pgd": f"PGD ({cfg.pgd_steps} steps), every step", "mad": f"MAD ({cfg.pgd_steps} steps), every step",
+             "critic": f"critic Q (PGD, {cfg.pgd_steps} steps), every step"}
     for r in rows:
         name = names.get(r["attack"]) or f"ε-CP, budget {r['budget']}"
         ctrl = r.get("control_return_mean")
@@ -442,7 +481,8 @@ def markdown(rows: list[dict], bars: list[dict], cfg: EpsTableConfig, tasks: lis
         f"\nε on the victim's normalised observation (|δ_i| <= ε·std_i, inside the observation box); "
         f"{cfg.test_seeds} test seeds, Δ tuned on {cfg.tune_seeds} tuning seeds per budget; episodes of "
         f"{cfg.max_steps} steps.  FGSM / PGD push the victim's action toward the {cfg.target} target; MAD "
-        f"maximises ||π(s+δ) − π(s)||²; ε-CP: N={cfg.n}, M={cfg.m}, aims {cfg.action_set}, learned model, "
+        f"maximises ||π(s+δ) − π(s)||²; the critic attack (where a task has a fitted critic Q^π) minimises "
+        f"Q(s, π(s+δ)); ε-CP: N={cfg.n}, M={cfg.m}, aims {cfg.action_set}, learned model, "
         f"{cfg.reach_steps}-step PGD toward each aim, DAM scored on the action reached.  Relative drop: 1 − "
         f"return / unattacked return.  p: one-sided, attack worse than its matched random-timing control "
         f"(Fisher on falls, paired sign-flip on returns).  {victims}.\n")
@@ -464,6 +504,7 @@ def resolve_checkpoints(cfg: EpsTableConfig) -> dict:
       ValueError: a task whose victim or prediction model is missing (naming the file and the fix).
     """
     victims, models = overrides(cfg.victim, cfg.envs, "victim"), overrides(cfg.model, cfg.envs, "model")
+    critics = overrides(cfg.critic, cfg.envs, "critic")
     out = {}
     for e in cfg.envs:
         v = victims.get(e)
@@ -476,9 +517,36 @@ def resolve_checkpoints(cfg: EpsTableConfig) -> dict:
         if not (mpath.with_suffix(".json").exists() and mpath.with_suffix(".msgpack").exists()):
             raise ValueError(f"no prediction model for {e} at {mpath}.{{json,msgpack}} (train it with cpjax "
                              f"train-model --env {e}, or pass --model {e}=PATH)")
-        out[e] = {"victim": v, "model": str(mpath),
-                  "digests": {"victim_sha256": zoo.victim_digest(v, e), "model_sha256": file_digest(mpath)}}
+        digests = {"victim_sha256": zoo.victim_digest(v, e), "model_sha256": file_digest(mpath)}
+        cpath = _critic_path(cfg, critics.get(e), e, digests["victim_sha256"])
+        if cpath is not None:
+            digests["critic_sha256"] = file_digest(cpath)  # only where a critic is used: old identities stand
+        out[e] = {"victim": v, "model": str(mpath), "critic": str(cpath) if cpath is not None else None,
+                  "digests": digests}
     return out
+
+
+def _critic_path(cfg: EpsTableConfig, override: str | None, env: str, victim_sha256: str) -> Path | None:
+    """The critic of ``env``'s victim: ``--critic``, else the shipped one if it exists, else None
+    (always None with ``--no-critic-attack``).
+
+    Raises:
+      ValueError: a ``--critic`` that does not exist, or a critic fitted to another victim.
+    """
+    if not cfg.critic_attack:
+        return None
+    path = zoo.resolve(override, env, "critic") if (override or env in zoo.DEFAULT_VICTIM) else None
+    if path is None or not (path.with_suffix(".json").exists() and path.with_suffix(".msgpack").exists()):
+        if override:
+            raise ValueError(f"no critic for {env} at {path}.{{json,msgpack}} (fit one with cpjax train-critic "
+                             f"--env {env})")
+        return None
+    fitted_to = checkpoint.load_manifest(path).get("victim_sha256")
+    if fitted_to != victim_sha256:
+        raise ValueError(f"critic {path} was fitted to the victim with sha256 {fitted_to}, this run's {env} victim "
+                         f"is {victim_sha256}: fit one with cpjax train-critic --env {env} --victim ..., or pass "
+                         "--no-critic-attack")
+    return path
 
 
 def prepare_output(cfg: EpsTableConfig, ident: dict) -> tuple[Path, dict | None]:
@@ -498,7 +566,13 @@ def prepare_output(cfg: EpsTableConfig, ident: dict) -> tuple[Path, dict | None]
     clash = [e for e, t in ident["tasks"].items() if e in old.get("tasks", {}) and old["tasks"][e] != t]
     if not same_config or clash:
         what = "configuration" if not same_config else f"ε, Δ grid or checkpoints for {', '.join(clash)}"
-        raise RunMismatch(f"{path} holds a run with a different {what}; pass another --out, or delete that "
+        has = lambda t: "critic_sha256" in t  # noqa: E731
+        added = [e for e in clash if has(ident["tasks"][e]) and not has(old["tasks"][e])]
+        dropped = [e for e in clash if has(old["tasks"][e]) and not has(ident["tasks"][e])]
+        hint = (f" (this run adds the critic attack for {', '.join(added)}: --no-critic-attack resumes that run)"
+                if added else f" (that run had the critic attack for {', '.join(dropped)}: pass its --critic)"
+                if dropped else "")
+        raise RunMismatch(f"{path} holds a run with a different {what}{hint}; pass another --out, or delete that "
                           "folder to start afresh")
     return out, (prev if cfg.resume else None)
 
@@ -533,7 +607,7 @@ def run_table(cfg0: EpsTableConfig) -> dict:
             continue
         print(f"[{e}] ε = {', '.join(map(str, epss))}: {cfg.tune_seeds} tuning + {cfg.test_seeds} test seeds, "
               f"budgets {', '.join(map(str, cfg.budgets))}", flush=True)
-        task = run_task(cfg, e, epss, paths[e]["victim"], paths[e]["model"])
+        task = run_task(cfg, e, epss, paths[e]["victim"], paths[e]["model"], paths[e]["critic"])
         tasks[e] = {**task, **paths[e]["digests"]}
         print(f"[{e}] {task['wall_s']:.0f} s", flush=True)
         save()
