@@ -110,7 +110,8 @@ def toy_run(tmp_path_factory):
 def test_budgets_study_writes_the_table_and_refuses_to_mix(toy_run):
     tmp, cfg, result = toy_run
     out = tmp / "out" / "point_mass"
-    assert {p.name for p in out.iterdir()} >= {"results.json", "results.csv", "attacked_return_vs_n.png"}
+    assert {p.name for p in out.iterdir()} >= {"results.json", "results.csv", "results.md", "attacked_return_vs_n.png"}
+    assert (out / "results.md").read_text().count("\n| ") == 4 + 1  # the header and one row per (N, evaluation)
     saved = json.loads((out / "results.json").read_text())
     assert saved["seeds"] == {"tune": [], "test": [0, 1, 2, 3]} and saved["command"] == "pytest"
     assert [(r["budget"], r["evaluation"]) for r in saved["table"]] == [(1, "force"), (1, "cw"), (2, "force"), (2, "cw")]

@@ -295,6 +295,7 @@ def train_antagonists(cfg: BudgetsConfig, prep: Prepared, todo: list[int], path_
     kw = dict(checkpoint_every=cfg.checkpoint_every, resume=cfg.resume, progress=cfg.progress, on_call=on_call)
     runs = []  # (n, trainer, state, history, train checkpoint)
     cpu0 = time.process_time()
+    times: dict[int, tuple[float, float]] = {}
     if cfg.backend == "host":
         from cpjax.attacks.antagonist.host_train import export_host_antagonist, train_host_antagonist
 
@@ -309,7 +310,8 @@ def train_antagonists(cfg: BudgetsConfig, prep: Prepared, todo: list[int], path_
                 freeze_attack_bias=cfg.freeze_attack_bias, attack_prior=cfg.attack_prior,
                 checkpoint_path=ckpt, mjx_env=prep.env, **kw)
             runs.append((n, export_host_antagonist(trainer, state), state, history, ckpt))
-            say(f"N={n}: {time.time() - t_n:.1f} s, {time.process_time() - cpu_n:.1f} s CPU")
+            times[n] = (time.time() - t_n, time.process_time() - cpu_n)  # one after another: each its own
+            say(f"N={n}: {times[n][0]:.1f} s, {times[n][1]:.1f} s CPU")
     elif cfg.together:
         ckpt = Path(cfg.run_dir) / name
         trainer, state, history = ant_lib.train_budgets(prep.ppo, prep.aenv, prep.aparams, todo, checkpoint_path=ckpt,
@@ -333,7 +335,7 @@ def train_antagonists(cfg: BudgetsConfig, prep: Prepared, todo: list[int], path_
             env=prep.env.name, mode=cfg.mode, backend=cfg.backend, seed=cfg.seed, victim=prep.victim_path,
             victim_sha256=prep.victim_sha256, victim_algo=prep.victim_manifest.get("algo"),
             ppo_config=dataclasses.asdict(prep.ppo), env_steps=int(state.iteration) * prep.ppo.steps_per_iter,
-            train_wall_s_this_run=wall, train_cpu_s_this_run=cpu, freeze_attack_bias=cfg.freeze_attack_bias,
+            train_wall_s_this_run=times.get(n, (wall, cpu))[0], train_cpu_s_this_run=times.get(n, (wall, cpu))[1], freeze_attack_bias=cfg.freeze_attack_bias,
             attack_prior=cfg.attack_prior,
             trained_together=list(todo) if cfg.together and cfg.backend == "jax" else [n],
             init_attack_logit=cfg.attack_logit(n, prep.max_steps),
@@ -435,6 +437,23 @@ def table(per_budget: dict) -> list[dict]:
     return rows
 
 
+def markdown(result: dict) -> str:
+    """``results.md``: the table of :func:`table` with the unattacked reference and the paper's count."""
+    ref = [r["return"] for r in result.get("reference") or []]
+    crashed = sum(bool(r.get("crashed")) for r in result.get("reference") or [])
+    lines = [f"# Antagonist on {result['env']} vs its matched random-timing control", "",
+             (f"Unattacked: {np.mean(ref):.0f} over {len(ref)} test seeds, {crashed} crashed." if ref else "Unattacked: not yet.")
+             + (f"  Paper's antagonist steps: {result['paper_steps']}." if result.get("paper_steps") else ""), "",
+             "| N | evaluation | antagonist return | crashed | attacked steps | C&W success | control return | "
+             "control crashed | p (crashes) | p (return) |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in result["table"]:
+        cw = f"{r['perturb_success_rate']:.2f}" if r["evaluation"] == "cw" else "—"
+        lines.append(f"| {r['budget']} | {r['evaluation']} | {r['return_mean']:.0f} ± {r['return_ci95']:.0f} | "
+                     f"{r['crashed']}/{r['seeds']} | {r['attacked_mean']:.2f} | {cw} | {r['control_return_mean']:.0f} ± "
+                     f"{r['control_return_ci95']:.0f} | {r['control_crashed']} | {r['p_crash']:.2g} | {r['p_return']:.2g} |")
+    return "\n".join(lines) + "\n"
+
+
 def plot(result: dict, path: Path) -> None:
     """Attacked return (95 % CI) vs N, the antagonist beside its matched control, one panel per
     evaluation; labels: crashes; the unattacked return as a band."""
@@ -529,7 +548,9 @@ def run_budgets(cfg: BudgetsConfig, command: str = "", checkpoint_path: Callable
         text = json.dumps(json_safe(result), indent=1) + "\n"
         atomic_write_text(cfg.results_dir / "results.json", text)
         atomic_write_text(cfg.results_dir / "results.csv", rows_csv(result["table"]))
-        return json.loads(text)
+        out = json.loads(text)
+        atomic_write_text(cfg.results_dir / "results.md", markdown(out))
+        return out
 
     todo = [n for n in cfg.budgets if not (cfg.resume and str(n) in per_budget)]
     if not todo:
