@@ -342,6 +342,10 @@ def train_antagonists(cfg: BudgetsConfig, prep: Prepared, todo: list[int], path_
             history_tail=history[-3:], command=command, device=jax.devices()[0].device_kind,
             train_checkpoint=str(ckpt),
         )
+        if cfg.backend == "host":  # a run continued with another attack prior records each phase
+            from cpjax.checkpoint import load_manifest
+
+            manifest["attack_prior_history"] = load_manifest(ckpt).get("attack_prior_history")
         path = path_of(n)
         ant_lib.save_antagonist(path, antagonist, params, **manifest)
         out.append(Trained(antagonist, params, str(path), manifest))

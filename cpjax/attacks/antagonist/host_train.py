@@ -307,16 +307,22 @@ def train_host_antagonist(
              "freeze_attack_bias": bool(freeze_attack_bias), "attack_prior": float(attack_prior),
              "budget_obs": bool(budget_obs), "normalize_reward": normalize_reward, "clip_reward": clip_reward}
 
+    prior_history = [{"from_iteration": 0, "attack_prior": float(attack_prior)}]
+
     def save(s):
         save_train_state(checkpoint_path, s, algo=ALGO, env_name=env.name, config=cfg,
-                         extra={**extra, "iteration": int(s.iteration), "env_steps": int(s.iteration) * cfg.steps_per_iter})
+                         extra={**extra, "iteration": int(s.iteration), "env_steps": int(s.iteration) * cfg.steps_per_iter,
+                                "attack_prior_history": prior_history})
 
     def load():
         s, manifest = load_train_state(checkpoint_path, lambda: init(jax.random.key(0)), algo=ALGO, env_name=env.name,
                                        config=cfg)
-        for k, v in extra.items():
-            if manifest.get(k) != v:
+        for k, v in extra.items():  # attack_prior may change: a run can continue with a weaker prior
+            if k != "attack_prior" and manifest.get(k) != v:
                 raise CheckpointError(f"checkpoint {checkpoint_path} was trained with {k}={manifest.get(k)!r}, this run has {v!r}")
+        old = manifest.get("attack_prior_history") or [{"from_iteration": 0, "attack_prior": manifest.get("attack_prior")}]
+        prior_history[:] = old + ([{"from_iteration": int(s.iteration), "attack_prior": float(attack_prior)}]
+                                  if old[-1]["attack_prior"] != attack_prior else [])
         return s
 
     state, history = train_resumable(
