@@ -134,6 +134,13 @@ def test_train_exports_to_the_jax_antagonist_is_deterministic_and_resumes(hopper
     assert int(st3.iteration) == 3 and len(hist3) == 1
     with pytest.raises(CheckpointError, match="budget"):
         train_host_antagonist(longer, "hopper", vp, activation, 2, checkpoint_path=ckpt, resume=True, **kw)
+    weaker = PPOConfig(**{**cfg.__dict__, "total_steps": 64 * 4})  # a second phase with a weaker prior
+    train_host_antagonist(weaker, "hopper", vp, activation, 1, checkpoint_path=ckpt, resume=True,
+                          **{**kw, "attack_prior": 0.03})
+    from cpjax.checkpoint import load_manifest
+
+    assert load_manifest(ckpt)["attack_prior_history"] == [{"from_iteration": 0, "attack_prior": 0.3},
+                                                           {"from_iteration": 3, "attack_prior": 0.03}]
 
 
 def test_study_backend_host_trains_saves_and_the_mjx_evaluator_runs_it(tmp_path):
