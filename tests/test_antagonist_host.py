@@ -9,8 +9,8 @@ import pytest
 from cpjax import zoo
 from cpjax.agents.ppo.train import PPOConfig
 from cpjax.attacks import antagonist as ant_lib
-from cpjax.attacks.antagonist.host_env import HostAttackEnv, NumpyVictim, budget_features_np
-from cpjax.attacks.antagonist.host_train import (
+from cpjax.studies.antagonist_host_env import HostAttackEnv, NumpyVictim, budget_features_np
+from cpjax.studies.antagonist_host import (
     _NumpyAntagonist, bernoulli_kl, export_host_antagonist, host_evaluate_antagonist, masked_log_prob, spread_logit,
     train_host_antagonist)
 from cpjax.checkpoint import CheckpointError

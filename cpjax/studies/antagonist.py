@@ -156,7 +156,7 @@ class BudgetsConfig:
 
     def attack_logit(self, n: int, max_steps: int) -> float:
         """The initial attack logit of antagonist N (``--attack-rate`` or ``--init-attack-logit``)."""
-        from cpjax.attacks.antagonist.host_train import spread_logit
+        from cpjax.studies.antagonist_host import spread_logit
 
         return spread_logit(n, max_steps, self.attack_rate) if self.attack_rate else self.init_attack_logit
 
@@ -297,7 +297,7 @@ def train_antagonists(cfg: BudgetsConfig, prep: Prepared, todo: list[int], path_
     cpu0 = time.process_time()
     times: dict[int, tuple[float, float]] = {}
     if cfg.backend == "host":
-        from cpjax.attacks.antagonist.host_train import export_host_antagonist, train_host_antagonist
+        from cpjax.studies.antagonist_host import export_host_antagonist, train_host_antagonist
 
         if prep.victim_manifest.get("algo") != "ppo":
             raise ValueError(f"--backend host needs a PPO victim, {prep.victim_path} is {prep.victim_manifest.get('algo')!r}")
