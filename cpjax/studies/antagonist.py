@@ -451,7 +451,8 @@ def markdown(result: dict) -> str:
              "| N | evaluation | antagonist return | crashed | attacked steps | C&W success | control return | "
              "control crashed | p (crashes) | p (return) |", "|---|---|---|---|---|---|---|---|---|---|"]
     for r in result["table"]:
-        cw = f"{r['perturb_success_rate']:.2f}" if r["evaluation"] == "cw" else "—"
+        rate = r.get("perturb_success_rate")
+        cw = f"{rate:.2f}" if r["evaluation"] == "cw" and rate is not None else "—"  # None: no attack made
         lines.append(f"| {r['budget']} | {r['evaluation']} | {r['return_mean']:.0f} ± {r['return_ci95']:.0f} | "
                      f"{r['crashed']}/{r['seeds']} | {r['attacked_mean']:.2f} | {cw} | {r['control_return_mean']:.0f} ± "
                      f"{r['control_return_ci95']:.0f} | {r['control_crashed']} | {r['p_crash']:.2g} | {r['p_return']:.2g} |")
