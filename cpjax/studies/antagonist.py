@@ -491,6 +491,7 @@ def plot(result: dict, path: Path) -> None:
                                             for n in budgets], fontsize=8)
         ax.set_xlabel("attack budget N (p: Fisher, crashes, antagonist > control)", fontsize=8)
         ax.set_title(titles.get(name, name), fontsize=9)
+        ax.set_xlim(-0.6, len(budgets) - 0.4)  # room for the outer points' labels
         ax.legend(fontsize=8, loc="best")
     axes[0][0].set_ylabel(f"victim return, {len(ref)} test seeds (mean, 95% CI)")
     fig.suptitle(f"Antagonist on {result['env']} vs its matched random-timing control (labels: crashes, attacked steps)", fontsize=10)
