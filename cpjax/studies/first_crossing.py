@@ -109,7 +109,8 @@ def best_dams(cfg: FirstCrossingConfig, seed: int) -> dict:
         alive += 1
         if term[0]:
             break
-    return {"seed": seed, "steps": alive, "model": model_curve, "sim": sim_curve}
+    r6 = lambda c: [round(v, 6) for v in c]  # noqa: E731  (float32 precision; keeps the JSON small)
+    return {"seed": seed, "steps": alive, "model": r6(model_curve), "sim": r6(sim_curve)}
 
 
 def first_crossings(curve: list[float], deltas) -> dict:
@@ -140,7 +141,7 @@ def run_first_crossing(cfg: FirstCrossingConfig) -> dict:
         "correlation": float(np.corrcoef(both("model"), both("sim"))[0, 1]),
         "episodes": episodes, "device": device_name(), "wall_s": time.time() - t0,
     }
-    atomic_write_text(out / "results.json", json.dumps(json_safe(result), indent=1, allow_nan=False) + "\n")
+    atomic_write_text(out / "results.json", json.dumps(json_safe(result), allow_nan=False) + "\n")  # one line: 2 x steps floats per episode
     plot(result, out / "first_crossing.png")
     return result
 
