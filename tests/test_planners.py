@@ -169,13 +169,14 @@ def test_swept_values_are_traced(name):
 
 # ---------------------------------------------------------------------------- the lean rollout
 def test_lean_rollout_equals_the_trace():
-    """The lean rollout (observes M - n_forced + 1 times) gives the trace's last row: bit for bit with
-    the learned model, to float tolerance with the simulator (the cliff env, then the driving env)."""
+    """The lean rollout (observes M - n_forced + 1 times) gives the trace's last row, to float rounding:
+    two differently compiled programs may fuse differently (CI once saw 1.8e-7 with the learned
+    model), so not bit for bit (the cliff env, then the driving env)."""
     model = LearnedModel(2, SPACE, hidden=(16, 16))
     mp = model.init_params(jax.random.key(3))
     mp = mp.replace(net=jax.tree.map(lambda x: x + 0.3 * jax.random.normal(jax.random.key(4), x.shape), mp.net))
     cands = jnp.asarray(grid_actions(SPACE, 7))[:, None].repeat(2, 1) * jnp.array([1.0, -0.5])[None, :, None]
-    for pred, pp, z0, tol in [(model, mp, jnp.array([0.1, 2.0]), 0.0), (SimulatorPredictor(ENV), ENV.default_params, cliff_state(4)[0], 1e-6)]:
+    for pred, pp, z0, tol in [(model, mp, jnp.array([0.1, 2.0]), 1e-6), (SimulatorPredictor(ENV), ENV.default_params, cliff_state(4)[0], 1e-6)]:
         cp = CriticalPoint(CPConfig(horizon_n=2, horizon_m=4), pred, POLICY, divergence_x, Enumerate(grid_actions(SPACE, 7), 2))
         for n_forced in (0, 2):
             lean = jax.jit(jax.vmap(lambda a: cp.rollout(pp, None, z0, a, n_forced)))(cands)

@@ -200,10 +200,13 @@ def test_a_critic_leaves_the_identity_of_tasks_without_one(tmp_path):
     from cpjax.studies.eps_table import EpsTableConfig, resolve_checkpoints, run_identity
 
     path = _fake_critic(tmp_path, "hopper")
-    plain = EpsTableConfig(envs=("hopper", "walker2d"), critic_attack=False)
-    with_critic = EpsTableConfig(envs=("hopper", "walker2d"), critic=(f"hopper={path}",))
+    # inverted_pendulum ships no critic (hopper, walker2d and halfcheetah do): its identity must not move
+    ip_eps = ("inverted_pendulum=0.05",)  # no literature ε for it: any value will do here
+    plain = EpsTableConfig(envs=("hopper", "inverted_pendulum"), eps=ip_eps, critic_attack=False)
+    with_critic = EpsTableConfig(envs=("hopper", "inverted_pendulum"), eps=ip_eps, critic=(f"hopper={path}",))
     a, b = (run_identity(c, resolve_checkpoints(c)) for c in (plain, with_critic))
-    assert a["config"] == b["config"] and a["tasks"]["walker2d"] == b["tasks"]["walker2d"]
+    assert a["config"] == b["config"] and a["tasks"]["inverted_pendulum"] == b["tasks"]["inverted_pendulum"]
+    assert "critic_sha256" not in b["tasks"]["inverted_pendulum"]
     assert "critic_sha256" not in a["tasks"]["hopper"] and "critic_sha256" in b["tasks"]["hopper"]
     assert {k: v for k, v in b["tasks"]["hopper"].items() if k != "critic_sha256"} == a["tasks"]["hopper"]
 
