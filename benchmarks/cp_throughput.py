@@ -146,6 +146,12 @@ def matmul_ceiling(size: int, repeats: int) -> dict:
     return best
 
 
+def steering_grid(k_want: int) -> Enumerate:
+    """N = 2 enumeration of an A x A steering grid, A^2 closest to ``k_want`` (A >= 2)."""
+    a = max(2, round(math.sqrt(k_want)))
+    return Enumerate(np.linspace(-1, 1, a, dtype=np.float32)[:, None], horizon=2)
+
+
 def driving_state(s, steps: int = 10):
     """A state along the victim's own trajectory (seed 0)."""
     obs, state = s.env.reset(jax.random.key(0), s.env_params)
@@ -194,8 +200,7 @@ def bench_learned(cfg: BenchConfig, ceiling: float) -> list[dict]:
     rows = []
     for m in _ints(cfg.ms):
         for k_want in _ints(cfg.ks):
-            a = max(2, round(math.sqrt(k_want)))
-            planner = Enumerate(np.linspace(-1, 1, a, dtype=np.float32)[:, None], horizon=2)
+            planner = steering_grid(k_want)
             cp = CriticalPoint(CPConfig(horizon_n=2, horizon_m=m, memory_budget_mb=cfg.memory_budget_mb),
                                s.scheduler.predictor, s.policy, s.scheduler.divergence, planner)
             k = planner.num_candidates
@@ -425,8 +430,7 @@ def bench_memory(cfg: BenchConfig) -> dict:
     until one does not fit: the largest chunk that fits and the throughput of each."""
     s = zoo.build_cp_attack("driving", predictor="model", n=2, m=2, perturbation="force")
     state, obs = driving_state(s)
-    a = max(2, round(math.sqrt(max(_ints(cfg.ks)))))
-    planner = Enumerate(np.linspace(-1, 1, a, dtype=np.float32)[:, None], horizon=2)
+    planner = steering_grid(max(_ints(cfg.ks)))
     params = CPParams(delta=jnp.float32(0.05), predictor=s.predictor_params)
     stats = getattr(jax.devices()[0], "memory_stats", lambda: None)()
     out = {"k": planner.num_candidates, "m": 2, "rows": [], "largest_chunk_that_fits": None,
@@ -476,8 +480,7 @@ def bench_roofline(cfg: BenchConfig, ceiling: float) -> dict:
     s = zoo.build_cp_attack("driving", predictor="model", n=2, m=2, perturbation="force")
     state, obs = driving_state(s)
     mp, vp = s.predictor_params, s.victim_params
-    a = max(2, round(math.sqrt(cfg.profile_k)))
-    planner = Enumerate(np.linspace(-1, 1, a, dtype=np.float32)[:, None], horizon=2)
+    planner = steering_grid(cfg.profile_k)
     k = planner.num_candidates
     bw = memory_bandwidth(cfg.bandwidth_mb, cfg.repeats)
     out = {"k": k, "bandwidth": bw, "ceiling_flops_per_s": ceiling, "rows": []}
