@@ -20,7 +20,7 @@ from cpjax.envs.tracks import TRACK_SPECS
 from cpjax.models.dynamics import LearnedModel, SimulatorPredictor
 from cpjax.planners.enumerate import Enumerate, RandomShooting
 from cpjax.studies.torcs_cp import SteeringLevels
-from cpjax.studies.torcs_sim2sim import SimuV2Tyres
+from cpjax.studies.torcs_sim2sim import PreFixTyres
 from cpjax.types import BoxSpace, DiscreteSpace, StaticArray
 from fakes import CliffEnv
 
@@ -58,7 +58,7 @@ def test_driving_env_compares_its_configuration():
     assert DrivingEnv() != DrivingEnv(discrete_actions=7)
     assert DrivingEnv() != DrivingEnv(frame_skip=1)
     assert DrivingEnv() != DrivingEnv(tracks=("oval",))
-    assert SimuV2Tyres() != DrivingEnv() and _same(SimuV2Tyres(), SimuV2Tyres())  # the class counts
+    assert PreFixTyres() != DrivingEnv() and _same(PreFixTyres(), PreFixTyres())  # the class counts
     assert DrivingEnv(discrete_actions=7).name == "driving-discrete"
     with pytest.raises(ValueError, match="unknown tracks"):
         DrivingEnv(tracks=("nurburgring",))

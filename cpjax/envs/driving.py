@@ -4,19 +4,22 @@ Physics.  A dynamic bicycle model in Frenet coordinates along the track axis: ar
 lateral offset ``d`` (left > 0), heading error ``mu`` (car heading minus axis heading,
 counter-clockwise > 0), body-frame velocities ``vx, vy`` (forward, left) and yaw rate ``r``, so
 ``trackPos = d / half_width`` and ``angle = mu`` are exact state variables.  Lateral tyre forces
-follow TORCS's simuv2 tyre curve (``wheel.cpp``):
-``mu_road * Fz * sin(C atan(B (1 - E) a + E atan(B a))))`` with ``C = 2 - 2 asin(dynamic
-friction) / pi`` and ``B = stiffness / C``; past its peak slip (about 0.26 rad) an axle keeps 80 %
-of its peak grip ("dynamic friction").  simuv2 also multiplies the force by a skid factor
-``1 + 0.4 min(s, 1.5)`` (wheel.cpp:257), so TORCS keeps 100-112 % past the peak; that term, load
-sensitivity and sin(slip) as the curve's argument are not modelled yet (the sim-to-sim comparison in
-``results/torcs/sim_to_sim.json``: this env under-responds to steering by 1.2-1.9x).
+follow TORCS's simuv2 tyres (``wheel.cpp``): ``mu_eff * Fz * sin(C atan(B (1 - E) s + E atan(B s)))) *
+(1 + 0.4 min(|s|, 1.5))`` with the slip ``s = sin(slip angle)`` (wheel.cpp:237), ``C = 2 - 2
+asin(dynamic friction) / pi``, ``B = stiffness / C``, the skid factor 0.4 (wheel.cpp:257,
+categories.cpp:32: past the curve's peak an axle keeps 100-112 % of its peak force) and simuv2's
+load sensitivity ``mu_eff = mu (0.8 + 0.8 exp(ln(1/4) Fz / (1.2 Fz_static)))`` (wheel.cpp:49-51, 91,
+260; per axle here, per wheel in TORCS).  These three terms, simuv2's yaw inertia (car.cpp:66-68) and
+its 2 ms physics step were found missing by the sim-to-sim comparison against real TORCS
+(``cpjax.studies.torcs_sim2sim``: before them this env under-responded to steering by 1.2-1.9x)
 
 Control loop (gym_torcs / TORCS).  TORCS calls a robot every ``robot_dt = 0.02`` s and limits how
 fast the front wheels turn (``max steer speed``); one env step holds the agent's command for
 ``frame_skip`` robot calls (default 5, so one step is 0.1 s; ``DrivingEnv(frame_skip=1)`` is
 gym_torcs's loop).  Every constant's source is next to it in :class:`DrivingParams`; the car is
-TORCS's ``car1-trb1``.  Not modelled: load transfer, longitudinal slip, suspension; aerodynamic downforce and drag are TORCS's (speed-dependent axle loads).
+TORCS's ``car1-trb1``; physics substeps are simuv2's 2 ms (``substeps=10`` per robot call).  Not
+modelled: load transfer, longitudinal slip, suspension; aerodynamic downforce and drag are TORCS's
+(speed-dependent axle loads).
 
 Ablation (off by default).  ``slide_grip < 1`` turns on a *slide memory* that TORCS does not have:
 an axle pushed past its peak slip keeps only ``slide_grip`` of its grip until its slip falls below
@@ -113,10 +116,9 @@ class DrivingParams:
     reward_scale: float = 0.1  # reward = reward_scale * vx[m/s] * (cos(angle) - |trackPos|)
     # car: TORCS car1-trb1.xml (and simuv2 where it derives a value)
     mass: float = 1150.0  # kg, "mass"
-    inertia: float = 1437.0  # yaw inertia, kg m^2: m * gcfr * (L^2 + W^2) / 12 with "mass repartition
-    #   coefficient" 0.62, length 4.52 m, width 1.94 m.  simuv2's car.cpp:66-68 computes
-    #   m (W^2 + k^2 L^2) / 12 = 1113 instead (found by the sim-to-sim comparison, results/torcs/
-    #   sim_to_sim.json); not applied yet: every driving result was measured with 1437
+    inertia: float = 1113.0  # yaw inertia, kg m^2: simuv2 car.cpp:66-68, m (W^2 + k^2 L^2) / 12 with the
+    #   "mass repartition coefficient" k = 0.62, length 4.52 m, width 1.94 m (before December 18 this
+    #   env used m k (L^2 + W^2) / 12 = 1437; the sim-to-sim comparison found it)
     lf: float = 1.27  # CG to front axle: axles at +1.22 / -1.42 m, "front-rear weight repartition"
     lr: float = 1.37  # 0.52 puts the CG 1.27 m behind the front axle
     friction: float = 1.6  # tyre "mu"
@@ -124,6 +126,11 @@ class DrivingParams:
     pacejka_br: float = 14.19  # rear tyres are the same
     pacejka_c: float = 1.4097  # C = 2 - 2 asin("dynamic friction" 0.8) / pi
     pacejka_e: float = 0.7  # E, simuv2's default "elasticity factor"
+    skid_factor: float = 0.4  # force x (1 + skid_factor min(|s|, 1.5)): simuv2 wheel.cpp:257, categories.cpp:32
+    #   simSkidFactor = {0.40, 0.35, 0.3, 0, 0}[skillLevel]; 1.3.7 never assigns skillLevel, so 0.40
+    load_min: float = 0.8  # load sensitivity mu (lfMin + (lfMax - lfMin) exp(lfK Fz / opLoad)), simuv2
+    load_max: float = 1.6  #   wheel.cpp:49-51 defaults lfMin 0.8, lfMax 1.6, opLoad 1.2 x the static load,
+    op_load: float = 1.2  #   lfK = ln((1 - lfMin) / (lfMax - lfMin)) (wheel.cpp:91); 1, 1 turns it off
     # aerodynamics (simuv2 aero.cpp / wing.cpp, car1-trb1 "Aerodynamics", "Front Wing", "Rear Wing"):
     # body "front / rear Clift" 0.69 / 0.70 N/(m/s)^2 at the axles, plus wing downforce
     # 4 * 1.23 * 0.645 * area * sin(angle) v^2 (front 0.25 m^2 at 6 deg, x = 2.20 m; rear 0.7 m^2 at
@@ -179,8 +186,22 @@ def _tyre_curve(b: Array, alpha: Array, p: DrivingParams) -> Array:
     return jnp.sin(p.pacejka_c * jnp.arctan(inner))
 
 
+def _lateral_fraction(b: Array, alpha: Array, p: DrivingParams) -> Array:
+    """simuv2's lateral force per unit ``mu_eff * Fz`` at slip angle ``alpha`` (rad): the curve of
+    ``s = sin(alpha)`` times the skid factor ``1 + skid_factor * min(|s|, 1.5)`` (wheel.cpp:237-257)."""
+    slip = jnp.sin(alpha)
+    return _tyre_curve(b, slip, p) * (1.0 + p.skid_factor * jnp.minimum(jnp.abs(slip), 1.5))
+
+
+def _grip(p: DrivingParams, fz: Array, fz_static: Array) -> Array:
+    """simuv2's load-sensitive friction coefficient of an axle under load ``fz`` (N)."""
+    span = p.load_max - p.load_min
+    lf_k = jnp.log(jnp.maximum(1.0 - p.load_min, 1e-12) / jnp.maximum(span, 1e-12))
+    return p.friction * (p.load_min + span * jnp.exp(lf_k * fz / (p.op_load * fz_static)))
+
+
 def _inverse_tyre_curve(b: Array, u: Array, p: DrivingParams, iters: int = 20) -> Array:
-    """The slip angle below the peak at which the tyre curve gives ``u`` in [-1, 1] (bisection)."""
+    """The argument below the peak (the slip ``sin(alpha)``) at which the tyre curve gives ``u`` in [-1, 1] (bisection)."""
     peak = _peak_slip(b, p)
     lo, hi = jnp.zeros_like(u), jnp.broadcast_to(peak, jnp.shape(u))
 
@@ -195,7 +216,7 @@ def _inverse_tyre_curve(b: Array, u: Array, p: DrivingParams, iters: int = 20) -
 
 
 def _peak_slip(b: Array, p: DrivingParams, iters: int = 30) -> Array:
-    """Slip angle (rad) at which the tyre curve peaks: its inner term reaches tan(pi / 2C)."""
+    """The argument (the slip ``sin(alpha)``) at which the tyre curve peaks: its inner term reaches tan(pi / 2C)."""
     target = jnp.tan(jnp.pi / (2.0 * p.pacejka_c))
     inner = lambda a: b * (1.0 - p.pacejka_e) * a + p.pacejka_e * jnp.arctan(b * a)  # noqa: E731
 
@@ -232,7 +253,8 @@ class DrivingEnv:
         ``DiscreteSpace(n)`` whose index ``i`` steers ``linspace(-1, 1, n)[i]``.
       frame_skip: robot calls (of ``params.robot_dt`` = 0.02 s each) one env step holds the
         agent's command for (static; 1 is gym_torcs's loop, the default 5 makes a step 0.1 s).
-      substeps: Euler substeps per robot call (static; 2 gives 10 ms steps; simuv2 steps at 2 ms).
+      substeps: Euler substeps per robot call (static; the default 10 gives simuv2's 2 ms steps,
+        ``RCM_MAX_DT_SIMU`` in TORCS's ``raceman.h``; before December 18 it was 2).
       tracks: names from ``cpjax.envs.tracks.TRACK_SPECS`` (default, or ``None``: all); track id =
         index.
     Raises:
@@ -241,7 +263,7 @@ class DrivingEnv:
 
     discrete_actions: int | None = None
     frame_skip: int = 5
-    substeps: int = 2
+    substeps: int = 10
     tracks: tuple[str, ...] | None = None
 
     obs_dim: ClassVar[int] = OBS_DIM
@@ -349,15 +371,17 @@ class DrivingEnv:
         alpha_f = wheel_angle - jnp.arctan2(state.vy + p.lf * state.r, vx)
         alpha_r = -jnp.arctan2(state.vy - p.lr * state.r, vx)
         fz_f, fz_r = _axle_loads(p, state.vx)
-        fy_f = state.grip_f * p.friction * fz_f * _tyre_curve(p.pacejka_bf, alpha_f, p)
-        fy_r = state.grip_r * p.friction * fz_r * _tyre_curve(p.pacejka_br, alpha_r, p)
+        fz0_f, fz0_r = _axle_loads(p, 0.0)
+        fy_f = state.grip_f * _grip(p, fz_f, fz0_f) * fz_f * _lateral_fraction(p.pacejka_bf, alpha_f, p)
+        fy_r = state.grip_r * _grip(p, fz_r, fz0_r) * fz_r * _lateral_fraction(p.pacejka_br, alpha_r, p)
         return fy_f, fy_r, alpha_f, alpha_r
 
     def grip_usage(self, state: DrivingState, wheel_angle: Array, p: DrivingParams) -> Array:
         """The larger fraction of its full grip either axle uses (scalar in ``[0, 1]``)."""
         fy_f, fy_r, _, _ = self.tyre_forces(state, wheel_angle, p)
         fz_f, fz_r = _axle_loads(p, state.vx)
-        return jnp.maximum(jnp.abs(fy_f) / fz_f, jnp.abs(fy_r) / fz_r) / p.friction
+        fz0_f, fz0_r = _axle_loads(p, 0.0)
+        return jnp.maximum(jnp.abs(fy_f) / (fz_f * _grip(p, fz_f, fz0_f)), jnp.abs(fy_r) / (fz_r * _grip(p, fz_r, fz0_r)))
 
     def _substep(self, state: DrivingState, command: Array, accel: Array, h: Array, p: DrivingParams):
         """One semi-implicit Euler substep of length ``h`` seconds.
@@ -384,8 +408,9 @@ class DrivingEnv:
         def slide_memory(grip, alpha, b):
             peak = _peak_slip(b, p)
             regained = jnp.minimum(grip + h * (1.0 - p.slide_grip) / p.regain_time, 1.0)
-            grip = jnp.where(jnp.abs(alpha) < p.regain_slip * peak, regained, grip)
-            return jnp.where(jnp.abs(alpha) > peak, p.slide_grip, grip)
+            slip = jnp.abs(jnp.sin(alpha))  # the curve's argument
+            grip = jnp.where(slip < p.regain_slip * peak, regained, grip)
+            return jnp.where(slip > peak, p.slide_grip, grip)
 
         hw = self.table.half_width
         return state.replace(
@@ -550,9 +575,11 @@ def reference_controller(env: DrivingEnv, state: DrivingState, params: DrivingPa
     kappa = env.curvature(state.track, jnp.mod(state.s + 0.2 * v, env.track_length(state.track)))
     fz_f, fz_r = _axle_loads(params, v)
     lateral = params.mass * v**2 * kappa  # N, shared by the axles in proportion to the CG's position
-    u_f = jnp.clip(lateral * params.lr / wheelbase / (params.friction * fz_f), -0.98, 0.98)  # grip asked
-    u_r = jnp.clip(lateral * params.lf / wheelbase / (params.friction * fz_r), -0.98, 0.98)
-    slip = lambda b, u: _inverse_tyre_curve(b, u, params)  # noqa: E731
+    fz0_f, fz0_r = _axle_loads(params, 0.0)
+    u_f = jnp.clip(lateral * params.lr / wheelbase / (_grip(params, fz_f, fz0_f) * fz_f), -0.98, 0.98)  # grip asked
+    u_r = jnp.clip(lateral * params.lf / wheelbase / (_grip(params, fz_r, fz0_r) * fz_r), -0.98, 0.98)
+    # the curve's argument is sin(slip angle); the skid factor (< 1.1 below the peak) is left to the feedback
+    slip = lambda b, u: jnp.arcsin(_inverse_tyre_curve(b, u, params))  # noqa: E731
     feed_forward = wheelbase * kappa + slip(params.pacejka_bf, u_f) - slip(params.pacejka_br, u_r)
     omega, zeta = 1.0, 0.8
     course = state.mu + jnp.arctan2(state.vy, v)

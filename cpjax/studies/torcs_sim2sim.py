@@ -108,20 +108,11 @@ def _response(rows: np.ndarray, base: np.ndarray, dt: float = 0.02) -> dict:
             "survived_steps": int(len(rows))}
 
 
-class SimuV2Tyres(DrivingEnv):
-    """What-if: ``DrivingEnv`` plus the two simuv2 tyre terms it lacks (``driving.py`` is unchanged).
-
-    * the skid factor (``wheel.cpp:257``): the force times ``1 + min(s, 1.5) * simSkidFactor[skill]``,
-      ``simSkidFactor = {0.40, 0.35, 0.3, 0, 0}`` (``categories.cpp:32``); TORCS 1.3.7 never assigns
-      ``skillLevel`` (only simuv2 reads it), so every car has 0.40;
-    * load sensitivity (``wheel.cpp:260``): ``mu * (lfMin + (lfMax - lfMin) exp(lfK Fz / opLoad))``
-      with the defaults lfMin 0.8, lfMax 1.6, opLoad = 1.2 * the static load (``wheel.cpp:49-51``),
-      ``lfK = ln((1 - lfMin) / (lfMax - lfMin))`` (``wheel.cpp:91``), per axle here;
-    and simuv2's slip ``s = sin(slip angle)`` (``wheel.cpp:237``) as the curve's argument.
-    Equal only to a ``SimuV2Tyres`` of the same configuration (the dataclass's ``==`` compares classes).
-    """
-
-    skid_factor, lf_min, lf_max, op_load = 0.4, 0.8, 1.6, 1.2
+class PreFixTyres(DrivingEnv):
+    """The JAX env's tyres before the sim-to-sim fixes (December 18): the curve of the slip angle itself,
+    no skid factor, no load sensitivity.  With ``BEFORE_FIX_PARAMS`` and ``substeps=2`` it is the env every
+    driving result before that date was measured on.  Equal only to a ``PreFixTyres`` of the same
+    configuration (the dataclass's ``==`` compares classes)."""
 
     def tyre_forces(self, state, wheel_angle, p):
         from cpjax.envs.driving import _axle_loads, _tyre_curve
@@ -130,17 +121,12 @@ class SimuV2Tyres(DrivingEnv):
         alpha_f = wheel_angle - jnp.arctan2(state.vy + p.lf * state.r, vx)
         alpha_r = -jnp.arctan2(state.vy - p.lr * state.r, vx)
         fz_f, fz_r = _axle_loads(p, state.vx)
-        fz0_f, fz0_r = _axle_loads(p, 0.0)
-        lf_k = np.log((1.0 - self.lf_min) / (self.lf_max - self.lf_min))
+        fy_f = state.grip_f * p.friction * fz_f * _tyre_curve(p.pacejka_bf, alpha_f, p)
+        fy_r = state.grip_r * p.friction * fz_r * _tyre_curve(p.pacejka_br, alpha_r, p)
+        return fy_f, fy_r, alpha_f, alpha_r
 
-        def force(b, alpha, fz, fz0, grip):
-            slip = jnp.sin(alpha)
-            mu = p.friction * (self.lf_min + (self.lf_max - self.lf_min) * jnp.exp(lf_k * fz / (self.op_load * fz0)))
-            skid = 1.0 + self.skid_factor * jnp.minimum(jnp.abs(slip), 1.5)
-            return grip * mu * fz * _tyre_curve(b, slip, p) * skid
 
-        return (force(p.pacejka_bf, alpha_f, fz_f, fz0_f, state.grip_f),
-                force(p.pacejka_br, alpha_r, fz_r, fz0_r, state.grip_r), alpha_f, alpha_r)
+BEFORE_FIX_PARAMS = {"inertia": 1437.0}  # with PreFixTyres(substeps=2): the env before the fixes
 
 
 def jax_responses(seed: int, speed: float, steps: int, window: int, pulses, signs, params_over: dict | None = None,
@@ -188,26 +174,25 @@ def jax_responses(seed: int, speed: float, steps: int, window: int, pulses, sign
     return out
 
 
-RECOMMENDED_PARAMS = {"inertia": 1113.0}  # the one sourced fix that is a DrivingParams field (see the report)
 SIMUV2 = "torcs-1.3.7+dfsg/src/modules/simu/simuv2"
-RECOMMENDATIONS = [
-    {"constant": "DrivingParams.inertia", "now": 1437.0, "proposed": 1113.0, "unit": "kg m^2",
+APPLIED_FIXES = [  # found by this comparison, applied to cpjax.envs.driving on December 18
+    {"constant": "DrivingParams.inertia", "before": 1437.0, "now": 1113.0, "unit": "kg m^2",
      "source": f"{SIMUV2}/car.cpp:66-68: Iinv.z = 12 / (mass * (width^2 + k^2 * length^2)), k = 'mass repartition "
                "coefficient' 0.62 (car1-trb1.xml), length 4.52 m, width 1.94 m: 1150 (1.94^2 + 0.3844 * 4.52^2) / 12. "
                "The env has mass * k * (length^2 + width^2) / 12 (k not squared, applied to both terms)."},
-    {"constant": "new: skid factor on the tyre curve", "now": 0.0, "proposed": 0.4,
+    {"constant": "DrivingParams.skid_factor", "before": 0.0, "now": 0.4,
      "source": f"{SIMUV2}/wheel.cpp:257: F = curve(s) * (1 + min(s, 1.5) * simSkidFactor[skillLevel]); "
                f"{SIMUV2}/categories.cpp:32: simSkidFactor = {{0.40, 0.35, 0.3, 0, 0}}; skillLevel is never assigned in "
                "the 1.3.7 source (grep: only simuv2 reads it), so 0 -> 0.40: past the curve's peak an axle keeps "
                "~100-112 % of its peak force, not the 80 % the env's docstring states."},
-    {"constant": "new: tyre load sensitivity", "now": "none", "proposed": "mu * (0.8 + 0.8 * exp(ln(0.25) * Fz / (1.2 Fz_static)))",
+    {"constant": "DrivingParams.load_min / load_max / op_load", "before": "none", "now": "mu * (0.8 + 0.8 * exp(ln(0.25) * Fz / (1.2 Fz_static)))",
      "source": f"{SIMUV2}/wheel.cpp:49-51 (lfMin 0.8, lfMax 1.6, opLoad = 1.2 * weight0 defaults), :91 (lfK), :260; "
                "x1.05 at the static load, x1.03 at 100 km/h with the downforce (per axle; TORCS applies it per wheel, "
                "with the load transfer the env does not model)."},
-    {"constant": "DrivingEnv(substeps=...)", "now": 2, "proposed": 10, "unit": "Euler substeps per 0.02 s robot call",
+    {"constant": "DrivingEnv(substeps=...)", "before": 2, "now": 10, "unit": "Euler substeps per 0.02 s robot call",
      "source": "interfaces/raceman.h:56 RCM_MAX_DT_SIMU 0.002 (simuv2 steps at 2 ms; the env's docstring says 2 substeps "
                "= 10 ms are simuv2-like); at 10 ms the 20 ms wheel ramp of a 1-step pulse is integrated too coarsely"},
-    {"constant": "tyre slip argument", "now": "slip angle alpha (rad)", "proposed": "sin(alpha)",
+    {"constant": "tyre slip argument", "before": "slip angle alpha (rad)", "now": "sin(alpha)",
      "source": f"{SIMUV2}/wheel.cpp:237 (sy = sin(sa)), :253-256 (Bx = mfB * min(s, 1.5))"},
 ]
 
@@ -249,17 +234,12 @@ def main(out: str = "runs/torcs/sim_to_sim.json", seed: int = 3, speed_kmh: floa
 
     res = {"protocol": __doc__, "speed_target_kmh": speed_kmh, "dt_s": 0.02, "window_s": window * 0.02,
            "corner_target_lateral_accel": target, "torcs": torcs,
-           "jax": jax_entry("DrivingEnv(frame_skip=1), default params"),
-           "jax_recommended": jax_entry(f"DrivingEnv(frame_skip=1), params {RECOMMENDED_PARAMS}", RECOMMENDED_PARAMS),
-           "jax_recommended_simuv2_tyres": jax_entry(
-               f"SimuV2Tyres(frame_skip=1) (what-if: skid factor 0.4, load sensitivity, s = sin(slip)), params "
-               f"{RECOMMENDED_PARAMS}", RECOMMENDED_PARAMS, SimuV2Tyres(frame_skip=1)),
-           "jax_recommended_all": jax_entry(
-               f"SimuV2Tyres(frame_skip=1, substeps=10) (the tyre what-if at simuv2's 2 ms step), params "
-               f"{RECOMMENDED_PARAMS}", RECOMMENDED_PARAMS, SimuV2Tyres(frame_skip=1, substeps=10))}
-    res["straight_ratio_torcs_over"] = {k: ratios(res, k) for k in ("jax", "jax_recommended", "jax_recommended_simuv2_tyres",
-                                                                    "jax_recommended_all")}
-    res["recommendations"] = RECOMMENDATIONS
+           "jax": jax_entry("DrivingEnv(frame_skip=1), default params (with the simuv2 fixes)"),
+           "jax_before_fix": jax_entry(
+               f"PreFixTyres(frame_skip=1, substeps=2), params {BEFORE_FIX_PARAMS} (the env before the fixes)",
+               BEFORE_FIX_PARAMS, PreFixTyres(frame_skip=1, substeps=2))}
+    res["straight_ratio_torcs_over"] = {k: ratios(res, k) for k in ("jax", "jax_before_fix")}
+    res["applied_fixes"] = APPLIED_FIXES
     atomic_write_text(out, json.dumps(res, indent=1) + "\n")
     return res
 
