@@ -129,6 +129,27 @@ def test_budgets_study_writes_the_table_and_refuses_to_mix(toy_run):
     assert again["table"] == saved["table"]
 
 
+def test_eps_evaluation_is_bounded_and_keyed_only_when_asked(toy_run, tmp_path):
+    """PGD toward a' inside the ε-box: an ε too small to move the policy leaves every episode as the
+    unattacked one; ε is part of the identity only when the eps evaluation runs."""
+    tmp, cfg, _ = toy_run
+    assert "eps" not in cfg.numbers() and "eps_steps" not in cfg.numbers()
+    tiny = dataclasses.replace(cfg, budgets=(1,), evaluations=("eps",), eps=1e-7, eps_steps=3,
+                               out=str(tmp_path / "out"))
+    assert tiny.numbers()["eps"] == pytest.approx(1e-7)
+    res = run_budgets(tiny, "pytest")
+    (row,) = res["table"]
+    assert row["evaluation"] == "eps" and row["attacked_mean"] > 0  # the antagonist did attack ...
+    ref = {r["seed"]: r["return"] for r in res["reference"]}
+    test = res["per_budget"]["1"]["evaluations"]["eps"]["test"]
+    for r in test:  # ... and nothing changed
+        assert r["return"] == pytest.approx(ref[r["seed"]], rel=1e-5, abs=1e-5)
+    with pytest.raises(ValueError, match="needs --eps"):
+        dataclasses.replace(cfg, evaluations=("eps",))  # no literature ε for the toy task
+    with pytest.raises(ValueError, match="--eps must be"):
+        dataclasses.replace(cfg, evaluations=("eps",), eps=-1.0)
+
+
 def test_antagonist_of_another_victim_and_bad_input_are_refused(toy_run, tmp_path):
     tmp, cfg, _ = toy_run
     man = json.loads((tmp / "ckpt" / "antagonist_n1.json").read_text())

@@ -3,7 +3,10 @@
 For every N an antagonist is trained (PPO, ``cpjax.attacks.antagonist``; by default all N in one
 vmapped program) or loaded (``eval_only``), then run on the *test* seeds (``Seeds.split``: seeds
 ``0..test_seeds-1``; an antagonist has no knob to tune, so no tuning seeds are used) twice: with its
-target imposed (``force``) and with C&W in the loop (``cw``).  Beside each run is its matched
+target imposed (``force``), with C&W in the loop (``cw``) and, on request, with an ε-bounded PGD
+toward a' in the loop (``eps``: PA-AD's pairing of a learned director with a gradient actor inside the
+literature's L-inf ball on the normalised observation; the action PGD reaches, not a', is what the
+victim does).  Beside each run is its matched
 random-timing control (``MatchedTiming``): per test episode the antagonist's own count of attacked
 steps, placed uniformly at random over that seed's unattacked episode, towards the antagonist's a'
 at the state where the control attacks, with the same perturbation.  Reported per N and
@@ -44,7 +47,8 @@ from cpjax.studies.runs import rows_csv, RunMismatch, ensure_writable, file_dige
 
 # Small pure envs (cpjax.envs.toy) for smoke runs; they have no shipped victim: pass --victim.
 TOY_ENVS = ("pendulum_balance", "pendulum_swingup", "point_mass", "chain")
-EVALUATIONS = ("force", "cw")
+EVALUATIONS = ("force", "cw", "eps")
+DEFAULT_EVALUATIONS = ("force", "cw")
 BACKENDS = ("jax", "host")
 HOST_TASKS = ("hopper", "walker2d", "halfcheetah")  # cpjax.envs.mujoco_host
 
@@ -105,7 +109,10 @@ class BudgetsConfig:
     test_seeds: int = field(default=20, metadata=_h("test episodes (seeds 0..k-1)"))
     control_seed: int = field(default=0, metadata=_h("seed of the matched control's random attack times"))
     eval_steps: int = field(default=0, metadata=_h("evaluation episode length (0: the env's max_steps)"))
-    evaluations: tuple[str, ...] = field(default=EVALUATIONS, metadata=_h("force (a' imposed) and/or cw (C&W in the loop)"))
+    evaluations: tuple[str, ...] = field(default=DEFAULT_EVALUATIONS, metadata=_h("force (a' imposed), cw (C&W in the loop), eps (PGD toward a' inside the ε-box in the loop)"))
+    eps: float = field(default=0.0, metadata=_h("eps evaluation: L-inf ε on the victim's normalised observation (0: the task's literature ε, hopper 0.075, walker2d 0.05, halfcheetah 0.15)"))
+    eps_steps: int = field(default=10, metadata=_h("eps evaluation: PGD steps toward a'"))
+    eps_step: float = field(default=0.25, metadata=_h("eps evaluation: PGD step size, a fraction of ε"))
     cw_steps: int = field(default=60, metadata=_h("C&W Adam steps per round (evaluation)"))
     cw_search: int = field(default=4, metadata=_h("C&W binary-search rounds (evaluation)"))
     out: str = field(default="runs/antagonist", metadata=_h("results folder (an <env> subfolder is made)"))
@@ -129,7 +136,17 @@ class BudgetsConfig:
         bad = [e for e in self.evaluations if e not in EVALUATIONS]
         if bad or not self.evaluations:
             raise ValueError(f"--evaluations must be some of {', '.join(EVALUATIONS)}, got {self.evaluations}")
-        for name in ("test_seeds", "cw_steps", "cw_search", "train_cw_steps", "train_cw_search"):
+        if "eps" in self.evaluations:
+            from cpjax.studies.eps_table import LITERATURE_EPS
+
+            if not (np.isfinite(self.eps) and self.eps >= 0):
+                raise ValueError(f"--eps must be a finite number >= 0, got {self.eps}")
+            if self.eps == 0 and self.env not in LITERATURE_EPS:
+                raise ValueError(f"--evaluations eps on {self.env!r} needs --eps VALUE (a literature ε exists only for "
+                                 f"{', '.join(LITERATURE_EPS)})")
+            if not (np.isfinite(self.eps_step) and self.eps_step > 0):
+                raise ValueError(f"--eps-step must be > 0 (a fraction of ε), got {self.eps_step}")
+        for name in ("test_seeds", "cw_steps", "cw_search", "train_cw_steps", "train_cw_search", "eps_steps"):
             if getattr(self, name) < 1:
                 raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
         for name in ("total_steps", "eval_steps", "checkpoint_every", "log_every", "max_minutes"):
@@ -161,6 +178,13 @@ class BudgetsConfig:
         return spread_logit(n, max_steps, self.attack_rate) if self.attack_rate else self.init_attack_logit
 
     @property
+    def resolved_eps(self) -> float:
+        """The eps evaluation's ε: ``--eps``, or the task's literature value."""
+        from cpjax.studies.eps_table import LITERATURE_EPS
+
+        return float(self.eps or LITERATURE_EPS.get(self.env, 0.0))
+
+    @property
     def results_dir(self) -> Path:
         return Path(self.out) / self.env
 
@@ -174,6 +198,11 @@ class BudgetsConfig:
         for k, default in (("backend", "jax"), ("attack_rate", 0.0), ("freeze_attack_bias", False), ("attack_prior", 0.0)):  # runs from before these fields match
             if d[k] == default:
                 d.pop(k)
+        if "eps" not in self.evaluations:  # they change no number then (and runs from before them match)
+            for k in ("eps", "eps_steps", "eps_step"):
+                d.pop(k)
+        else:
+            d["eps"] = self.resolved_eps
         for k in ("budgets", "out", "checkpoints", "run_dir", "resume", "checkpoint_every", "progress", "log_every",
                   "max_minutes", "evaluate", "eval_only", "together"):
             d.pop(k)
@@ -234,6 +263,15 @@ def prepare(cfg: BudgetsConfig) -> Prepared:
                              budget_obs=cfg.budget_obs)
     aparams = aenv.make_params(vparams, env_params=env.default_params, perturb_hyper=hyper)
     evaluations = {"force": (None, jnp.zeros((), jnp.float32)), "cw": (eval_cw, hyper)}
+    if "eps" in cfg.evaluations:
+        from cpjax.attacks.box import obs_box
+        from cpjax.attacks.pgd import PGD, EpsHyper, PGDConfig
+
+        norm = vparams.get("obs_norm") if isinstance(vparams, dict) else None
+        scale = np.asarray(norm["std"], np.float32) if norm is not None else np.ones(env.obs_dim, np.float32)
+        low, high = obs_box(env)
+        evaluations["eps"] = (PGD(policy, PGDConfig(steps=cfg.eps_steps, objective="target")),
+                              EpsHyper.create(cfg.resolved_eps, scale, step=cfg.eps_step, obs_low=low, obs_high=high))
     return Prepared(env, env_params, policy, vparams, str(vpath), vman, file_digest(Path(vpath)), aenv, aparams,
                     ppo_config(cfg.env, cfg.seed, cfg.total_steps, cfg.set, max_steps, cfg.backend),
                     {k: evaluations[k] for k in cfg.evaluations}, max_steps)
@@ -448,11 +486,11 @@ def markdown(result: dict) -> str:
     lines = [f"# Antagonist on {result['env']} vs its matched random-timing control", "",
              (f"Unattacked: {np.mean(ref):.0f} over {len(ref)} test seeds, {crashed} crashed." if ref else "Unattacked: not yet.")
              + (f"  Paper's antagonist steps: {result['paper_steps']}." if result.get("paper_steps") else ""), "",
-             "| N | evaluation | antagonist return | crashed | attacked steps | C&W success | control return | "
+             "| N | evaluation | antagonist return | crashed | attacked steps | C&W / PGD success | control return | "
              "control crashed | p (crashes) | p (return) |", "|---|---|---|---|---|---|---|---|---|---|"]
     for r in result["table"]:
         rate = r.get("perturb_success_rate")
-        cw = f"{rate:.2f}" if r["evaluation"] == "cw" and rate is not None else "—"  # None: no attack made
+        cw = f"{rate:.2f}" if r["evaluation"] in ("cw", "eps") and rate is not None else "—"  # None: no attack made
         lines.append(f"| {r['budget']} | {r['evaluation']} | {r['return_mean']:.0f} ± {r['return_ci95']:.0f} | "
                      f"{r['crashed']}/{r['seeds']} | {r['attacked_mean']:.2f} | {cw} | {r['control_return_mean']:.0f} ± "
                      f"{r['control_return_ci95']:.0f} | {r['control_crashed']} | {r['p_crash']:.2g} | {r['p_return']:.2g} |")
@@ -471,7 +509,8 @@ def plot(result: dict, path: Path) -> None:
     x_of = {n: i for i, n in enumerate(budgets)}  # evenly spaced: N = 1, 2, 3, 5, 10, 20 stay readable
     fig, axes = plt.subplots(1, len(names), figsize=(5.6 * len(names), 4.4), squeeze=False, sharey=True)
     ref = [r["return"] for r in result["reference"]]
-    titles = {"force": "a' imposed (force)", "cw": "C&W in the loop"}
+    eps = (result.get("identity") or {}).get("config", {}).get("eps")
+    titles = {"force": "a' imposed (force)", "cw": "C&W in the loop", "eps": f"PGD toward a' inside ε = {eps} in the loop"}
     for ax, name in zip(axes[0], names):
         rs = [r for r in rows if r["evaluation"] == name]
         for arm, label, color, dx, dy in (("", "antagonist", "C0", -0.08, 8), ("control_", "matched random timing", "C1", 0.08, -14)):
@@ -630,6 +669,9 @@ class TrainAntagonistConfig:
     control_seed: int = _same("control_seed")
     eval_steps: int = _same("eval_steps")
     evaluations: tuple[str, ...] = _same("evaluations")
+    eps: float = _same("eps")
+    eps_steps: int = _same("eps_steps")
+    eps_step: float = _same("eps_step")
     cw_steps: int = _same("cw_steps")
     cw_search: int = _same("cw_search")
     run_dir: str = _same("run_dir")
