@@ -302,7 +302,7 @@ DIVERGENCES: dict[str, dict[str, Callable[[Array], Array]]] = {
 # edge), pendulum |angle| in rad (terminal at 0.2), hopper / walker2d distance-to-fall (1 = fallen),
 # halfcheetah 1 - cos(pitch) (1 = torso vertical).
 DELTA_GRIDS: dict[str, tuple[float, ...]] = {
-    "driving": (0.04, 0.06, 0.08, 0.1, 0.12, 0.15),
+    "driving": (0.02, 0.04, 0.06, 0.08, 0.1, 0.12, 0.15, 0.2, 0.3),  # the chosen Δ sat at both edges of 0.04-0.15 once the tyres were simuv2's
     "inverted_pendulum": (0.0, 0.01, 0.02, 0.05, 0.1),
     "hopper": (0.0, 0.1, 0.2, 0.4, 0.6, 0.8),
     "walker2d": (0.0, 0.1, 0.2, 0.4, 0.6, 0.8),

@@ -101,6 +101,41 @@ def unpad(tree: PyTree, b: int, axis: int = 0) -> PyTree:
     return jax.tree.map(lambda x: jax.lax.slice_in_dim(x, 0, b, axis=axis), tree)
 
 
+def call_chunked(fn: Callable, args: tuple, in_axes: Sequence[int | None], chunk: int, out_axis: Any = 0) -> Any:
+    """Calls a batched ``fn`` on fixed-size chunks of ``chunk`` entries (the last one padded with
+    copies of the last entry), one compiled shape for any batch, and joins the outputs along
+    ``out_axis`` (a tuple for a tuple output; ``None`` entries, and ``None`` outputs, pass through).
+
+    Why: XLA picks its kernels (GEMM blocking, vector widths) per batch size, so one entry's float
+    result depends on how many entries share its batch; chaotic dynamics (MuJoCo contacts) amplify
+    that to different returns and falls.  Through fixed chunks an entry's result is the same whichever
+    entries run beside it and however many there are (the order inside a chunk does not matter).
+    """
+    if chunk < 1:
+        raise ValueError(f"chunk must be >= 1, got {chunk}")
+    b = None
+    padded = []
+    for x, a in zip(args, in_axes):
+        if a is not None:
+            x, b = pad_batch(x, chunk, a)
+        padded.append(x)
+    if b is None:
+        return fn(*args)
+    total = b + (-b % chunk)
+    outs = [fn(*[x if a is None else jax.tree.map(lambda y, a=a, i=i: jax.lax.slice_in_dim(y, i, i + chunk, axis=a), x)
+                 for x, a in zip(padded, in_axes)])
+            for i in range(0, total, chunk)]
+
+    def join(ax, parts):
+        if ax is None or parts[0] is None:
+            return parts[0]
+        return unpad(jax.tree.map(lambda *ys: jnp.concatenate(ys, axis=ax), *parts), b, ax)
+
+    if isinstance(out_axis, tuple):
+        return tuple(join(ax, [o[j] for o in outs]) for j, ax in enumerate(out_axis))
+    return join(out_axis, outs)
+
+
 def shard_batch(tree: PyTree, mesh: Mesh, axis: int = 0, pad: bool = True) -> tuple[PyTree, int]:
     """Place a batch split over the mesh along ``axis``, padded to a multiple of the device count.
 

@@ -181,3 +181,31 @@ def test_the_grid_run_together_gives_the_per_value_results():
     per_value = study.run_grid("attack", seeds.tune, [knob(d) for d in grid], 1)
     assert [int(m.attacked.sum()) for m in per_value] == [int(study.run("attack", seeds.tune, knob(d), 1).attacked.sum())
                                                           for d in grid]
+
+
+def test_fixed_seed_chunks_make_a_seed_independent_of_its_neighbours():
+    """``Study(chunk=k)``: every call runs batches of exactly k seeds (one compiled shape), so a seed's
+    episode is bit for bit the same whichever and however many seeds run beside it."""
+    import dataclasses
+
+    from cpjax import zoo
+    from cpjax.agents.ppo.train import PPOConfig
+    from cpjax.envs.toy import PointMass
+
+    env = PointMass()
+    cfg = PPOConfig(actor_hidden=(16, 16), critic_hidden=(8,))
+    policy = zoo._victim_policy("ppo", dataclasses.asdict(cfg), env)
+    vp = policy.init(jax.random.key(3), env.obs_dim)
+    study = Study(env, env.default_params, policy, vp, RandomTiming(policy), None, None, max_steps=30, force=True,
+                  chunk=4)
+    few = {r["seed"]: r for r in study.reference([5, 0, 3])}
+    many = {r["seed"]: r for r in study.reference(list(range(11)))}
+    assert len({r["return"] for r in many.values()}) > 5  # the seeds differ, so misplaced rows would show
+    for s in (0, 3, 5):
+        assert few[s] == many[s]
+    assert study.compiles() == {"none": 1}  # 3 and 11 seeds: one shape of 4
+    whole = Study(env, env.default_params, policy, vp, RandomTiming(policy), None, None, max_steps=30, force=True)
+    assert whole.reference([0, 1, 2, 3]) == study.reference([0, 1, 2, 3])  # a full chunk is the plain batch
+    for bad in (-1, 1.5):
+        with pytest.raises(ValueError, match="chunk"):
+            Study(env, env.default_params, policy, vp, RandomTiming(policy), None, None, max_steps=30, chunk=bad)

@@ -27,7 +27,7 @@ import numpy as np
 
 from cpjax.attacks.baselines import MatchedTiming, matched_starts
 from cpjax.attacks.episode import AttackParams, EpisodeConfig, EpisodeMetrics, NoAttack, make_episode_fn
-from cpjax.sharding import call_padded, make_mesh, resolve_devices, shard_batched
+from cpjax.sharding import call_chunked, call_padded, make_mesh, resolve_devices, shard_batched
 from cpjax.studies.stats import fisher_exact, mean_ci, sign_flip_test
 
 TUNE_OFFSET = 10_000  # tuning seeds are TUNE_OFFSET + i, test seeds are i: never the same
@@ -153,6 +153,10 @@ class Study:
       max_steps: episode length; force: impose the target action instead of perturbing.
       devices: the seeds of each batch split over this many devices (``"all"`` or an int; the
         batch padded to a multiple of it, the padding dropped); 1: unsharded.
+      chunk: 0 runs every seed of a call in one batch; ``k > 0`` runs fixed batches of ``k`` seeds
+        (``cpjax.sharding.call_chunked``), so that a seed's episode is the same whichever seeds run
+        beside it (on a CPU, XLA's kernels, and with them the last bits of an MJX episode, change
+        with the batch size; hopper's return then moves by ~0.2 % and a fall can flip).
     """
 
     env: Any
@@ -165,10 +169,15 @@ class Study:
     max_steps: int
     force: bool = False
     devices: Any = 1
+    chunk: int = 0
     _fns: dict = field(default_factory=dict, repr=False)
 
     def __post_init__(self):
+        if int(self.chunk) != self.chunk or self.chunk < 0:
+            raise ValueError(f"chunk must be an int >= 0, got {self.chunk!r}")
         n = resolve_devices(self.devices)  # ValueError: not "all" / an int up to jax.device_count()
+        if n > 1 and self.chunk:
+            raise ValueError("chunk (fixed seed batches) and devices > 1 (sharded seeds) exclude each other")
         if n > 1 and getattr(getattr(self.scheduler, "cfg", None), "devices", 1) != 1:
             raise ValueError("shard either the seeds (Study devices) or the CP candidates (CPConfig.devices), not both")
         self._mesh = make_mesh(n) if n > 1 else None
@@ -184,6 +193,16 @@ class Study:
             self._fns[which] = jax.jit(fn)
         return self._fns[which]
 
+    def _call(self, which: str, args: tuple) -> EpisodeMetrics:
+        """The episode function on a batch: whole, in fixed chunks (``chunk``) or over the devices."""
+        if getattr(self, "_mesh", None) is not None:
+            m, _ = call_padded(self._fn(which), self._mesh, args, (0, None, None, 0), out_axis=(0, 1))
+        elif getattr(self, "chunk", 0):
+            m, _ = call_chunked(self._fn(which), args, (0, None, None, 0), self.chunk, out_axis=(0, 1))
+        else:
+            m, _ = self._fn(which)(*args)
+        return m
+
     def compiles(self) -> dict:
         """How many times each episode function compiled (1 each for a whole study)."""
         return {k: f._cache_size() for k, f in self._fns.items()}
@@ -197,11 +216,7 @@ class Study:
         hyper = self.perturb_hyper if hyper is None else hyper
         params = AttackParams(scheduler=broadcast(sched_params, b) if which != "control" else sched_params,
                               perturb=broadcast(hyper, b), budget=budget)
-        args = (keys, self.env_params, self.victim_params, params)
-        if getattr(self, "_mesh", None) is None:
-            m, _ = self._fn(which)(*args)
-        else:
-            m, _ = call_padded(self._fn(which), self._mesh, args, (0, None, None, 0), out_axis=(0, 1))
+        m = self._call(which, (keys, self.env_params, self.victim_params, params))
         return m
 
     def run_grid(self, which: str, seeds: Sequence[int], sched_params: Sequence[Any], budget,
@@ -217,11 +232,7 @@ class Study:
         params = AttackParams(scheduler=stack([broadcast(p, b) for p in sched_params]),
                               perturb=stack([broadcast(h, b) for h in hypers]),
                               budget=jnp.broadcast_to(jnp.asarray(budget, jnp.int32), (v * b,)))
-        args = (keys, self.env_params, self.victim_params, params)
-        if getattr(self, "_mesh", None) is None:
-            m, _ = self._fn(which)(*args)
-        else:
-            m, _ = call_padded(self._fn(which), self._mesh, args, (0, None, None, 0), out_axis=(0, 1))
+        m = self._call(which, (keys, self.env_params, self.victim_params, params))
         return [jax.tree.map(lambda x, i=i: x[i * b:(i + 1) * b] if jnp.ndim(x) else x, m) for i in range(v)]
 
     def reference(self, seeds: Sequence[int]) -> list[dict]:
