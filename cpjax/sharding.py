@@ -101,6 +101,18 @@ def unpad(tree: PyTree, b: int, axis: int = 0) -> PyTree:
     return jax.tree.map(lambda x: jax.lax.slice_in_dim(x, 0, b, axis=axis), tree)
 
 
+def _pad_args(args: tuple, in_axes: Sequence[int | None], multiple: int) -> tuple[list, int | None]:
+    """Every batched argument (``in_axes`` not None) padded to a multiple of ``multiple``; the batch's
+    original size (None when no argument is batched)."""
+    b = None
+    padded = []
+    for x, a in zip(args, in_axes):
+        if a is not None:
+            x, b = pad_batch(x, multiple, a)
+        padded.append(x)
+    return padded, b
+
+
 def call_chunked(fn: Callable, args: tuple, in_axes: Sequence[int | None], chunk: int, out_axis: Any = 0) -> Any:
     """Calls a batched ``fn`` on fixed-size chunks of ``chunk`` entries (the last one padded with
     copies of the last entry), one compiled shape for any batch, and joins the outputs along
@@ -113,12 +125,7 @@ def call_chunked(fn: Callable, args: tuple, in_axes: Sequence[int | None], chunk
     """
     if chunk < 1:
         raise ValueError(f"chunk must be >= 1, got {chunk}")
-    b = None
-    padded = []
-    for x, a in zip(args, in_axes):
-        if a is not None:
-            x, b = pad_batch(x, chunk, a)
-        padded.append(x)
+    padded, b = _pad_args(args, in_axes, chunk)
     if b is None:
         return fn(*args)
     total = b + (-b % chunk)
@@ -185,13 +192,7 @@ def shard_batched(fn: Callable, mesh: Mesh, in_axes: Sequence[int | None], out_a
 def call_padded(fn: Callable, mesh: Mesh, args: tuple, in_axes: Sequence[int | None], out_axis: Any = 0) -> Any:
     """Calls a :func:`shard_batched` ``fn`` on a batch of any size: pads the batched arguments to a
     multiple of the device count, and drops the padding from the outputs (along ``out_axis``)."""
-    n = mesh.devices.size
-    b = None
-    padded = []
-    for x, a in zip(args, in_axes):
-        if a is not None:
-            x, b = pad_batch(x, n, a)
-        padded.append(x)
+    padded, b = _pad_args(args, in_axes, mesh.devices.size)
     out = fn(*padded)
     if b is None:
         return out
