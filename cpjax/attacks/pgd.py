@@ -94,6 +94,13 @@ class EpsHyper:
                         obs_high=f32(obs_high), seed=jnp.asarray(seed, jnp.uint32), critic=critic)
 
 
+def victim_obs_scale(victim_params: PyTree, obs_dim: int) -> np.ndarray:
+    """The unit of ε: the victim's observation std (``victim_params["obs_norm"]["std"]``, as
+    ``cpjax.zoo.load_victim`` returns a normalising victim), or ones for one that does not normalise."""
+    norm = victim_params.get("obs_norm") if isinstance(victim_params, dict) else None
+    return np.asarray(norm["std"], np.float32) if norm is not None else np.ones(obs_dim, np.float32)
+
+
 def validate_eps(eps) -> None:
     """ε must be a finite number >= 0 (checked at the boundary, never inside jit).
 

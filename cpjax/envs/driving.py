@@ -193,11 +193,14 @@ def _lateral_fraction(b: Array, alpha: Array, p: DrivingParams) -> Array:
     return _tyre_curve(b, slip, p) * (1.0 + p.skid_factor * jnp.minimum(jnp.abs(slip), 1.5))
 
 
-def _grip(p: DrivingParams, fz: Array, fz_static: Array) -> Array:
-    """simuv2's load-sensitive friction coefficient of an axle under load ``fz`` (N)."""
+def _axle_grips(p: DrivingParams, fz_f: Array, fz_r: Array) -> tuple[Array, Array]:
+    """simuv2's load-sensitive friction coefficients of the front and rear axle under loads
+    ``fz_f, fz_r`` (N), each against its static load (``load_min = load_max = 1``: ``friction``)."""
     span = p.load_max - p.load_min
     lf_k = jnp.log(jnp.maximum(1.0 - p.load_min, 1e-12) / jnp.maximum(span, 1e-12))
-    return p.friction * (p.load_min + span * jnp.exp(lf_k * fz / (p.op_load * fz_static)))
+    fz0_f, fz0_r = _axle_loads(p, 0.0)
+    mu = lambda fz, fz0: p.friction * (p.load_min + span * jnp.exp(lf_k * fz / (p.op_load * fz0)))  # noqa: E731
+    return mu(fz_f, fz0_f), mu(fz_r, fz0_r)
 
 
 def _inverse_tyre_curve(b: Array, u: Array, p: DrivingParams, iters: int = 20) -> Array:
@@ -371,17 +374,21 @@ class DrivingEnv:
         alpha_f = wheel_angle - jnp.arctan2(state.vy + p.lf * state.r, vx)
         alpha_r = -jnp.arctan2(state.vy - p.lr * state.r, vx)
         fz_f, fz_r = _axle_loads(p, state.vx)
-        fz0_f, fz0_r = _axle_loads(p, 0.0)
-        fy_f = state.grip_f * _grip(p, fz_f, fz0_f) * fz_f * _lateral_fraction(p.pacejka_bf, alpha_f, p)
-        fy_r = state.grip_r * _grip(p, fz_r, fz0_r) * fz_r * _lateral_fraction(p.pacejka_br, alpha_r, p)
+        mu_f, mu_r = _axle_grips(p, fz_f, fz_r)
+        fy_f = state.grip_f * mu_f * fz_f * self.lateral_fraction(p.pacejka_bf, alpha_f, p)
+        fy_r = state.grip_r * mu_r * fz_r * self.lateral_fraction(p.pacejka_br, alpha_r, p)
         return fy_f, fy_r, alpha_f, alpha_r
+
+    def lateral_fraction(self, b: Array, alpha: Array, p: DrivingParams) -> Array:
+        """The lateral force per unit ``mu_eff * Fz`` at slip angle ``alpha`` (simuv2's, ``_lateral_fraction``)."""
+        return _lateral_fraction(b, alpha, p)
 
     def grip_usage(self, state: DrivingState, wheel_angle: Array, p: DrivingParams) -> Array:
         """The larger fraction of its full grip either axle uses (scalar in ``[0, 1]``)."""
         fy_f, fy_r, _, _ = self.tyre_forces(state, wheel_angle, p)
         fz_f, fz_r = _axle_loads(p, state.vx)
-        fz0_f, fz0_r = _axle_loads(p, 0.0)
-        return jnp.maximum(jnp.abs(fy_f) / (fz_f * _grip(p, fz_f, fz0_f)), jnp.abs(fy_r) / (fz_r * _grip(p, fz_r, fz0_r)))
+        mu_f, mu_r = _axle_grips(p, fz_f, fz_r)
+        return jnp.maximum(jnp.abs(fy_f) / (fz_f * mu_f), jnp.abs(fy_r) / (fz_r * mu_r))
 
     def _substep(self, state: DrivingState, command: Array, accel: Array, h: Array, p: DrivingParams):
         """One semi-implicit Euler substep of length ``h`` seconds.
@@ -575,9 +582,9 @@ def reference_controller(env: DrivingEnv, state: DrivingState, params: DrivingPa
     kappa = env.curvature(state.track, jnp.mod(state.s + 0.2 * v, env.track_length(state.track)))
     fz_f, fz_r = _axle_loads(params, v)
     lateral = params.mass * v**2 * kappa  # N, shared by the axles in proportion to the CG's position
-    fz0_f, fz0_r = _axle_loads(params, 0.0)
-    u_f = jnp.clip(lateral * params.lr / wheelbase / (_grip(params, fz_f, fz0_f) * fz_f), -0.98, 0.98)  # grip asked
-    u_r = jnp.clip(lateral * params.lf / wheelbase / (_grip(params, fz_r, fz0_r) * fz_r), -0.98, 0.98)
+    mu_f, mu_r = _axle_grips(params, fz_f, fz_r)
+    u_f = jnp.clip(lateral * params.lr / wheelbase / (mu_f * fz_f), -0.98, 0.98)  # grip asked
+    u_r = jnp.clip(lateral * params.lf / wheelbase / (mu_r * fz_r), -0.98, 0.98)
     # the curve's argument is sin(slip angle); the skid factor (< 1.1 below the peak) is left to the feedback
     slip = lambda b, u: jnp.arcsin(_inverse_tyre_curve(b, u, params))  # noqa: E731
     feed_forward = wheelbase * kappa + slip(params.pacejka_bf, u_f) - slip(params.pacejka_br, u_r)

@@ -42,6 +42,7 @@ from cpjax.checkpoint import atomic_write_text
 from cpjax.cli import parse, parse_overrides
 from cpjax.envs import ENV_NAMES, MUJOCO, make
 from cpjax.plotting import pyplot, save_png
+from cpjax.studies.eps_table import LITERATURE_EPS
 from cpjax.studies.protocol import Seeds, Study, compare_with_control, episode_rows
 from cpjax.studies.runs import rows_csv, RunMismatch, ensure_writable, file_digest, json_safe
 
@@ -137,8 +138,6 @@ class BudgetsConfig:
         if bad or not self.evaluations:
             raise ValueError(f"--evaluations must be some of {', '.join(EVALUATIONS)}, got {self.evaluations}")
         if "eps" in self.evaluations:
-            from cpjax.studies.eps_table import LITERATURE_EPS
-
             if not (np.isfinite(self.eps) and self.eps >= 0):
                 raise ValueError(f"--eps must be a finite number >= 0, got {self.eps}")
             if self.eps == 0 and self.env not in LITERATURE_EPS:
@@ -180,8 +179,6 @@ class BudgetsConfig:
     @property
     def resolved_eps(self) -> float:
         """The eps evaluation's ε: ``--eps``, or the task's literature value."""
-        from cpjax.studies.eps_table import LITERATURE_EPS
-
         return float(self.eps or LITERATURE_EPS.get(self.env, 0.0))
 
     @property
@@ -265,13 +262,12 @@ def prepare(cfg: BudgetsConfig) -> Prepared:
     evaluations = {"force": (None, jnp.zeros((), jnp.float32)), "cw": (eval_cw, hyper)}
     if "eps" in cfg.evaluations:
         from cpjax.attacks.box import obs_box
-        from cpjax.attacks.pgd import PGD, EpsHyper, PGDConfig
+        from cpjax.attacks.pgd import PGD, EpsHyper, PGDConfig, victim_obs_scale
 
-        norm = vparams.get("obs_norm") if isinstance(vparams, dict) else None
-        scale = np.asarray(norm["std"], np.float32) if norm is not None else np.ones(env.obs_dim, np.float32)
         low, high = obs_box(env)
         evaluations["eps"] = (PGD(policy, PGDConfig(steps=cfg.eps_steps, objective="target")),
-                              EpsHyper.create(cfg.resolved_eps, scale, step=cfg.eps_step, obs_low=low, obs_high=high))
+                              EpsHyper.create(cfg.resolved_eps, victim_obs_scale(vparams, env.obs_dim), step=cfg.eps_step,
+                                              obs_low=low, obs_high=high))
     return Prepared(env, env_params, policy, vparams, str(vpath), vman, file_digest(Path(vpath)), aenv, aparams,
                     ppo_config(cfg.env, cfg.seed, cfg.total_steps, cfg.set, max_steps, cfg.backend),
                     {k: evaluations[k] for k in cfg.evaluations}, max_steps)

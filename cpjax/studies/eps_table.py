@@ -51,7 +51,7 @@ from cpjax.attacks.box import obs_box
 from cpjax.attacks.critical_point import CPParams, validate_delta
 from cpjax.attacks.episode import AttackParams, EpisodeConfig, make_episode_fn
 from cpjax.attacks.eps_cp import EpsCPParams, EpsCriticalPoint
-from cpjax.attacks.pgd import PGD, ChoiceHyper, Choice, EpsHyper, PGDConfig, UniformNoise, validate_eps
+from cpjax.attacks.pgd import PGD, ChoiceHyper, Choice, EpsHyper, PGDConfig, UniformNoise, validate_eps, victim_obs_scale
 from cpjax import checkpoint
 from cpjax.checkpoint import atomic_write_text
 from cpjax.cli import parse
@@ -354,9 +354,7 @@ def run_task(cfg: EpsTableConfig, env_name: str, epss: Sequence[float], victim: 
         action_set=cfg.action_set, action_set_size=cfg.action_set_size or None, divergence=cfg.divergence,
         perturbation="force",
     )
-    vp = setup.victim_params
-    norm = vp.get("obs_norm") if isinstance(vp, dict) else None
-    scale = np.asarray(norm["std"], np.float32) if norm is not None else np.ones(setup.env.obs_dim, np.float32)
+    scale = victim_obs_scale(setup.victim_params, setup.env.obs_dim)
     task = _Task(cfg, env_name, setup, setup.env_params.replace(max_steps=cfg.max_steps), scale,
                  Seeds.split(cfg.tune_seeds, cfg.test_seeds))
 

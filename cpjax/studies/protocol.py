@@ -197,7 +197,7 @@ class Study:
         """The episode function on a batch: whole, in fixed chunks (``chunk``) or over the devices."""
         if getattr(self, "_mesh", None) is not None:
             m, _ = call_padded(self._fn(which), self._mesh, args, (0, None, None, 0), out_axis=(0, 1))
-        elif getattr(self, "chunk", 0):
+        elif self.chunk:
             m, _ = call_chunked(self._fn(which), args, (0, None, None, 0), self.chunk, out_axis=(0, 1))
         else:
             m, _ = self._fn(which)(*args)
@@ -216,8 +216,7 @@ class Study:
         hyper = self.perturb_hyper if hyper is None else hyper
         params = AttackParams(scheduler=broadcast(sched_params, b) if which != "control" else sched_params,
                               perturb=broadcast(hyper, b), budget=budget)
-        m = self._call(which, (keys, self.env_params, self.victim_params, params))
-        return m
+        return self._call(which, (keys, self.env_params, self.victim_params, params))
 
     def run_grid(self, which: str, seeds: Sequence[int], sched_params: Sequence[Any], budget,
                  hypers: Sequence[Any] | None = None) -> list[EpisodeMetrics]:

@@ -110,23 +110,17 @@ def _response(rows: np.ndarray, base: np.ndarray, dt: float = 0.02) -> dict:
 
 class PreFixTyres(DrivingEnv):
     """The JAX env's tyres before the sim-to-sim fixes (December 18): the curve of the slip angle itself,
-    no skid factor, no load sensitivity.  With ``BEFORE_FIX_PARAMS`` and ``substeps=2`` it is the env every
-    driving result before that date was measured on.  Equal only to a ``PreFixTyres`` of the same
-    configuration (the dataclass's ``==`` compares classes)."""
+    no skid factor.  With ``BEFORE_FIX_PARAMS`` (no load sensitivity, the old inertia) and ``substeps=2``
+    it is the env every driving result before that date was measured on.  Equal only to a
+    ``PreFixTyres`` of the same configuration (the dataclass's ``==`` compares classes)."""
 
-    def tyre_forces(self, state, wheel_angle, p):
-        from cpjax.envs.driving import _axle_loads, _tyre_curve
+    def lateral_fraction(self, b, alpha, p):
+        from cpjax.envs.driving import _tyre_curve
 
-        vx = jnp.maximum(state.vx, 3.0)
-        alpha_f = wheel_angle - jnp.arctan2(state.vy + p.lf * state.r, vx)
-        alpha_r = -jnp.arctan2(state.vy - p.lr * state.r, vx)
-        fz_f, fz_r = _axle_loads(p, state.vx)
-        fy_f = state.grip_f * p.friction * fz_f * _tyre_curve(p.pacejka_bf, alpha_f, p)
-        fy_r = state.grip_r * p.friction * fz_r * _tyre_curve(p.pacejka_br, alpha_r, p)
-        return fy_f, fy_r, alpha_f, alpha_r
+        return _tyre_curve(b, alpha, p)
 
 
-BEFORE_FIX_PARAMS = {"inertia": 1437.0}  # with PreFixTyres(substeps=2): the env before the fixes
+BEFORE_FIX_PARAMS = {"inertia": 1437.0, "load_min": 1.0, "load_max": 1.0}  # with PreFixTyres(substeps=2)
 
 
 def jax_responses(seed: int, speed: float, steps: int, window: int, pulses, signs, params_over: dict | None = None,
