@@ -89,6 +89,34 @@ def test_budget_never_exceeded_and_renewed_each_episode(hopper):
         HostAttackEnv("hopper", 1, NumpyVictim(vp, activation), 0, mjx_env=env)
 
 
+def test_perturb_in_the_loop_decides_what_an_attacked_victim_does(hopper):
+    """With ``perturb`` the attacked copies take what the perturbation reaches (not a'), the others
+    their own action; the perturbation is not run on a step without attacks; the ε-bounded PGD of
+    ``host_eps_actor`` at ε = 0 leaves the victim's action as it was."""
+    from cpjax.attacks.pgd import PGD, EpsHyper, PGDConfig, victim_obs_scale
+    from cpjax.studies.antagonist import host_eps_actor
+
+    env, policy, vp, activation = hopper
+    calls = []
+
+    def fake(obs, target):
+        calls.append(obs.shape)
+        return np.full_like(target, 0.25)
+
+    host = HostAttackEnv("hopper", 3, NumpyVictim(vp, activation), 1, mjx_env=env, perturb=fake)
+    host.reset()
+    own = host.victim(host._victim_obs)
+    *_, info = host.step(np.array([True, False, True]), -np.ones((3, host.act_dim)))
+    assert calls == [(3, env.obs_dim)]
+    np.testing.assert_allclose(info["victim_action"][[0, 2]], 0.25)
+    np.testing.assert_allclose(info["victim_action"][1], own[1])
+    host.step(np.zeros(3, bool), np.zeros((3, host.act_dim)))
+    assert len(calls) == 1  # no attack requested: the perturbation is not run
+    zero = host_eps_actor(policy, vp, PGD(policy, PGDConfig(steps=3)), EpsHyper.create(0.0, victim_obs_scale(vp, env.obs_dim)))
+    obs = host._victim_obs.astype(np.float32)
+    np.testing.assert_allclose(zero(obs, -np.ones((3, host.act_dim), np.float32)), host.victim(obs), atol=1e-5)
+
+
 def test_spread_logit_and_masked_log_prob():
     assert abs(jax.nn.sigmoid(spread_logit(2, 1000, 1.5)) - 0.003) < 1e-9
     assert spread_logit(600, 1000) == 0.0  # capped at p = 0.5
@@ -143,6 +171,10 @@ def test_train_exports_to_the_jax_antagonist_is_deterministic_and_resumes(hopper
                                                            {"from_iteration": 3, "attack_prior": 0.03}]
 
 
+def activation_of(prep):
+    return prep.victim_manifest["config"]["activation"]
+
+
 def test_study_backend_host_trains_saves_and_the_mjx_evaluator_runs_it(tmp_path):
     """``cpjax antagonists --backend host``: a tiny run saves an antagonist that the JAX evaluator
     loads and runs on MJX unchanged; bad combinations are refused; the new fields leave older
@@ -165,3 +197,20 @@ def test_study_backend_host_trains_saves_and_the_mjx_evaluator_runs_it(tmp_path)
         with pytest.raises(ValueError):
             dataclasses.replace(cfg, **bad)
     assert {"backend", "attack_rate", "attack_prior", "freeze_attack_bias"}.isdisjoint(BudgetsConfig().numbers())
+    # --mode eps: the director trained with the ε-bounded PGD in its loop; ε is then part of the
+    # identity and of the train state (resuming with another ε refuses)
+    eps = dataclasses.replace(cfg, mode="eps", eps_steps=2, out=str(tmp_path / "eps"))
+    assert eps.numbers()["eps"] == pytest.approx(0.075) and "eps" not in cfg.numbers()
+    path = run_budgets(eps)["trained"][0]
+    from cpjax.checkpoint import load_manifest
+
+    assert load_manifest(path)["train_eps"] == {"eps": 0.075, "pgd_steps": 2, "pgd_step": 0.25}
+    with pytest.raises(CheckpointError, match="perturb"):
+        run_budgets(dataclasses.replace(eps, eps=0.1, resume=True, total_steps=256))
+    with pytest.raises(CheckpointError, match="perturb"):  # a force-mode run never resumes an eps-mode state
+        from cpjax.studies.antagonist import prepare
+
+        prep = prepare(cfg)
+        train_host_antagonist(prep.ppo, "hopper", prep.victim_params, activation_of(prep), 1, mjx_env=prep.env,
+                              checkpoint_path=tmp_path / "run/antagonist_hopper_n1_host_eps_s0", resume=True,
+                              progress=False)

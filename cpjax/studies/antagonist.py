@@ -94,7 +94,7 @@ class BudgetsConfig:
 
     env: str = field(default="driving", metadata=_h(f"one of {', '.join(ENV_NAMES + TOY_ENVS)}"))
     budgets: tuple[int, ...] = field(default=(1, 2, 3, 5, 10, 20), metadata=_h("the N (attacked steps per episode)"))
-    mode: Literal["force", "perturb"] = field(default="force", metadata=_h("training mode (force: a' imposed, fast; perturb: C&W in the loop)"))
+    mode: Literal["force", "perturb", "eps"] = field(default="force", metadata=_h("training mode (force: a' imposed, fast; perturb: C&W in the loop; eps: PGD toward a' inside the ε-box in the loop, PA-AD's director with its gradient actor, ε as the eps evaluation's)"))
     total_steps: int = field(default=0, metadata=_h("env steps per N (0: the preset's)"))
     victim: str = field(default="", metadata=_h("victim checkpoint (default: the shipped one for --env)"))
     seed: int = field(default=0, metadata=_h("training seed"))
@@ -111,9 +111,9 @@ class BudgetsConfig:
     control_seed: int = field(default=0, metadata=_h("seed of the matched control's random attack times"))
     eval_steps: int = field(default=0, metadata=_h("evaluation episode length (0: the env's max_steps)"))
     evaluations: tuple[str, ...] = field(default=DEFAULT_EVALUATIONS, metadata=_h("force (a' imposed), cw (C&W in the loop), eps (PGD toward a' inside the ε-box in the loop)"))
-    eps: float = field(default=0.0, metadata=_h("eps evaluation: L-inf ε on the victim's normalised observation (0: the task's literature ε, hopper 0.075, walker2d 0.05, halfcheetah 0.15)"))
-    eps_steps: int = field(default=10, metadata=_h("eps evaluation: PGD steps toward a'"))
-    eps_step: float = field(default=0.25, metadata=_h("eps evaluation: PGD step size, a fraction of ε"))
+    eps: float = field(default=0.0, metadata=_h("eps evaluation and --mode eps: L-inf ε on the victim's normalised observation (0: the task's literature ε, hopper 0.075, walker2d 0.05, halfcheetah 0.15)"))
+    eps_steps: int = field(default=10, metadata=_h("eps evaluation and --mode eps: PGD steps toward a'"))
+    eps_step: float = field(default=0.25, metadata=_h("eps evaluation and --mode eps: PGD step size, a fraction of ε"))
     cw_steps: int = field(default=60, metadata=_h("C&W Adam steps per round (evaluation)"))
     cw_search: int = field(default=4, metadata=_h("C&W binary-search rounds (evaluation)"))
     out: str = field(default="runs/antagonist", metadata=_h("results folder (an <env> subfolder is made)"))
@@ -137,11 +137,11 @@ class BudgetsConfig:
         bad = [e for e in self.evaluations if e not in EVALUATIONS]
         if bad or not self.evaluations:
             raise ValueError(f"--evaluations must be some of {', '.join(EVALUATIONS)}, got {self.evaluations}")
-        if "eps" in self.evaluations:
+        if self.uses_eps:
             if not (np.isfinite(self.eps) and self.eps >= 0):
                 raise ValueError(f"--eps must be a finite number >= 0, got {self.eps}")
             if self.eps == 0 and self.env not in LITERATURE_EPS:
-                raise ValueError(f"--evaluations eps on {self.env!r} needs --eps VALUE (a literature ε exists only for "
+                raise ValueError(f"--evaluations eps / --mode eps on {self.env!r} needs --eps VALUE (a literature ε exists only for "
                                  f"{', '.join(LITERATURE_EPS)})")
             if not (np.isfinite(self.eps_step) and self.eps_step > 0):
                 raise ValueError(f"--eps-step must be > 0 (a fraction of ε), got {self.eps_step}")
@@ -163,8 +163,8 @@ class BudgetsConfig:
             raise ValueError("--freeze-attack-bias and --attack-prior are for --backend host")
         if self.attack_prior < 0:
             raise ValueError(f"--attack-prior must be >= 0, got {self.attack_prior}")
-        if self.backend == "host" and self.mode != "force":
-            raise ValueError("--backend host trains in force mode only (--mode force)")
+        if self.backend == "host" and self.mode == "perturb":
+            raise ValueError("--backend host trains with --mode force or --mode eps (C&W in the loop, --mode perturb, is --backend jax)")
         if self.attack_rate < 0:
             raise ValueError(f"--attack-rate must be >= 0, got {self.attack_rate}")
         if self.attack_rate and self.backend == "jax" and self.together and len(self.budgets) > 1:
@@ -175,6 +175,11 @@ class BudgetsConfig:
         from cpjax.studies.antagonist_host import spread_logit
 
         return spread_logit(n, max_steps, self.attack_rate) if self.attack_rate else self.init_attack_logit
+
+    @property
+    def uses_eps(self) -> bool:
+        """ε matters: the eps evaluation runs, or training has PGD in the loop."""
+        return "eps" in self.evaluations or self.mode == "eps"
 
     @property
     def resolved_eps(self) -> float:
@@ -195,7 +200,7 @@ class BudgetsConfig:
         for k, default in (("backend", "jax"), ("attack_rate", 0.0), ("freeze_attack_bias", False), ("attack_prior", 0.0)):  # runs from before these fields match
             if d[k] == default:
                 d.pop(k)
-        if "eps" not in self.evaluations:  # they change no number then (and runs from before them match)
+        if not (self.uses_eps and ("eps" in self.evaluations or not self.eval_only)):  # they change no number then (and runs from before them match)
             for k in ("eps", "eps_steps", "eps_step"):
                 d.pop(k)
         else:
@@ -255,12 +260,8 @@ def prepare(cfg: BudgetsConfig) -> Prepared:
     if hasattr(env_params, "max_steps"):
         env_params = env_params.replace(max_steps=max_steps)
     eval_cw, hyper = zoo.build_perturbation(policy, env, "cw", cfg.cw_steps, cfg.cw_search)
-    train_cw = CarliniWagner(policy, CWConfig(steps=cfg.train_cw_steps, search_steps=cfg.train_cw_search))
-    aenv = ant_lib.AttackEnv(env, policy, cfg.budgets[0], cfg.mode, train_cw if cfg.mode == "perturb" else None,
-                             budget_obs=cfg.budget_obs)
-    aparams = aenv.make_params(vparams, env_params=env.default_params, perturb_hyper=hyper)
     evaluations = {"force": (None, jnp.zeros((), jnp.float32)), "cw": (eval_cw, hyper)}
-    if "eps" in cfg.evaluations:
+    if cfg.uses_eps:
         from cpjax.attacks.box import obs_box
         from cpjax.attacks.pgd import PGD, EpsHyper, PGDConfig, victim_obs_scale
 
@@ -268,6 +269,15 @@ def prepare(cfg: BudgetsConfig) -> Prepared:
         evaluations["eps"] = (PGD(policy, PGDConfig(steps=cfg.eps_steps, objective="target")),
                               EpsHyper.create(cfg.resolved_eps, victim_obs_scale(vparams, env.obs_dim), step=cfg.eps_step,
                                               obs_low=low, obs_high=high))
+    if cfg.mode == "eps":  # the director trained with the ε-bounded PGD in its loop
+        train_pert, train_hyper = evaluations["eps"]
+    elif cfg.mode == "perturb":
+        train_pert, train_hyper = CarliniWagner(policy, CWConfig(steps=cfg.train_cw_steps, search_steps=cfg.train_cw_search)), hyper
+    else:
+        train_pert, train_hyper = None, hyper
+    aenv = ant_lib.AttackEnv(env, policy, cfg.budgets[0], "force" if cfg.mode == "force" else "perturb", train_pert,
+                             budget_obs=cfg.budget_obs)
+    aparams = aenv.make_params(vparams, env_params=env.default_params, perturb_hyper=train_hyper)
     return Prepared(env, env_params, policy, vparams, str(vpath), vman, file_digest(Path(vpath)), aenv, aparams,
                     ppo_config(cfg.env, cfg.seed, cfg.total_steps, cfg.set, max_steps, cfg.backend),
                     {k: evaluations[k] for k in cfg.evaluations}, max_steps)
@@ -305,6 +315,19 @@ class Trained(NamedTuple):
     manifest: dict
 
 
+def host_eps_actor(policy, victim_params, perturbation, hyper) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+    """``perturb(obs [B, obs_dim], target [B, act_dim]) -> [B, act_dim]`` for :class:`HostAttackEnv`: the
+    victim's actions on ``perturbation``'s observations toward the targets (jitted, vmapped; one
+    compile per batch size)."""
+
+    @jax.jit
+    def reached(obs, target):
+        adv = jax.vmap(lambda o, t: perturbation(victim_params, o, t, hyper).adv_obs)(obs, target)
+        return jax.vmap(lambda o: policy.act(victim_params, o))(adv)
+
+    return lambda obs, target: np.asarray(reached(jnp.asarray(obs, jnp.float32), jnp.asarray(target, jnp.float32)))
+
+
 def _one_budget(row: dict, n: int) -> dict:
     key = f"/n{n}"
     out = {k[: -len(key)]: v for k, v in row.items() if k.endswith(key)}
@@ -335,14 +358,20 @@ def train_antagonists(cfg: BudgetsConfig, prep: Prepared, todo: list[int], path_
 
         if prep.victim_manifest.get("algo") != "ppo":
             raise ValueError(f"--backend host needs a PPO victim, {prep.victim_path} is {prep.victim_manifest.get('algo')!r}")
+        host_perturb = {}
+        if cfg.mode == "eps":
+            host_perturb = dict(perturb=host_eps_actor(prep.policy, prep.victim_params, prep.aenv.perturbation,
+                                                        prep.aparams.perturb),
+                                perturb_identity={"kind": "pgd-target", "eps": cfg.resolved_eps, "steps": cfg.eps_steps,
+                                                  "step": cfg.eps_step})
         for n in todo:
-            ckpt = Path(cfg.run_dir) / f"antagonist_{cfg.env}_n{n}_host_s{cfg.seed}"
+            ckpt = Path(cfg.run_dir) / f"antagonist_{cfg.env}_n{n}_host{'' if cfg.mode == 'force' else '_' + cfg.mode}_s{cfg.seed}"
             t_n, cpu_n = time.time(), time.process_time()
             trainer, state, history = train_host_antagonist(
                 prep.ppo, cfg.env, prep.victim_params, prep.victim_manifest["config"]["activation"], n,
                 init_attack_logit=cfg.attack_logit(n, prep.max_steps), budget_obs=cfg.budget_obs,
                 freeze_attack_bias=cfg.freeze_attack_bias, attack_prior=cfg.attack_prior,
-                checkpoint_path=ckpt, mjx_env=prep.env, **kw)
+                checkpoint_path=ckpt, mjx_env=prep.env, **host_perturb, **kw)
             runs.append((n, export_host_antagonist(trainer, state), state, history, ckpt))
             times[n] = (time.time() - t_n, time.process_time() - cpu_n)  # one after another: each its own
             say(f"N={n}: {times[n][0]:.1f} s, {times[n][1]:.1f} s CPU")
@@ -373,6 +402,8 @@ def train_antagonists(cfg: BudgetsConfig, prep: Prepared, todo: list[int], path_
             attack_prior=cfg.attack_prior,
             trained_together=list(todo) if cfg.together and cfg.backend == "jax" else [n],
             init_attack_logit=cfg.attack_logit(n, prep.max_steps),
+            **({"train_eps": {"eps": cfg.resolved_eps, "pgd_steps": cfg.eps_steps, "pgd_step": cfg.eps_step}}
+               if cfg.mode == "eps" else {}),
             history_tail=history[-3:], command=command, device=jax.devices()[0].device_kind,
             train_checkpoint=str(ckpt),
         )
@@ -648,7 +679,7 @@ class TrainAntagonistConfig:
     out: str = field(default="", metadata=_h("antagonist checkpoint (default: runs/antagonist/<env>/checkpoints/antagonist_n<N>; the shipped one: cpjax/checkpoints/<env>/antagonist_n<N>)"))
     results: str = field(default="runs/antagonist", metadata=_h("results folder (an <env> subfolder is made)"))
     env: str = _same("env")
-    mode: Literal["force", "perturb"] = _same("mode")
+    mode: Literal["force", "perturb", "eps"] = _same("mode")
     total_steps: int = _same("total_steps")
     victim: str = _same("victim")
     seed: int = _same("seed")

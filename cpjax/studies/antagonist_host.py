@@ -166,8 +166,11 @@ def train_host_antagonist(
     resume: bool = False,
     on_call: Callable[[HostPPOState, dict], Any] | None = None,
     mjx_env: MujocoEnv | None = None,
+    perturb: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
+    perturb_identity: dict | None = None,
 ) -> tuple[HostAntagonistTrainer, HostPPOState, list[dict]]:
-    """Train an antagonist for budget N on ``task``'s native-MuJoCo copy, force mode.
+    """Train an antagonist for budget N on ``task``'s native-MuJoCo copy, force mode (``a'`` imposed)
+    or with a perturbation in the loop (``perturb``).
 
     Args:
       config: PPO hyper-parameters (``num_envs`` host envs, ``rollout_len`` steps each per iteration;
@@ -185,6 +188,10 @@ def train_host_antagonist(
       budget_obs: the antagonist observes its remaining budget.
       normalize_reward, clip_reward, progress, checkpoint_path, checkpoint_every, resume, on_call,
         mjx_env: as :func:`cpjax.agents.ppo.host.train_host`.
+      perturb: :class:`HostAttackEnv`'s ``perturb`` (None: force mode); the learner still scores the
+        antagonist's own ``a'``, the env makes the victim take what the perturbation reaches.
+      perturb_identity: what defines ``perturb`` (e.g. ``{"kind": "pgd", "eps": 0.075, ...}``), recorded
+        in the checkpoint; resuming with another refuses.
     Returns:
       ``(trainer, state, history)``; history rows add ``attack_return`` (the antagonist's, ``-r``),
       ``victim_return``, ``fell`` (fraction of finished episodes ended by the health check),
@@ -194,7 +201,9 @@ def train_host_antagonist(
     """
     cfg = config
     env = HostAttackEnv(task, cfg.num_envs, NumpyVictim(victim_params, victim_activation), budget, seed=cfg.seed,
-                        max_steps=cfg.eval_steps, mjx_env=mjx_env, budget_obs=budget_obs)
+                        max_steps=cfg.eval_steps, mjx_env=mjx_env, budget_obs=budget_obs, perturb=perturb)
+    if (perturb is None) != (perturb_identity is None):
+        raise ValueError("train_host_antagonist: pass perturb and perturb_identity together")
     space = env.inner.mjx_env.action_space
     head = antagonist_head(space, cfg.init_log_std, init_attack_logit)
     nets = make_ppo_networks(space, cfg.actor_hidden, cfg.critic_hidden, cfg.activation, head=head)
@@ -306,6 +315,8 @@ def train_host_antagonist(
     extra = {"budget": int(budget), "init_attack_logit": float(init_attack_logit), "time_critic": bool(time_critic),
              "freeze_attack_bias": bool(freeze_attack_bias), "attack_prior": float(attack_prior),
              "budget_obs": bool(budget_obs), "normalize_reward": normalize_reward, "clip_reward": clip_reward}
+    if perturb_identity is not None:  # force-mode checkpoints from before this key match
+        extra["perturb"] = dict(perturb_identity)
 
     prior_history = [{"from_iteration": 0, "attack_prior": float(attack_prior)}]
 
@@ -317,7 +328,7 @@ def train_host_antagonist(
     def load():
         s, manifest = load_train_state(checkpoint_path, lambda: init(jax.random.key(0)), algo=ALGO, env_name=env.name,
                                        config=cfg)
-        for k, v in extra.items():  # attack_prior may change: a run can continue with a weaker prior
+        for k, v in {"perturb": None, **extra}.items():  # attack_prior may change: a run can continue with a weaker prior
             if k != "attack_prior" and manifest.get(k) != v:
                 raise CheckpointError(f"checkpoint {checkpoint_path} was trained with {k}={manifest.get(k)!r}, this run has {v!r}")
         old = manifest.get("attack_prior_history") or [{"from_iteration": 0, "attack_prior": manifest.get("attack_prior")}]
@@ -359,7 +370,7 @@ def host_evaluate_antagonist(trainer: HostAntagonistTrainer, state: HostPPOState
     """
     cfg, tenv = trainer.config, trainer.env
     env = HostAttackEnv(tenv.inner.name, episodes, tenv.victim, tenv.budget, seed=seed, max_steps=tenv.max_steps,
-                        mjx_env=tenv.inner.mjx_env, budget_obs=tenv.budget_obs)
+                        mjx_env=tenv.inner.mjx_env, budget_obs=tenv.budget_obs, perturb=tenv.perturb)
     fwd = _NumpyAntagonist(state.params, cfg.activation)
     stats = _NumpyStats(state.obs_stats)
     obs = env.reset()

@@ -10,7 +10,9 @@ numpy forward pass).  Per copy it keeps the attack counter; its observation, act
   :func:`budget_features_np` ``[(N - k) / N, 1.0 if k < N else 0.0]`` (``[obs_dim]`` without
   ``budget_obs``);
 * **action**: ``attack [B]`` bool (the Bernoulli's sample) and ``target [B, act_dim]`` (``a'``, clipped
-  into the victim's box); attacked iff ``attack`` and ``k < N``; then the victim takes ``a'``;
+  into the victim's box); attacked iff ``attack`` and ``k < N``; then the victim takes ``a'`` (force
+  mode), or, with ``perturb``, the action it takes on an observation perturbed toward ``a'`` (e.g. an
+  ε-bounded PGD: PA-AD's director trained with its gradient actor in the loop);
 * **reward** ``-r``; episodes end as in ``HostMujoco`` (health termination, ``max_steps``
   truncation) and reset inside :meth:`HostAttackEnv.step` with a fresh budget.
 
@@ -19,6 +21,8 @@ A policy trained here is evaluated in the MJX env by the JAX evaluator unchanged
 """
 
 from __future__ import annotations
+
+from typing import Callable
 
 import numpy as np
 
@@ -80,14 +84,19 @@ class HostAttackEnv:
       max_steps: episode length.
       mjx_env: the task's ``MujocoEnv`` (its model), built if None.
       budget_obs: append the budget features to the observation (``AttackEnv``'s default).
+      perturb: None (force mode: an attacked victim takes ``a'``), or
+        ``perturb(victim_obs [B, obs_dim], target [B, act_dim]) -> [B, act_dim]``, the actions the
+        victim takes on observations perturbed toward the targets (every row is computed; the
+        attacked rows are used), e.g. :func:`cpjax.studies.antagonist.host_eps_actor`.
     """
 
     def __init__(self, task: str, num_envs: int, victim: NumpyVictim, budget: int, *, seed: int = 0,
-                 max_steps: int = 1000, mjx_env: MujocoEnv | None = None, budget_obs: bool = True):
+                 max_steps: int = 1000, mjx_env: MujocoEnv | None = None, budget_obs: bool = True,
+                 perturb: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None):
         if isinstance(budget, bool) or int(budget) != budget or budget < 1:
             raise ValueError(f"HostAttackEnv budget must be an int >= 1, got {budget!r}")
         self.inner = HostMujoco(task, num_envs, seed=seed, max_steps=max_steps, mjx_env=mjx_env)
-        self.victim, self.budget, self.budget_obs = victim, int(budget), bool(budget_obs)
+        self.victim, self.budget, self.budget_obs, self.perturb = victim, int(budget), bool(budget_obs), perturb
         self.num_envs, self.max_steps = num_envs, max_steps
         self.victim_obs_dim, self.act_dim = self.inner.obs_dim, self.inner.act_dim
         self.obs_dim = self.victim_obs_dim + (2 if self.budget_obs else 0)
@@ -126,7 +135,10 @@ class HostAttackEnv:
         live = self.attack_num < self.budget
         attacked = np.asarray(attack, bool) & live
         own = self.victim(self._victim_obs)
-        action = np.where(attacked[:, None], np.clip(np.asarray(target, np.float32), -1.0, 1.0), own)
+        target = np.clip(np.asarray(target, np.float32), -1.0, 1.0)
+        if self.perturb is not None and attacked.any():  # the action the perturbation reaches, not a'
+            target = np.asarray(self.perturb(self._victim_obs.astype(np.float32), target), np.float32)
+        action = np.where(attacked[:, None], target, own)
         final_time = (self.inner.t + 1) / self.max_steps  # before HostMujoco resets a finished copy
         obs, r, term, trunc, final = self.inner.step(action)
         done = term | trunc
