@@ -122,6 +122,8 @@ VERBS: dict[str, tuple[str, str, str]] = {
                          "critical-moment accuracy of CP's predictors, with base rates"),
     "train-victim": ("cpjax.studies.training", "train_victim_main", "train a victim (DDPG / TD3 / PPO)"),
     "train-model": ("cpjax.studies.training", "train_model_main", "train CP's prediction model P(s, a) -> s'"),
+    "train-atari": ("cpjax.studies.atari_victim", "train_atari_main",
+                    "train an Atari pixel victim (PPO, the A3C network) on the real game"),
     "train-critic": ("cpjax.studies.critic", "train_critic_main",
                      "fit a critic Q(s, a) of a fixed MuJoCo victim (for the critic attack)"),
     "antagonists": ("cpjax.studies.antagonist", "budgets_main",

@@ -64,7 +64,11 @@ def _victim_policy(algo: str, config: dict, env: Env) -> Policy:
         nets = make_ddpg_networks(env.action_space.act_dim, cfg.actor_hidden, cfg.critic_hidden, cfg.activation,
                                   2 if cfg.td3 else 1)
         return NetworkPolicy(nets.actor, env.action_space)
-    raise CheckpointError(f"unknown victim algorithm {algo!r}; allowed: ppo, ddpg, td3")
+    if algo == "ppo-atari":
+        from cpjax.agents.ppo.atari import atari_policy
+
+        return atari_policy(env.name)
+    raise CheckpointError(f"unknown victim algorithm {algo!r}; allowed: ppo, ddpg, td3, ppo-atari")
 
 
 def _from_dict(cls, d: dict):

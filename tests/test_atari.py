@@ -271,3 +271,66 @@ def test_attacked_episode_smoke():
     m, trace = ep(jax.random.key(0), p, None, params)
     assert int(m.steps) == 24 and int(m.attacked) == 2 and int(m.first_attack) >= 0
     assert trace["attacked"].sum() == 2 and ep.compiles() == 1
+
+
+@pytest.mark.parametrize("game", ["pong", "breakout"])
+def test_vector_env_gives_the_atari_env_frames(game):
+    """ale-py's vector env (the victims' training path) with our crop, pooling and stack gives
+    exactly ``AtariEnv``'s frames, rewards and lives, step for step, from the reset on."""
+    from cpjax.envs.atari import AtariParams, AtariVectorEnv
+
+    vec = AtariVectorEnv(game, 2, noop_max=0, num_threads=1)
+    frames = vec.reset()
+    env = make(game)
+    params = AtariParams(noop_max=0)
+    _, state = env.reset(jax.random.key(0), params)
+    np.testing.assert_array_equal(frames[0], state.frames)
+    rng = np.random.default_rng(0)
+    for _ in range(40):
+        a = int(rng.integers(0, vec.num_actions))
+        frames, reward, term, trunc, lives = vec.step(np.array([a, a]))
+        _, state, r, done, info = env.step(None, state, a, params)
+        np.testing.assert_array_equal(frames[0], state.frames)
+        assert reward[0] == r and lives[0] == info["lives"] and bool(term[0]) == bool(done)
+    with pytest.raises(ValueError, match="actions must be 2 ints"):
+        vec.step(np.array([0, vec.num_actions]))
+    vec.close()
+
+
+def test_atari_ppo_is_deterministic_resumes_and_exports_a_victim(tmp_path):
+    """A tiny PPO run on real Pong: the same seed gives the same parameters, a resumed run continues
+    the iteration count, and the exported victim loads through the zoo and acts on ``AtariEnv``'s
+    observation with the network's own greedy action."""
+    from cpjax import zoo
+    from cpjax.agents.ppo.atari import ALGO, ATARI_PPO, A3CNet, export_atari_policy, train_atari
+    from cpjax.agents.ppo.train import PPOConfig
+
+    cfg = PPOConfig(**{**ATARI_PPO, "num_envs": 2, "rollout_len": 8, "epochs": 1, "minibatches": 2, "total_steps": 16})
+    st, hist = train_atari(cfg, "pong", num_threads=1, progress=False, checkpoint_path=tmp_path / "s")
+    st2, _ = train_atari(cfg, "pong", num_threads=1, progress=False)
+    jax.tree.map(np.testing.assert_array_equal, st.params, st2.params)
+    assert int(st.iteration) == 1 and len(hist) == 1 and np.isfinite(hist[0]["loss"])
+    longer = PPOConfig(**{**cfg.__dict__, "total_steps": 32})
+    st3, hist3 = train_atari(longer, "pong", num_threads=1, progress=False, checkpoint_path=tmp_path / "s", resume=True)
+    assert int(st3.iteration) == 2 and len(hist3) == 1
+    env = make("pong")
+    policy, params = export_atari_policy("pong", st3)
+    zoo.save_victim(tmp_path / "victim", ALGO, longer, env, params)
+    policy2, params2, _ = zoo.load_victim(tmp_path / "victim", env)
+    obs, _ = env.reset(jax.random.key(1), env.default_params)
+    obs = jnp.asarray(obs)
+    logits, _ = A3CNet(6).apply(params, pixels(obs)[None])
+    np.testing.assert_allclose(policy2.output(params2, obs), logits[0], rtol=1e-5, atol=1e-6)
+    assert int(policy2.act(params2, obs)) == int(jnp.argmax(logits[0]))
+    g = jax.grad(lambda o: policy2.output(params2, o)[0])(obs)
+    assert float(jnp.abs(ram_of(g)).max()) == 0.0 and float(jnp.abs(pixels(g)).max()) > 0.0  # pixels only
+
+
+def test_train_atari_refuses_bad_input_in_one_line(tmp_path, capsys):
+    from cpjax.cli import main
+
+    for argv, msg in ((["--game", "tetris"], "tetris"), (["--set", "bogus=1"], "bogus"),
+                      (["--max-minutes", "-1"], "--max-minutes")):
+        with pytest.raises(SystemExit) as e:
+            main(["train-atari", *argv, "--out", str(tmp_path / "v"), "--run-dir", str(tmp_path)])
+        assert e.value.code == 2 and msg in capsys.readouterr().err

@@ -84,6 +84,13 @@ def preprocess(gray: np.ndarray) -> np.ndarray:
     return np.rint(field.reshape(FRAME_SIZE, 2, FRAME_SIZE, 2).mean((1, 3))).astype(np.uint8)
 
 
+def preprocess_batch(gray: np.ndarray) -> np.ndarray:
+    """:func:`preprocess` of every screen: ``[..., 210, 160]`` grayscale -> ``[..., 80, 80]`` uint8."""
+    field = gray[..., CROP_TOP : CROP_TOP + 2 * FRAME_SIZE, :].astype(np.float32)
+    pooled = field.reshape(field.shape[:-2] + (FRAME_SIZE, 2, FRAME_SIZE, 2)).mean((-3, -1))
+    return np.rint(pooled).astype(np.uint8)
+
+
 def observation(frames: Array, ram: Array) -> Array:
     """The flat observation ``[OBS_DIM]`` float32 of a frame stack ``[4, 80, 80]`` and RAM ``[128]``.
 
@@ -260,3 +267,73 @@ class AtariSimulatorPredictor:
     def observe(self, params, z: AtariState) -> Array:
         del params
         return observation(jnp.asarray(z.frames), jnp.asarray(z.ram))
+
+
+class AtariVectorEnv:
+    """``num_envs`` copies of the same game stepped together by ale-py's native vector env (C++
+    threads): the training path for the pixel victims, giving exactly :class:`AtariEnv`'s frames.
+
+    ale-py's env does the frame skip, the max of the last two frames, the no-op starts and the
+    grayscale screen (full 210 × 160, so nothing is resized); the crop, the 2 × 2 pooling and the
+    4-frame stack are :class:`AtariEnv`'s, done here (ale-py's own stack starts with blank frames;
+    ours repeats the first frame, as ``AtariEnv.reset`` does).  Episodes end at game over or after
+    ``max_steps`` agent steps and restart in the same step (``terminated | truncated`` then marks
+    the first frame of the next episode).  No sticky actions, no fire reset, rewards unclipped.
+
+    Args:
+      game: ``"pong"`` or ``"breakout"``.
+      num_envs: copies.
+      seed: seeds the copies' no-op starts (copy ``i`` of a reset with ``seed`` is ale-py's ``seed + i``).
+      num_threads: emulator threads (0: ale-py's choice).
+      noop_max, max_steps: as :class:`AtariParams`.
+    """
+
+    def __init__(self, game: str, num_envs: int, *, seed: int = 0, num_threads: int = 0, noop_max: int = 30,
+                 max_steps: int = 27_000):
+        if game not in GAMES:
+            raise ValueError(f"unknown Atari game {game!r}; allowed: {', '.join(GAMES)}")
+        if int(num_envs) != num_envs or num_envs < 1:
+            raise ValueError(f"num_envs must be an int >= 1, got {num_envs!r}")
+        from ale_py.vector_env import AtariVectorEnv as _Vector
+
+        self.name, self.num_envs, self.seed = game, int(num_envs), int(seed)
+        self._env = _Vector(GAMES[game].rom, self.num_envs, num_threads=num_threads, img_height=210, img_width=160,
+                            grayscale=True, stack_num=1, frameskip=4, maxpool=True, noop_max=noop_max,
+                            repeat_action_probability=0.0, reward_clipping=False, use_fire_reset=False,
+                            episodic_life=False, max_num_frames_per_episode=4 * max_steps, autoreset_mode="SameStep")
+        self.num_actions = int(self._env.single_action_space.n)
+        if self.num_actions != GAMES[game].num_actions:
+            raise RuntimeError(f"{game}: ale-py's vector env has {self.num_actions} actions, expected {GAMES[game].num_actions}")
+        self.action_space = DiscreteSpace(self.num_actions)
+        self.frames = np.zeros((self.num_envs, STACK, FRAME_SIZE, FRAME_SIZE), np.uint8)
+
+    def _push(self, screens: np.ndarray, new: np.ndarray) -> np.ndarray:
+        frame = preprocess_batch(screens[:, -1])
+        self.frames[:, :-1] = self.frames[:, 1:]
+        self.frames[:, -1] = frame
+        self.frames[new] = frame[new, None]  # a first frame fills the whole stack
+        return self.frames.copy()
+
+    def reset(self) -> np.ndarray:
+        """Every copy at a new game: frame stacks ``[B, 4, 80, 80]`` uint8."""
+        screens, _ = self._env.reset(seed=self.seed)
+        return self._push(screens, np.ones(self.num_envs, bool))
+
+    def step(self, actions: np.ndarray):
+        """One agent step of every copy.
+
+        Returns:
+          ``frames [B, 4, 80, 80]`` uint8 (a finished copy's are its next episode's first),
+          ``reward [B]`` float32 (raw score change), ``terminated [B]`` (game over),
+          ``truncated [B]`` (``max_steps``), ``lives [B]``.
+        """
+        a = np.asarray(actions)
+        if a.shape != (self.num_envs,) or a.min() < 0 or a.max() >= self.num_actions:
+            raise ValueError(f"actions must be {self.num_envs} ints in [0, {self.num_actions}), got {a!r}")
+        screens, reward, term, trunc, info = self._env.step(a.astype(np.int64))
+        term, trunc = np.asarray(term, bool), np.asarray(trunc, bool)
+        return (self._push(screens, term | trunc), np.asarray(reward, np.float32), term, trunc,
+                np.asarray(info["lives"], np.int32))
+
+    def close(self) -> None:
+        self._env.close()
