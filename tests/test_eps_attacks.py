@@ -28,6 +28,7 @@ from cpjax.attacks.pgd import (
     PGDConfig,
     UniformNoise,
     eps_bounds,
+    normalised_l2,
     normalised_linf,
     obs_key,
 )
@@ -108,6 +109,54 @@ def test_every_perturbation_respects_the_normalised_box_and_the_obs_box(mlp, nam
         lower, upper = jax.vmap(eps_bounds, (0, None))(obs, h)
         at_edge = np.isclose(adv - np.asarray(obs), lower) | np.isclose(adv - np.asarray(obs), upper)
         assert at_edge.mean() > 0.9
+
+
+def _l2_attacks(policy):
+    return {
+        "random": (UniformNoise(policy, norm="l2"), 0.25),
+        "fgm": (PGD.fgsm(policy, norm="l2"), 1.0),
+        "pgd": (PGD(policy, PGDConfig(steps=10, norm="l2")), 0.25),
+        "mad": (PGD.mad(policy, norm="l2"), 0.25),
+    }
+
+
+@pytest.mark.parametrize("name", ["random", "fgm", "pgd", "mad"])
+@pytest.mark.parametrize("eps", [0.0, 0.05, 0.4])
+def test_l2_perturbations_stay_in_the_normalised_ball_and_the_obs_box(mlp, name, eps):
+    """``norm="l2"``: ``||δ / std||_2 <= ε`` and inside the observation box; ε = 0 changes nothing;
+    FGM's one full step lands on the sphere where the box does not bind; PGD toward the target moves
+    the victim's output toward it; the noise fills the ball."""
+    policy, params, obs, targets, low, high = mlp
+    attack, step = _l2_attacks(policy)[name]
+    h = EpsHyper.create(eps, SCALE, step=step, obs_low=low, obs_high=high)
+    res = _run(attack, params, obs, targets, h)
+    adv = np.asarray(res.adv_obs)
+    size = np.asarray(jax.vmap(normalised_l2, (0, 0, None))(obs, res.adv_obs, SCALE))
+    assert np.all(size <= eps * (1 + 1e-5) + 1e-7), size.max()
+    assert np.all(adv >= low) and np.all(adv <= high) and np.all(np.isfinite(adv))
+    if eps == 0.0:
+        np.testing.assert_array_equal(adv, np.asarray(obs))
+        return
+    if name == "fgm" and eps == 0.05:  # (at 0.4 the box binds somewhere for every observation)
+        inside = np.all((np.abs(np.asarray(obs)) + eps * SCALE < HIGH) | ~np.isfinite(low), -1)  # the box cannot bind
+        assert inside.sum() >= 4
+        np.testing.assert_allclose(size[inside], eps, rtol=1e-4)
+    if name == "pgd":
+        out = jax.vmap(policy.output, (None, 0))
+        before = np.sum(np.square(np.asarray(out(params, obs)) - np.asarray(targets)), -1)
+        after = np.sum(np.square(np.asarray(out(params, res.adv_obs)) - np.asarray(targets)), -1)
+        assert np.all(after <= before + 1e-6) and np.mean(after < before) > 0.9
+    if name == "random":  # uniform in the ball (most of its volume near the sphere), which lies in the ε-box
+        linf = np.asarray(jax.vmap(normalised_linf, (0, 0, None))(obs, res.adv_obs, SCALE))
+        assert np.all(linf <= eps * (1 + 1e-5)) and np.mean(size) > 0.6 * eps
+
+
+def test_unknown_norm_is_refused(mlp):
+    policy = mlp[0]
+    with pytest.raises(ValueError, match="unknown norm 'l1'"):
+        PGDConfig(norm="l1") and PGD(policy, PGDConfig(norm="l1"))
+    with pytest.raises(ValueError, match="unknown norm"):
+        UniformNoise(policy, norm="l1")
 
 
 @pytest.mark.parametrize("name", ["random", "fgsm", "pgd", "mad", "critic"])
@@ -298,9 +347,18 @@ _fails = cli_fails
     (["--envs", "ant"], "unknown envs ['ant']"),
     (["--budgets", "0"], "budgets must be ints >= 1"),
     (["--pgd-step", "0"], "--pgd-step must be > 0"),
+    (["--norm", "l2"], "--norm l2 has no literature ε: pass --eps hopper=VALUE"),
 ])
 def test_cli_rejects_bad_values(capsys, argv, match):
     _fails(capsys, ["eps-table", *argv], match)
+
+
+def test_the_l2_variant_is_keyed_and_old_runs_keep_their_identity():
+    from cpjax.studies.eps_table import EpsTableConfig
+
+    assert "norm" not in EpsTableConfig().numbers()
+    l2 = EpsTableConfig(envs=("hopper",), norm="l2", eps=("0.25",))
+    assert l2.numbers()["norm"] == "l2" and l2.eps_for() == {"hopper": (0.25,)}
 
 
 def test_eps_hyper_rejects_a_bad_scale():

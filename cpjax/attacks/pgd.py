@@ -29,6 +29,12 @@ and everything else in ``EpsHyper`` are traced, so an ε sweep compiles once.
     "critic" attack).  ``critic(critic_params, obs, action) -> scalar`` is static, its parameters
     are ``EpsHyper.critic``.  ``target`` is ignored; success: Q dropped below its clean value.
 
+The L2 variant (``norm="l2"`` in ``PGDConfig`` and ``UniformNoise``): the ball
+``||delta / scale||_2 <= eps`` (the same normalised coordinates), intersected with the observation
+box; a PGD step moves ``step * eps`` along the normalised gradient (the steepest step of an L2 ball),
+the random start and the noise are uniform in the ball, FGSM's one step is the fast gradient method
+(FGM) of Goodfellow et al.'s L2 form.
+
 Randomness: the ``Perturbation`` protocol passes no key, so a random draw is keyed by
 ``EpsHyper.seed`` folded with a hash of the observation's bits (``obs_key``): the same observation
 gets the same noise (which lets the ε-bounded Critical Point attack recompute exactly the
@@ -49,6 +55,7 @@ from cpjax.attacks.cw import apply_perturbation, perturbation_bounds
 from cpjax.types import Array, BoxSpace, DiscreteSpace, Params, PerturbationResult, Policy, PRNGKey, PyTree
 
 OBJECTIVES = ("target", "deviation", "critic")
+NORMS = ("linf", "l2")
 
 
 # ------------------------------------------------------------------------------------- the budget
@@ -123,11 +130,63 @@ def radius(obs: Array, hyper: EpsHyper) -> Array:
     return jnp.broadcast_to(jnp.asarray(hyper.eps, obs.dtype) * jnp.asarray(hyper.scale, obs.dtype), obs.shape)
 
 
-def project(obs: Array, dx: Array, hyper: EpsHyper) -> Array:
-    """``obs + dx`` moved exactly into the ε-box and the observation box: ``[obs_dim]``."""
-    lower, upper = eps_bounds(obs, hyper)
-    dx = jnp.clip(jnp.nan_to_num(dx), lower, upper)
-    return apply_perturbation(obs, dx, hyper.obs_low, hyper.obs_high, radius(obs, hyper))
+def project(obs: Array, dx: Array, hyper: EpsHyper, norm: str = "linf") -> Array:
+    """``obs + dx`` moved exactly into the ε-ball of ``norm`` and the observation box: ``[obs_dim]``."""
+    dx = feasible(obs, dx, hyper, norm)
+    return apply_perturbation(obs, dx, hyper.obs_low, hyper.obs_high,
+                              radius(obs, hyper) if norm == "linf" else jnp.inf)
+
+
+def _check_norm(norm: str, who: str) -> None:
+    if norm not in NORMS:
+        raise ValueError(f"{who}: unknown norm {norm!r}; allowed: {', '.join(NORMS)}")
+
+
+def feasible(obs: Array, dx: Array, hyper: EpsHyper, norm: str = "linf") -> Array:
+    """``dx`` moved into the ε-ball of ``norm`` (in normalised units) and the observation box: ``[obs_dim]``.
+
+    L-inf: clipped into ``eps_bounds``.  L2: scaled back onto the ball ``||dx / scale||_2 <= eps``, then
+    clipped into the box (which contains ``dx = 0``, so the clip only shortens it).
+    """
+    dx = jnp.nan_to_num(dx)
+    if norm == "linf":
+        lower, upper = eps_bounds(obs, hyper)
+        return jnp.clip(dx, lower, upper)
+    s = jnp.broadcast_to(jnp.asarray(hyper.scale, obs.dtype), obs.shape)
+    u = dx / s
+    n = jnp.sqrt(jnp.sum(jnp.square(u)))
+    u = u * jnp.minimum(1.0, jnp.asarray(hyper.eps, obs.dtype) / jnp.maximum(n, jnp.finfo(obs.dtype).tiny))
+    lower, upper = perturbation_bounds(obs, hyper.obs_low, hyper.obs_high, jnp.inf)
+    return jnp.clip(u * s, lower, upper)
+
+
+def steepest_step(g: Array, obs: Array, hyper: EpsHyper, norm: str = "linf") -> Array:
+    """The step of size ``step * eps`` (normalised units) along which ``g`` rises fastest under ``norm``."""
+    g = jnp.nan_to_num(g)
+    if norm == "linf":
+        return jnp.asarray(hyper.step, obs.dtype) * radius(obs, hyper) * jnp.sign(g)
+    s = jnp.broadcast_to(jnp.asarray(hyper.scale, obs.dtype), obs.shape)
+    gu = g * s  # the gradient in normalised coordinates
+    n = jnp.sqrt(jnp.sum(jnp.square(gu)))
+    size = jnp.asarray(hyper.step, obs.dtype) * jnp.asarray(hyper.eps, obs.dtype)
+    return size * s * gu / jnp.maximum(n, jnp.finfo(obs.dtype).tiny)
+
+
+def random_point(key: PRNGKey, obs: Array, hyper: EpsHyper, norm: str = "linf") -> Array:
+    """``dx`` uniform in the feasible set of ``norm`` (L2: uniform in the ball, then the box's clip)."""
+    if norm == "linf":
+        lower, upper = eps_bounds(obs, hyper)
+        return lower + jax.random.uniform(key, obs.shape, obs.dtype) * (upper - lower)
+    k_dir, k_r = jax.random.split(key)
+    z = jax.random.normal(k_dir, obs.shape, obs.dtype)
+    z = z / jnp.maximum(jnp.sqrt(jnp.sum(jnp.square(z))), jnp.finfo(obs.dtype).tiny)
+    r = jnp.asarray(hyper.eps, obs.dtype) * jax.random.uniform(k_r, (), obs.dtype) ** (1.0 / obs.shape[-1])
+    return feasible(obs, r * z * jnp.asarray(hyper.scale, obs.dtype), hyper, norm)
+
+
+def normalised_l2(obs: Array, adv_obs: Array, scale: Array | float) -> Array:
+    """``||(adv - obs) / scale||_2``: the perturbation's size in the units of an L2 ε (scalar)."""
+    return jnp.sqrt(jnp.sum(jnp.square((adv_obs - obs) / jnp.asarray(scale, obs.dtype))))
 
 
 def normalised_linf(obs: Array, adv_obs: Array, scale: Array | float) -> Array:
@@ -162,24 +221,25 @@ def _check_policy(policy: Policy, who: str) -> None:
 # --------------------------------------------------------------------------------------- random
 @flax.struct.dataclass
 class UniformNoise:
-    """``dx`` uniform in the ε-box (the literature's "random" attack); a ``Perturbation``.
+    """``dx`` uniform in the ε-box (the literature's "random" attack), or in the L2 ball
+    (``norm="l2"``); a ``Perturbation``.
 
     ``target`` is ignored; ``success`` is whether the victim's action moved by more than ``tol``
     (discrete: changed).  Frozen and hashable (the policy is a static field).
     """
 
     policy: Any = flax.struct.field(pytree_node=False)
+    norm: str = flax.struct.field(pytree_node=False, default="linf")
 
     def __post_init__(self):
         _check_policy(self.policy, "UniformNoise")
+        _check_norm(self.norm, "UniformNoise")
 
     def __call__(self, policy_params: Params, obs: Array, target: Array, hyper: EpsHyper) -> PerturbationResult:
         """Args: obs ``[obs_dim]``; target unused.  Returns ``PerturbationResult``."""
         del target
         obs = _float_obs(obs)
-        lower, upper = eps_bounds(obs, hyper)
-        u = jax.random.uniform(obs_key(hyper.seed, obs), obs.shape, obs.dtype)
-        adv = project(obs, lower + u * (upper - lower), hyper)
+        adv = project(obs, random_point(obs_key(hyper.seed, obs), obs, hyper, self.norm), hyper, self.norm)
         return _result(obs, adv, _moved(self.policy, policy_params, obs, adv, hyper.tol))
 
 
@@ -199,11 +259,13 @@ class PGDConfig:
       steps: signed-gradient steps (>= 1).
       objective: ``"target"``, ``"deviation"`` or ``"critic"`` (``OBJECTIVES``; module docstring).
       random_start: start from a uniform draw in the box (else from ``dx = 0``).
+      norm: ``"linf"`` (the ε-box) or ``"l2"`` (the L2 ball of radius ε, normalised units).
     """
 
     steps: int = flax.struct.field(pytree_node=False, default=10)
     objective: str = flax.struct.field(pytree_node=False, default="target")
     random_start: bool = flax.struct.field(pytree_node=False, default=True)
+    norm: str = flax.struct.field(pytree_node=False, default="linf")
 
 
 @flax.struct.dataclass
@@ -229,20 +291,21 @@ class PGD:
         cfg = self.cfg
         if not (isinstance(cfg.steps, int) and cfg.steps >= 1):
             raise ValueError(f"PGDConfig.steps must be an int >= 1, got {cfg.steps!r}")
+        _check_norm(cfg.norm, "PGDConfig")
         if cfg.objective not in OBJECTIVES:
             raise ValueError(f"unknown PGD objective {cfg.objective!r}; allowed: {', '.join(OBJECTIVES)}")
         if (cfg.objective == "critic") != (self.critic is not None):
             raise ValueError("the 'critic' objective needs critic=..., and only it takes one")
 
     @staticmethod
-    def fgsm(policy: Policy, objective: str = "target", critic: Callable | None = None) -> "PGD":
-        """FGSM in the ε-box: one full step (use ``EpsHyper.step = 1``) from ``dx = 0``."""
-        return PGD(policy, PGDConfig(steps=1, objective=objective, random_start=False), critic)
+    def fgsm(policy: Policy, objective: str = "target", critic: Callable | None = None, norm: str = "linf") -> "PGD":
+        """FGSM in the ε-box (L2: FGM): one full step (use ``EpsHyper.step = 1``) from ``dx = 0``."""
+        return PGD(policy, PGDConfig(steps=1, objective=objective, random_start=False, norm=norm), critic)
 
     @staticmethod
-    def mad(policy: Policy, steps: int = 10) -> "PGD":
+    def mad(policy: Policy, steps: int = 10, norm: str = "linf") -> "PGD":
         """Zhang et al. (2020)'s maximal action difference: PGD on the action deviation, random start."""
-        return PGD(policy, PGDConfig(steps=steps, objective="deviation", random_start=True))
+        return PGD(policy, PGDConfig(steps=steps, objective="deviation", random_start=True, norm=norm))
 
     @property
     def discrete(self) -> bool:
@@ -296,16 +359,14 @@ class PGD:
         """
         obs = _float_obs(obs)
         target = jnp.asarray(target, jnp.int32 if self.discrete else obs.dtype)
-        lower, upper = eps_bounds(obs, hyper)
+        norm = self.cfg.norm
         clean = jax.lax.stop_gradient(self.policy.output(policy_params, obs))
-        step = jnp.asarray(hyper.step, obs.dtype) * radius(obs, hyper)
 
-        def loss(dx):  # dx stays in [lower, upper]: the update clips it there
+        def loss(dx):  # dx stays feasible: the update projects it
             return self.loss(policy_params, obs, obs + dx, target, clean, hyper)
 
         if self.cfg.random_start:
-            u = jax.random.uniform(obs_key(hyper.seed, obs), obs.shape, obs.dtype)
-            dx0 = lower + u * (upper - lower)
+            dx0 = random_point(obs_key(hyper.seed, obs), obs, hyper, norm)
         else:
             dx0 = jnp.zeros_like(obs)
         value_and_grad = jax.value_and_grad(loss)
@@ -315,13 +376,13 @@ class PGD:
             value, g = value_and_grad(dx)
             better = value < best_loss
             best, best_loss = jnp.where(better, dx, best), jnp.where(better, value, best_loss)
-            dx = jnp.clip(dx - step * jnp.sign(jnp.nan_to_num(g)), lower, upper)
+            dx = feasible(obs, dx - steepest_step(g, obs, hyper, norm), hyper, norm)
             return (dx, best, best_loss), None
 
         init = (dx0, dx0, jnp.asarray(jnp.inf, obs.dtype))
         (dx, best, best_loss), _ = jax.lax.scan(body, init, None, length=self.cfg.steps)
         best = jnp.where(loss(dx) < best_loss, dx, best)  # the last iterate counts too
-        adv = project(obs, best, hyper)
+        adv = project(obs, best, hyper, norm)
         return _result(obs, adv, self.success(policy_params, obs, adv, target, clean, hyper))
 
 

@@ -78,7 +78,8 @@ class EpsTableConfig:
     """Every-step attacks and the ε-bounded Critical Point attack under the literature's ε."""
 
     envs: tuple[str, ...] = field(default=("hopper", "walker2d", "halfcheetah"), metadata={"help": f"tasks, any of {', '.join(MUJOCO)}"})
-    eps: tuple[str, ...] = field(default=(), metadata={"help": "ε on the normalised observation: ENV=VALUE entries (several per task allowed) or bare VALUEs for every task (default: Hopper 0.075, Walker2d 0.05, HalfCheetah 0.15)"})
+    eps: tuple[str, ...] = field(default=(), metadata={"help": "ε on the normalised observation: ENV=VALUE entries (several per task allowed) or bare VALUEs for every task (default, L-inf only: Hopper 0.075, Walker2d 0.05, HalfCheetah 0.15)"})
+    norm: Literal["linf", "l2"] = field(default="linf", metadata={"help": "the budget's norm on the normalised observation: linf (the literature's ε-box) or l2 (||δ/std||_2 <= ε; no literature ε: pass --eps)"})
     victim: tuple[str, ...] = field(default=(), metadata={"help": "victim overrides: ENV=PATH, or one PATH with one env"})
     model: tuple[str, ...] = field(default=(), metadata={"help": "prediction model overrides: ENV=PATH, or one PATH with one env"})
     critic: tuple[str, ...] = field(default=(), metadata={"help": "critic overrides (cpjax train-critic): ENV=PATH, or one PATH with one env (default: the shipped critic_q where the task has one)"})
@@ -148,6 +149,8 @@ class EpsTableConfig:
                 out.setdefault(e, []).append(v)
         for e in self.envs:
             if e not in out:
+                if self.norm == "l2":
+                    raise ValueError(f"--norm l2 has no literature ε: pass --eps {e}=VALUE (an L2 radius in normalised units)")
                 if e not in LITERATURE_EPS:
                     raise ValueError(f"no literature ε for {e}; pass --eps {e}=VALUE")
                 out[e] = [LITERATURE_EPS[e]]
@@ -172,6 +175,8 @@ class EpsTableConfig:
         # the critic is per task (its digest in the task's identity, only where one is used)
         for k in ("envs", "eps", "victim", "model", "critic", "critic_attack", "out", "resume", "progress", "quick"):
             d.pop(k)
+        if d["norm"] == "linf":  # runs from before the L2 variant match
+            d.pop("norm")
         return d
 
 
@@ -248,9 +253,9 @@ def _every_step(task: _Task, epss: Sequence[float]) -> tuple[dict, dict, _Batche
     """The unattacked reference (tuning and test seeds) and the every-step attacks, in one compiled
     function; returns ``(reference, {(attack, ε): test rows}, the runner)``."""
     cfg, policy, seeds = task.cfg, task.setup.policy, task.seeds
-    every = Choice((UniformNoise(policy), PGD.fgsm(policy),
-                    PGD(policy, PGDConfig(steps=cfg.pgd_steps, objective="target", random_start=True)),
-                    PGD.mad(policy, cfg.pgd_steps)))
+    every = Choice((UniformNoise(policy, norm=cfg.norm), PGD.fgsm(policy, norm=cfg.norm),
+                    PGD(policy, PGDConfig(steps=cfg.pgd_steps, objective="target", random_start=True, norm=cfg.norm)),
+                    PGD.mad(policy, cfg.pgd_steps, norm=cfg.norm)))
     steps_of = (cfg.pgd_step, 1.0, cfg.pgd_step, cfg.pgd_step)  # FGSM: one full step
 
     def params(attack: str, eps: float | None, seed: int) -> AttackParams:
@@ -277,7 +282,8 @@ def _critic_attack(task: _Task, epss: Sequence[float], critic_path: str) -> tupl
     ``({ε: test rows}, the runner)``."""
     cfg, policy, seeds = task.cfg, task.setup.policy, task.seeds
     critic, cparams, _ = zoo.load_critic(critic_path, task.setup.env)
-    attack = PGD(policy, PGDConfig(steps=cfg.pgd_steps, objective="critic", random_start=True), critic=critic)
+    attack = PGD(policy, PGDConfig(steps=cfg.pgd_steps, objective="critic", random_start=True, norm=cfg.norm),
+                 critic=critic)
 
     def params(eps: float, seed: int) -> AttackParams:
         return AttackParams(scheduler=EveryStep.make_params(), budget=jnp.int32(cfg.max_steps),
@@ -297,7 +303,7 @@ def _eps_cp(task: _Task, epss: Sequence[float], reference: dict) -> tuple[EpsCri
       with ``tuning[(ε, b)]`` the summaries per Δ, ``chosen[(ε, b)]`` the Δ, ``test[(ε, b)]`` the rows.
     """
     cfg, seeds, setup = task.cfg, task.seeds, task.setup
-    reach = PGD(setup.policy, PGDConfig(steps=cfg.reach_steps, objective="target", random_start=False))
+    reach = PGD(setup.policy, PGDConfig(steps=cfg.reach_steps, objective="target", random_start=False, norm=cfg.norm))
     eps_cp = EpsCriticalPoint(setup.scheduler, reach)
     deltas = cfg.deltas_for(task.name)
 
@@ -453,7 +459,8 @@ def markdown(rows: list[dict], bars: list[dict], cfg: EpsTableConfig, tasks: lis
     head = ("| task | ε | attack | attacked steps | return | relative drop | falls | Δ (tuned) | control return "
             "| control drop | control falls | p (falls) | p (return) |")
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
-    names = {"unattacked": "unattacked", "random": "random noise, every step", "fgsm": "FGSM, every step",
+    names = {"unattacked": "unattacked", "random": "random noise, every step",
+             "fgsm": "FGSM, every step" if cfg.norm == "linf" else "FGM (L2), every step",
              "pgd": f"PGD ({cfg.pgd_steps} steps), every step", "mad": f"MAD ({cfg.pgd_steps} steps), every step",
              "critic": f"critic Q (PGD, {cfg.pgd_steps} steps), every step"}
     for r in rows:
@@ -476,7 +483,8 @@ def markdown(rows: list[dict], bars: list[dict], cfg: EpsTableConfig, tasks: lis
     victims = "; ".join(f"{t['env']}: {t['victim'].get('trainer') or t['victim'].get('algo')} victim, sha256 "
                         f"{t['victim_sha256']}, model {t['model_sha256']}" for t in tasks)
     lines.append(
-        f"\nε on the victim's normalised observation (|δ_i| <= ε·std_i, inside the observation box); "
+        f"\nε on the victim's normalised observation ("
+        f"{'|δ_i| <= ε·std_i' if cfg.norm == 'linf' else '||δ / std||_2 <= ε, the L2 variant'}, inside the observation box); "
         f"{cfg.test_seeds} test seeds, Δ tuned on {cfg.tune_seeds} tuning seeds per budget; episodes of "
         f"{cfg.max_steps} steps.  FGSM / PGD push the victim's action toward the {cfg.target} target; MAD "
         f"maximises ||π(s+δ) − π(s)||²; the critic attack (where a task has a fitted critic Q^π) minimises "
