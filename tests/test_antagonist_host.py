@@ -205,12 +205,14 @@ def test_study_backend_host_trains_saves_and_the_mjx_evaluator_runs_it(tmp_path)
     from cpjax.checkpoint import load_manifest
 
     assert load_manifest(path)["train_eps"] == {"eps": 0.075, "pgd_steps": 2, "pgd_step": 0.25}
-    with pytest.raises(CheckpointError, match="perturb"):
-        run_budgets(dataclasses.replace(eps, eps=0.1, resume=True, total_steps=256))
-    with pytest.raises(CheckpointError, match="perturb"):  # a force-mode run never resumes an eps-mode state
-        from cpjax.studies.antagonist import prepare
+    from cpjax.studies.antagonist import prepare
 
-        prep = prepare(cfg)
-        train_host_antagonist(prep.ppo, "hopper", prep.victim_params, activation_of(prep), 1, mjx_env=prep.env,
-                              checkpoint_path=tmp_path / "run/antagonist_hopper_n1_host_eps_s0", resume=True,
-                              progress=False)
+    prep = prepare(cfg)
+    state = tmp_path / "run/antagonist_hopper_n1_host_eps_s0"
+    kw = dict(mjx_env=prep.env, checkpoint_path=state, resume=True, progress=False,
+              init_attack_logit=cfg.attack_logit(1, prep.max_steps), attack_prior=0.3)
+    other = dict(perturb=lambda obs, target: target, perturb_identity={"kind": "pgd-target", "eps": 0.1, "steps": 2,
+                                                                        "step": 0.25})
+    for extra in (other, {}):  # another ε; force mode (no perturbation) never resumes an eps-mode state
+        with pytest.raises(CheckpointError, match="perturb"):
+            train_host_antagonist(prep.ppo, "hopper", prep.victim_params, activation_of(prep), 1, **kw, **extra)
