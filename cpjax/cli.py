@@ -89,6 +89,21 @@ def parse_overrides(pairs: tuple[str, ...] | list[str]) -> dict:
     return out
 
 
+def with_overrides(cls: type[T], preset: dict, pairs: tuple[str, ...] | list[str], what: str) -> T:
+    """``cls(**preset)`` after the ``--set key=value`` overrides (:func:`parse_overrides`), refusing keys
+    that are not fields of the dataclass ``cls``.
+
+    Raises:
+      ValueError: naming the unknown keys and the allowed ones.
+    """
+    values = {**preset, **parse_overrides(pairs)}
+    valid = {f.name for f in dataclasses.fields(cls)}
+    bad = sorted(set(values) - valid)
+    if bad:
+        raise ValueError(f"unknown {what} config keys {bad}; allowed: {sorted(valid)}")
+    return cls(**values)
+
+
 class UserError(ValueError):
     """Bad input from the user: reported as one line, exit code 2."""
 

@@ -39,7 +39,7 @@ from cpjax import zoo
 from cpjax.attacks import antagonist as ant_lib
 from cpjax.attacks.cw import CarliniWagner, CWConfig
 from cpjax.checkpoint import atomic_write_text
-from cpjax.cli import parse, parse_overrides
+from cpjax.cli import parse, with_overrides
 from cpjax.envs import ENV_NAMES, MUJOCO, make
 from cpjax.plotting import pyplot, save_png
 from cpjax.studies.eps_table import LITERATURE_EPS
@@ -224,12 +224,7 @@ def ppo_config(env: str, seed: int, total_steps: int, overrides: tuple[str, ...]
     preset.update(seed=seed, eval_steps=max_steps)
     if total_steps:
         preset["total_steps"] = total_steps
-    preset.update(parse_overrides(overrides))
-    valid = {f.name for f in dataclasses.fields(PPOConfig)}
-    bad = sorted(set(preset) - valid)
-    if bad:
-        raise ValueError(f"unknown PPO config keys {bad}; allowed: {sorted(valid)}")
-    return PPOConfig(**preset)
+    return with_overrides(PPOConfig, preset, overrides, "PPO")
 
 
 # ------------------------------------------------------------------------------------ set-up

@@ -9,14 +9,13 @@ checkpoint (a shipped one included) is never replaced without ``--overwrite``.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import sys
 import time
 from dataclasses import dataclass, field
 from typing import Literal
 
-from cpjax.cli import parse, parse_overrides
+from cpjax.cli import parse, with_overrides
 from cpjax.studies.training import check_output
 
 GAME_NAMES = ("pong", "breakout")
@@ -61,12 +60,7 @@ def ppo_config(cfg: TrainAtariConfig):
     preset = {**ATARI_PPO, "seed": cfg.seed}
     if cfg.total_steps:
         preset["total_steps"] = cfg.total_steps
-    preset.update(parse_overrides(cfg.set))
-    valid = {f.name for f in dataclasses.fields(PPOConfig)}
-    bad = sorted(set(preset) - valid)
-    if bad:
-        raise ValueError(f"unknown PPO config keys {bad}; allowed: {sorted(valid)}")
-    return PPOConfig(**preset)
+    return with_overrides(PPOConfig, preset, cfg.set, "PPO")
 
 
 def train_atari_main(argv: list[str] | None = None) -> dict:

@@ -8,7 +8,6 @@ output location is checked (created and test-written) before any training.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import sys
 import time
@@ -19,7 +18,7 @@ from typing import Literal
 import jax
 
 from cpjax import zoo
-from cpjax.cli import parse, parse_overrides
+from cpjax.cli import parse, parse_overrides, with_overrides
 from cpjax.envs import ENV_NAMES, make
 from cpjax.evaluation import natural_return
 from cpjax.agents.common import save_train_state
@@ -138,11 +137,7 @@ def train_victim_main(argv: list[str] | None = None) -> dict:
         from cpjax.agents.ddpg.train import DDPGConfig as C, export_policy, train
 
         preset["td3"] = cfg.algo == "td3" or preset.get("td3", False)
-    valid = {f.name for f in dataclasses.fields(C)}
-    bad = sorted(set(preset) - valid)
-    if bad:
-        raise ValueError(f"unknown {cfg.algo} config keys {bad}; allowed: {sorted(valid)}")
-    tcfg = C(**preset)
+    tcfg = with_overrides(C, preset, (), cfg.algo)
     t0 = time.time()
     ckpt = f"{cfg.run_dir}/{cfg.env}_{cfg.algo}_s{cfg.seed}"
     calls = [0]
@@ -174,12 +169,7 @@ def _train_host_victim(cfg: TrainVictimConfig, out: str, argv: list[str] | None)
     preset = dict(HOST_PRESETS[cfg.env], seed=cfg.seed)
     if cfg.total_steps:
         preset["total_steps"] = cfg.total_steps
-    preset.update(parse_overrides(cfg.set))
-    valid = {f.name for f in dataclasses.fields(PPOConfig)}
-    bad = sorted(set(preset) - valid)
-    if bad:
-        raise ValueError(f"unknown ppo config keys {bad}; allowed: {sorted(valid)}")
-    tcfg = PPOConfig(**preset)
+    tcfg = with_overrides(PPOConfig, preset, cfg.set, "ppo")
     mjx_env = make(cfg.env)
     t0 = time.time()
     run_path = f"{cfg.run_dir}/{cfg.env}_ppo-host_s{cfg.seed}"
