@@ -182,3 +182,24 @@ def test_cli_errors_are_one_line_exit_2(capsys):
     assert e.value.code == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "victim" in err[0]
+
+
+def test_jax_backend_trains_with_the_eps_actor_in_the_loop(toy_run, tmp_path):
+    """``--mode eps`` on the JAX backend: the AttackEnv runs PGD toward a' inside ε (perturb mode);
+    ε enters the identity and the manifest."""
+    from cpjax.checkpoint import load_manifest
+
+    tmp, cfg, _ = toy_run
+    train = dataclasses.replace(cfg, budgets=(1,), eval_only=False, evaluate=False, mode="eps", eps=0.2,
+                                eps_steps=2, total_steps=2 * 64 * 32, set=("num_envs=32", "rollout_len=64"),
+                                checkpoints="", out=str(tmp_path / "out"), run_dir=str(tmp_path / "run"))
+    assert train.numbers()["eps"] == pytest.approx(0.2) and "eps" not in dataclasses.replace(train, mode="force").numbers()
+    from cpjax.studies.antagonist import prepare
+
+    prep = prepare(train)
+    from cpjax.attacks.pgd import PGD
+
+    assert prep.aenv.mode == "perturb" and isinstance(prep.aenv.perturbation, PGD)
+    assert float(prep.aparams.perturb.eps) == pytest.approx(0.2)
+    path = run_budgets(train)["trained"][0]
+    assert load_manifest(path)["train_eps"] == {"eps": 0.2, "pgd_steps": 2, "pgd_step": 0.25}

@@ -200,7 +200,8 @@ class BudgetsConfig:
         for k, default in (("backend", "jax"), ("attack_rate", 0.0), ("freeze_attack_bias", False), ("attack_prior", 0.0)):  # runs from before these fields match
             if d[k] == default:
                 d.pop(k)
-        if not (self.uses_eps and ("eps" in self.evaluations or not self.eval_only)):  # they change no number then (and runs from before them match)
+        trains_with_eps = self.mode == "eps" and not self.eval_only
+        if not ("eps" in self.evaluations or trains_with_eps):  # they change no number then (and runs from before them match)
             for k in ("eps", "eps_steps", "eps_step"):
                 d.pop(k)
         else:
