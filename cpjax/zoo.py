@@ -165,14 +165,21 @@ def save_model(path: str | Path, model: LearnedModel, params: ModelParams, env: 
     checkpoint.save(path, params, {"kind": "model", "env": env.name, "model": model.config(), **manifest})
 
 
-def load_model(path: str | Path, env: Env) -> tuple[LearnedModel, ModelParams, dict]:
-    """Load a learned prediction model for ``env`` (checked against its observation size)."""
+def load_model(path: str | Path, env: Env) -> tuple[Any, ModelParams, dict]:
+    """Load a learned prediction model for ``env`` (checked against its observation size): a
+    ``LearnedModel``, or for the Atari games a ``cpjax.models.ram.RAMModel``."""
     manifest = checkpoint.load_manifest(path)
     if manifest.get("kind") != "model":
         raise CheckpointError(f"{path} is not a model checkpoint (kind={manifest.get('kind')!r})")
     if manifest.get("env") != env.name:
         raise CheckpointError(f"model {path} was trained on env={manifest.get('env')!r}, not env={env.name!r}")
     cfg = manifest["model"]
+    if cfg.get("input") == "atari_ram":  # the paper's Atari model: RAM in, RAM out (cpjax.models.ram)
+        from cpjax.models.ram import RAMModel
+
+        model = RAMModel.create(env.action_space, tuple(cfg["hidden"]))
+        params, _ = checkpoint.load(path, model.init_params(jax.random.key(0)))
+        return model, params, manifest
     if cfg["obs_dim"] != env.obs_dim:
         raise CheckpointError(f"model {path} has obs_dim={cfg['obs_dim']}, env {env.name} has {env.obs_dim}")
     model = LearnedModel(env.obs_dim, env.action_space, tuple(cfg["hidden"]))
@@ -302,6 +309,12 @@ def build_cp_attack(
     if predictor == "model":
         lm, mparams, mman = load_model(resolve(model, env_name, "model"), env)
         pred, pred_params = lm, mparams
+        if hasattr(lm, "check_horizon"):
+            lm.check_horizon(n, m)
+    elif predictor == "sim" and env_name in ("pong", "breakout"):
+        from cpjax.envs.atari import AtariSimulatorPredictor
+
+        pred, pred_params, mman = AtariSimulatorPredictor(env), env_params, None
     elif predictor == "sim":
         pred, pred_params, mman = SimulatorPredictor(env), env_params, None
     else:

@@ -146,6 +146,7 @@ class ModelTrainConfig:
     weight_decay: float = 1e-5
     holdout: float = 0.2  # fraction of trajectories (envs) held out for evaluation
     seed: int = 0
+    min_std: float = 1e-3  # floor of the normalisers' per-feature std (the RAM model: 1, one byte)
 
 
 def flatten(tr: Transitions) -> tuple[Array, Array, Array]:
@@ -163,9 +164,13 @@ def split_holdout(tr: Transitions, holdout: float) -> tuple[Transitions, Transit
     return train, test
 
 
-def fit_normalizers(model: LearnedModel, obs: Array, action: Array, next_obs: Array) -> tuple[Normalizer, Normalizer]:
+def fit_normalizers(model: LearnedModel, obs: Array, action: Array, next_obs: Array,
+                    min_std: float = 1e-3) -> tuple[Normalizer, Normalizer]:
     enc = jax.vmap(lambda a: encode_action(model.action_space, a))(action)
-    return Normalizer.fit(jnp.concatenate([obs, enc], -1)), Normalizer.fit(next_obs - obs)
+    in_norm = Normalizer.fit(jnp.concatenate([obs, enc], -1), min_std)
+    # an action's one-hot feature keeps its own spread (the floor is for the state's features)
+    in_norm = in_norm.replace(std=in_norm.std.at[obs.shape[-1]:].set(jnp.maximum(jnp.std(enc, 0), 1e-3)))
+    return in_norm, Normalizer.fit(next_obs - obs, min_std)
 
 
 def train_model(
@@ -185,7 +190,7 @@ def train_model(
     key = jax.random.key(cfg.seed)
     k_init, key = jax.random.split(key)
     params = model.init_params(k_init)
-    in_norm, out_norm = fit_normalizers(model, obs, action, next_obs)
+    in_norm, out_norm = fit_normalizers(model, obs, action, next_obs, cfg.min_std)
     params = params.replace(in_norm=in_norm, out_norm=out_norm)
     tx = optax.adamw(cfg.lr, weight_decay=cfg.weight_decay)
     opt_state = tx.init(params.net)

@@ -20,6 +20,8 @@ import jax
 from cpjax import zoo
 from cpjax.cli import parse, parse_overrides, with_overrides
 from cpjax.envs import ENV_NAMES, make
+
+ATARI = ("pong", "breakout")
 from cpjax.evaluation import natural_return
 from cpjax.agents.common import save_train_state
 from cpjax.models.dynamics import LearnedModel
@@ -232,9 +234,9 @@ def _load_best(path: Path, tcfg, mjx_env) -> dict | None:
 class TrainModelConfig:
     """Train the prediction model of the Critical Point attack."""
 
-    env: str = field(default="driving", metadata={"help": f"one of {', '.join(ENV_NAMES)}"})
-    victim: str = field(default="", metadata={"help": "victim checkpoint (default: shipped)"})
-    num_envs: int = field(default=64, metadata={"help": "parallel environments for data collection"})
+    env: str = field(default="driving", metadata={"help": f"one of {', '.join(ENV_NAMES + ATARI)} (Atari: the RAM model)"})
+    victim: str = field(default="", metadata={"help": "victim checkpoint, or module:factory (default: shipped)"})
+    num_envs: int = field(default=64, metadata={"help": "parallel environments for data collection (Atari: games)"})
     steps: int = field(default=2000, metadata={"help": "steps per environment (data = num_envs * steps)"})
     random_prob: float = field(default=0.2, metadata={"help": "probability of a uniformly random action"})
     action_noise: float = field(default=0.1, metadata={"help": "Gaussian noise on continuous actions"})
@@ -250,8 +252,10 @@ class TrainModelConfig:
                                           "halfcheetah) its native-MuJoCo copy, ~50x faster on a CPU; auto: host where it exists"})
 
     def __post_init__(self):
-        if self.env not in ENV_NAMES:
-            raise ValueError(f"unknown env {self.env!r}; allowed: {', '.join(ENV_NAMES)}")
+        if self.env not in ENV_NAMES + ATARI:
+            raise ValueError(f"unknown env {self.env!r}; allowed: {', '.join(ENV_NAMES + ATARI)}")
+        if self.env in ATARI and self.collect == "env":
+            raise ValueError(f"--collect env: {self.env} is not jittable; its RAM transitions come from the real game (auto)")
         if self.collect == "host" and self.env not in HOST_PRESETS:
             raise ValueError(f"--collect host needs --env one of {', '.join(HOST_PRESETS)}, got {self.env!r}")
         for name in ("num_envs", "steps", "epochs", "batch_size"):
@@ -267,6 +271,8 @@ def train_model_main(argv: list[str] | None = None) -> dict:
     out = cfg.out or f"runs/models/{cfg.env}/model"
     check_output(out, cfg.overwrite)
     env = make(cfg.env)
+    if cfg.env in ATARI:
+        return _train_ram_model(cfg, env, out, argv)
     victim_path = zoo.resolve(cfg.victim or None, cfg.env, "victim")
     policy, vparams, vman = zoo.load_victim(victim_path, env)
     t0 = time.time()
@@ -293,3 +299,30 @@ def train_model_main(argv: list[str] | None = None) -> dict:
     print(json.dumps({"out": out, "errors": {k: v for k, v in errors.items() if "per_feature" not in k}, "wall_s": wall}, indent=1))
     return errors
 
+
+
+def _train_ram_model(cfg: TrainModelConfig, env, out: str, argv: list[str] | None) -> dict:
+    """The Atari RAM model (``cpjax.models.ram``): the victim's experience on the real game."""
+    from cpjax.models.ram import RAMModel, collect_ram_transitions
+
+    if not cfg.victim:
+        raise ValueError(f"--victim is required for {cfg.env}: no Atari victim is shipped yet "
+                         "(train one with cpjax train-atari)")
+    policy, vparams, vman = zoo.load_any_victim(cfg.victim, cfg.env, env)
+    t0 = time.time()
+    data = collect_ram_transitions(cfg.seed, env, policy, vparams, cfg.num_envs, cfg.steps, cfg.random_prob)
+    train_data, test_data = split_holdout(data, 0.2)
+    model = RAMModel.create(env.action_space, cfg.hidden)
+    params, hist = train_model(model.model, train_data, ModelTrainConfig(epochs=cfg.epochs, batch_size=cfg.batch_size,
+                                                                        lr=cfg.lr, seed=cfg.seed, min_std=1.0))
+    errors = evaluate_model(model.model, params, test_data, horizons=(1, 2))
+    wall = time.time() - t0
+    command = "cpjax train-model " + " ".join(argv if argv is not None else sys.argv[1:])
+    zoo.save_model(out, model, params, env, victim=vman.get("algo") or vman.get("factory"), victim_path=cfg.victim,
+                   victim_digest=zoo.victim_digest(cfg.victim, env.name), collected_on="the real game (ale-py)",
+                   transitions=int(data.obs.shape[0] * data.obs.shape[1]), heldout_errors=errors,
+                   train_loss_final=hist["train_loss"][-1], command=command.strip(), wall_s=wall,
+                   random_prob=cfg.random_prob)
+    print(json.dumps({"out": out, "errors": {k: v for k, v in errors.items() if "per_feature" not in k}, "wall_s": wall},
+                     indent=1))
+    return errors
