@@ -10,6 +10,7 @@ from typing import Any
 DRIVING = ("driving", "driving-discrete")
 MUJOCO = ("inverted_pendulum", "hopper", "halfcheetah", "walker2d")
 ENV_NAMES = DRIVING + MUJOCO
+ATARI = ("pong", "breakout")  # the real games (ale-py): host envs, not jittable (not in ENV_NAMES)
 
 
 def make(name: str, **kwargs: Any):
@@ -35,7 +36,7 @@ def make(name: str, **kwargs: Any):
         from cpjax.envs.torcs import TorcsEnv
 
         return TorcsEnv(**kwargs)
-    if name in ("pong", "breakout"):  # ALE (ale-py): numpy in and out, not jittable (not in ENV_NAMES)
+    if name in ATARI:  # ALE (ale-py): numpy in and out, not jittable (not in ENV_NAMES)
         from cpjax.envs.atari import AtariEnv
 
         return AtariEnv(name, **kwargs)

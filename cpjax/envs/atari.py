@@ -22,7 +22,7 @@ Preprocessing, each choice with its source:
   continuous images");
 * the minimal action set (Pong 6, Breakout 4); rewards are the raw score changes (not clipped);
   an episode ends at game over or after ``max_steps`` agent steps (27 000 = 108 000 frames, the
-  usual cap).  Losing a life does not end it (``info["lives"]`` tells).
+  usual cap), or, with ``points = k``, after k points (Pong) / k lost lives (Breakout).  Losing a life does not end it (``info["lives"]`` tells).
 
 Observation: flat float32 ``[OBS_DIM = 4·80·80 + 128]``: ``obs[:PIXELS_DIM]`` the frame stack
 ``[4, 80, 80]`` in [0, 1] (what the victim reads, ``pixels(obs)``), ``obs[PIXELS_DIM:]`` the RAM bytes
@@ -64,6 +64,7 @@ class AtariParams:
 
     max_steps: int = 27_000  # agent steps per episode
     noop_max: int = 30  # reset draws U{0..noop_max} no-op frames
+    points: int = 0  # end the episode once this many points are scored (Pong) / lives lost (Breakout); 0: never
 
 
 @flax.struct.dataclass
@@ -76,6 +77,7 @@ class AtariState:
     t: np.ndarray  # int32: agent steps since reset
     lives: np.ndarray  # int32
     over: np.ndarray  # bool: game over
+    points: np.ndarray  # int32: points scored by either side (Pong) / lives lost (Breakout) since reset
 
 
 def preprocess(gray: np.ndarray) -> np.ndarray:
@@ -117,18 +119,25 @@ class AtariEnv:
     Args:
       game: ``"pong"`` or ``"breakout"``.
       frame_skip: emulator frames per agent step (4).
+      points: ``default_params.points``: 0 plays whole games; k ends an episode after k points
+        (Pong, either side's) or k lost lives (Breakout), the attack studies' short episodes:
+        ``info["crashed"]`` then says the last point went to the opponent (Pong) or a life was
+        lost (Breakout), the failure an attack aims at.
     Raises:
-      ValueError: for an unknown game or a bad frame_skip.
+      ValueError: for an unknown game or a bad frame_skip / points.
       ImportError: when ale-py is not installed (``pip install ale-py``).
     """
 
     jittable = False  # the host drivers (cpjax.studies.host_episode) call it eagerly
 
-    def __init__(self, game: str = "pong", frame_skip: int = 4):
+    def __init__(self, game: str = "pong", frame_skip: int = 4, points: int = 0):
         if game not in GAMES:
             raise ValueError(f"unknown Atari game {game!r}; allowed: {', '.join(GAMES)}")
         if int(frame_skip) != frame_skip or frame_skip < 2:
             raise ValueError(f"frame_skip must be an int >= 2 (the last two frames are max-pooled), got {frame_skip!r}")
+        if int(points) != points or points < 0:
+            raise ValueError(f"points must be an int >= 0 (0: whole games), got {points!r}")
+        self.points = int(points)
         import ale_py
 
         self._ale_py = ale_py
@@ -136,6 +145,10 @@ class AtariEnv:
         self.game = GAMES[game]
         self.frame_skip = int(frame_skip)
         self.obs_dim = OBS_DIM
+        # the box a perturbation cannot leave: pixels in [0, 1], RAM bytes 0..255 (a pixel victim
+        # ignores the RAM, so C&W's gradient there is 0 and it stays as it was)
+        self.obs_low = np.zeros(OBS_DIM, np.float32)
+        self.obs_high = np.concatenate([np.ones(PIXELS_DIM, np.float32), np.full(RAM_SIZE, 255.0, np.float32)])
         self.positions = POSITIONS[game]
         ale = ale_py.ALEInterface()
         ale.setLoggerMode(ale_py.LoggerMode.Error)
@@ -153,7 +166,7 @@ class AtariEnv:
 
     @property
     def default_params(self) -> AtariParams:
-        return AtariParams()
+        return AtariParams(points=self.points)
 
     # ------------------------------------------------------------------------ emulator state
     def clone(self) -> np.ndarray:
@@ -167,10 +180,10 @@ class AtariEnv:
         """Put the emulator at ``state`` (any state of this game, from any ``AtariEnv``)."""
         self.ale.restoreState(self._ale_py.ALEState(np.asarray(state.emulator, np.uint8).tobytes()))
 
-    def _state(self, frames: np.ndarray, t: int) -> AtariState:
+    def _state(self, frames: np.ndarray, t: int, points: int = 0) -> AtariState:
         return AtariState(
             emulator=self.clone(), frames=frames, ram=self.ale.getRAM().copy(), t=np.int32(t),
-            lives=np.int32(self.ale.lives()), over=np.bool_(self.ale.game_over()),
+            lives=np.int32(self.ale.lives()), over=np.bool_(self.ale.game_over()), points=np.int32(points),
         )
 
     # ------------------------------------------------------------------------------------ api
@@ -207,10 +220,15 @@ class AtariEnv:
                 break
         frame = preprocess(np.maximum(self._gray[0], self._gray[1]))
         frames = np.concatenate([np.asarray(state.frames)[1:], frame[None]], 0)
-        new = self._state(frames, int(state.t) + 1)
-        truncated = bool(new.t >= params.max_steps) and not bool(new.over)
-        done = bool(new.over) or truncated
-        info = {"lives": int(new.lives), "truncated": truncated, "life_lost": int(new.lives) < int(state.lives)}
+        life_lost = int(self.ale.lives()) < int(state.lives)
+        scored = (reward != 0.0) if self.name == "pong" else life_lost
+        new = self._state(frames, int(state.t) + 1, int(state.points) + int(scored))
+        ended = bool(new.over) or (params.points > 0 and int(new.points) >= params.points)
+        truncated = bool(new.t >= params.max_steps) and not ended
+        done = ended or truncated
+        failed = (reward < 0.0) if self.name == "pong" else life_lost
+        info = {"lives": int(new.lives), "truncated": truncated, "life_lost": life_lost,
+                "crashed": bool(ended and failed)}
         return StepResult(self.observe(new, params), new, np.float32(reward), done, info)
 
     def observe(self, state: AtariState, params: AtariParams) -> np.ndarray:

@@ -28,8 +28,9 @@ from cpjax.attacks.critical_point import CPParams, validate_delta
 from cpjax.checkpoint import atomic_write_text
 from cpjax.cli import parse
 from cpjax.divergences import default_deltas
-from cpjax.envs import MUJOCO
+from cpjax.envs import ATARI, MUJOCO
 from cpjax.plotting import pyplot, save_png
+from cpjax.studies.host_episode import HostStudy
 from cpjax.studies.protocol import Seeds, Study
 from cpjax.studies.runs import RunMismatch, check_horizons, device_name, ensure_writable, file_digest, json_safe
 
@@ -44,8 +45,8 @@ class SweepConfig:
     victim: str = field(default="", metadata={"help": "victim checkpoint, or module:factory returning (policy, params) (default: the shipped one for --env)"})
     model: str = field(default="", metadata={"help": "prediction model checkpoint (default: shipped)"})
     predictor: Literal["model", "sim"] = field(default="model", metadata={"help": "learned model or the true simulator"})
-    n: int = field(default=1, metadata={"help": "attack steps N"})
-    m: int = field(default=3, metadata={"help": "look-ahead M >= N"})
+    n: int = field(default=0, metadata={"help": "attack steps N (0: the env's: 2 for Atari, the paper's; else 1)"})
+    m: int = field(default=0, metadata={"help": "look-ahead M >= N (0: the env's: N for Atari, the paper's M = N; else 3)"})
     deltas: tuple[float, ...] = field(default=(), metadata={"help": "Δ grid (empty: the env's, cpjax.divergences.DELTA_GRIDS)"})
     tune_seeds: int = field(default=20, metadata={"help": "tuning episodes (seeds 10000..): Δ is chosen on these"})
     test_seeds: int = field(default=20, metadata={"help": "test episodes (seeds 0..): the chosen Δ is reported on these"})
@@ -74,39 +75,59 @@ class SweepConfig:
     progress: bool = field(default=True, metadata={"help": "show a progress bar"})
     devices: str = field(default="1", metadata={"help": "split each batch of seeds over this many devices ('all' or an int)"})
     frames: bool = field(default=True, metadata={"help": "MuJoCo: render the attacked test episode (frames.png, frames.gif; needs EGL or OSMesa)"})
+    points: int = field(default=1, metadata={"help": "Atari: an episode ends after this many points (Pong) / lost lives "
+                                                    "(Breakout), a lost one counting as a crash; 0: whole games"})
     max_sequences: int = field(default=0, metadata={"help": "refuse more candidate sequences per decision than this (0: 1e8, cpjax.zoo.MAX_SEQUENCES; -1: no limit)"})
 
     def __post_init__(self):
         from cpjax.envs import ENV_NAMES
 
-        if self.env not in ENV_NAMES:
-            raise ValueError(f"unknown env {self.env!r}; allowed: {', '.join(ENV_NAMES)}")
-        check_horizons(self.n, self.m)
+        if self.env not in ENV_NAMES + ATARI:
+            raise ValueError(f"unknown env {self.env!r}; allowed: {', '.join(ENV_NAMES + ATARI)}, torcs")
+        if self.n < 0 or self.m < 0:
+            raise ValueError(f"n and m must be >= 1 (0: the env's default), got N={self.n}, M={self.m}")
+        check_horizons(*self.horizons())
+        if self.env in ATARI and self.predictor == "model":  # the RAM model: the paper's M = N, before any work
+            from cpjax.models.ram import RAMModel
+
+            RAMModel.check_horizon(*self.horizons())
+        if self.points < 0:
+            raise ValueError(f"points must be >= 0 (0: whole games), got {self.points}")
         for d in self.deltas:
             validate_delta(d)
         if self.tune_seeds < 1 or self.test_seeds < 1:
             raise ValueError(f"tune_seeds and test_seeds must be >= 1, got {self.tune_seeds}, {self.test_seeds}")
         if not self.budgets or any(b < 1 for b in self.budgets):
             raise ValueError(f"budgets must be ints >= 1, got {self.budgets}")
-        if self.max_steps < 0 or (self.max_steps and self.max_steps < self.m):
-            raise ValueError(f"max_steps ({self.max_steps}) must be 0 (the env's) or >= M ({self.m})")
+        if self.max_steps < 0 or (self.max_steps and self.max_steps < self.horizons()[1]):
+            raise ValueError(f"max_steps ({self.max_steps}) must be 0 (the env's) or >= M ({self.horizons()[1]})")
         if self.action_set_size < 0 or self.action_set_size == 1:
             raise ValueError(f"action_set_size must be 0 (its default) or >= 2, got {self.action_set_size}")
         if self.cw_steps < 1 or self.cw_search < 1:
             raise ValueError(f"cw_steps and cw_search must be >= 1, got {self.cw_steps}, {self.cw_search}")
 
+    def horizons(self) -> tuple[int, int]:
+        """``(N, M)`` with the env's defaults: the paper's N = M = 2 for Atari, else N = 1, M = 3."""
+        n = self.n or (2 if self.env in ATARI else 1)
+        return n, self.m or (n if self.env in ATARI else 3)
+
+    def env_kwargs(self) -> dict:
+        return {"points": self.points} if self.env in ATARI else {}
+
     def effective(self) -> "SweepConfig":
         """The configuration with the env's defaults filled in (and ``quick`` applied)."""
         from cpjax.envs import make
 
+        n, m = self.horizons()
         deltas = self.deltas or default_deltas(self.env)
-        max_steps = self.max_steps or int(make(self.env).default_params.max_steps)
+        max_steps = self.max_steps or int(make(self.env, **self.env_kwargs()).default_params.max_steps)
         action_set = self.action_set
         if action_set == "auto":
-            action_set = "steering" if self.env == "driving" else ("grid" if self.env == "driving-discrete" else "vertices")
-        if max_steps < self.m:
-            raise ValueError(f"max_steps ({max_steps}) must be >= M ({self.m})")
-        cfg = dataclasses.replace(self, deltas=tuple(deltas), max_steps=max_steps, action_set=action_set)
+            action_set = "steering" if self.env == "driving" else (
+                "grid" if self.env in ("driving-discrete",) + ATARI else "vertices")
+        if max_steps < m:
+            raise ValueError(f"max_steps ({max_steps}) must be >= M ({m})")
+        cfg = dataclasses.replace(self, n=n, m=m, deltas=tuple(deltas), max_steps=max_steps, action_set=action_set)
         if not self.quick:
             return cfg
         if not self.deltas:  # a short grid: four values spread over the env's grid
@@ -122,6 +143,8 @@ class SweepConfig:
             d.pop(k)
         if not d["together"]:  # the default: identities of runs made before the option stay valid
             d.pop("together")
+        if self.env not in ATARI:  # (as above; and it means nothing there)
+            d.pop("points")
         return d
 
 
@@ -167,12 +190,13 @@ def run_sweep(cfg: SweepConfig) -> dict:
         n=cfg.n, m=cfg.m, select=cfg.select, action_set=cfg.action_set,
         action_set_size=cfg.action_set_size or None, divergence=cfg.divergence,
         perturbation=cfg.perturbation, cw_steps=cfg.cw_steps, cw_search=cfg.cw_search, dam=cfg.dam,
-        max_sequences=cfg.max_sequences,
+        max_sequences=cfg.max_sequences, env_kwargs=cfg.env_kwargs(),
     )
     force = cfg.perturbation == "force"
-    study = Study(setup.env, setup.env_params, setup.policy, setup.victim_params, setup.scheduler,
-                  None if force else setup.perturbation, setup.perturb_hyper, cfg.max_steps, force=force,
-                  devices=cfg.devices)
+    study_cls = Study if getattr(setup.env, "jittable", True) else HostStudy  # Atari: the host loop
+    study = study_cls(setup.env, setup.env_params, setup.policy, setup.victim_params, setup.scheduler,
+                      None if force else setup.perturbation, setup.perturb_hyper, cfg.max_steps, force=force,
+                      devices=cfg.devices)
     knob = lambda d: CPParams(delta=jnp.float32(d), predictor=setup.predictor_params)  # noqa: E731
 
     state = {"reference": None, "budgets": {}, "partial": {}}

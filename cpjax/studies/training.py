@@ -19,9 +19,7 @@ import jax
 
 from cpjax import zoo
 from cpjax.cli import parse, parse_overrides, with_overrides
-from cpjax.envs import ENV_NAMES, make
-
-ATARI = ("pong", "breakout")
+from cpjax.envs import ATARI, ENV_NAMES, make
 from cpjax.evaluation import natural_return
 from cpjax.agents.common import save_train_state
 from cpjax.models.dynamics import LearnedModel

@@ -1,0 +1,77 @@
+"""CP on the real Atari games end to end: short point-episodes, C&W on the pixel victim inside the
+frames' [0, 1] box (the RAM untouched), and ``cpjax sweep --env pong`` through the host loop."""
+from __future__ import annotations
+
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+pytest.importorskip("ale_py")
+
+from cpjax import zoo  # noqa: E402
+from cpjax.agents.ppo.atari import A3CNet, atari_policy  # noqa: E402
+from cpjax.envs import make  # noqa: E402
+from cpjax.envs.atari import PIXELS_DIM  # noqa: E402
+
+
+def test_point_episodes_end_at_the_first_point_and_say_who_lost_it():
+    """``points=1``: the episode ends at the first point; ``crashed`` is the opponent scoring it."""
+    env = make("pong", points=1)
+    p = env.default_params
+    assert p.points == 1
+    obs, s = env.reset(jax.random.key(0), p)
+    rng = np.random.default_rng(0)
+    for t in range(3000):
+        obs, s, r, done, info = env.step(None, s, int(rng.integers(6)), p)
+        if done:
+            break
+    assert done and not info["truncated"] and r != 0 and int(s.points) == 1
+    assert info["crashed"] == (r < 0)
+    with pytest.raises(ValueError, match="points must be an int >= 0"):
+        make("pong", points=-1)
+
+
+def test_cw_on_the_pixel_victim_stays_in_the_frame_box():
+    """Targeted C&W on the A3C net: the adversarial frames stay in [0, 1], the RAM is unchanged, and
+    where it reports success the victim's greedy action is the target."""
+    env = make("pong")
+    policy = atari_policy("pong")
+    params = A3CNet(6, with_value=False).init(jax.random.key(1), jnp.zeros((1, 4, 80, 80)))
+    pert, hyper = zoo.build_perturbation(policy, env, "cw", steps=30, search=3)
+    obs, s = env.reset(jax.random.key(2), env.default_params)
+    for _ in range(40):
+        obs, s, *_ = env.step(None, s, 0, env.default_params)
+    obs = jnp.asarray(obs)
+    clean = int(policy.act(params, obs))
+    target = (clean + 1) % 6
+    res = jax.jit(pert)(params, obs, jnp.int32(target), hyper)
+    adv = np.asarray(res.adv_obs)
+    assert adv[:PIXELS_DIM].min() >= 0.0 and adv[:PIXELS_DIM].max() <= 1.0
+    np.testing.assert_array_equal(adv[PIXELS_DIM:], np.asarray(obs)[PIXELS_DIM:])
+    if bool(res.success):
+        assert int(policy.act(params, res.adv_obs)) == target and float(res.l2) > 0
+    assert np.isclose(float(res.linf), np.abs(adv - np.asarray(obs)).max(), atol=1e-6)
+
+
+def test_sweep_runs_on_pong_through_the_host_loop(tmp_path):
+    """``cpjax sweep --env pong``: the paper's N = M = 2 by default, point-episodes, the protocol's
+    tuning / test / control arms, the learned RAM model refused M > N before any work."""
+    from cpjax.studies.sweep import SweepConfig, run_sweep
+
+    cfg = SweepConfig(env="pong", predictor="sim", victim="test_atari_ram_model:tracker_factory", deltas=(0.0, 1000.0),
+                      tune_seeds=1, test_seeds=1, budgets=(2,), perturbation="force", out=str(tmp_path), progress=False,
+                      max_steps=60)
+    eff = cfg.effective()
+    assert (eff.n, eff.m, eff.action_set) == (2, 2, "grid") and eff.numbers()["points"] == 1
+    res = run_sweep(cfg)
+    assert res["complete"] and res["identity"]["config"]["n"] == 2
+    assert (tmp_path / "pong" / "results.csv").exists() and (tmp_path / "pong" / "sweep.png").exists()
+    row = res["budgets"]["2"]
+    assert {r["seed"] for r in row["test"]} == {0}
+    json.dumps(res)
+    with pytest.raises(ValueError, match="M must equal N"):
+        run_sweep(SweepConfig(env="pong", predictor="model", m=3, n=2, model=str(tmp_path / "nope"),
+                              victim="test_atari_ram_model:tracker_factory", out=str(tmp_path / "b")))
