@@ -75,3 +75,34 @@ def test_sweep_runs_on_pong_through_the_host_loop(tmp_path):
     with pytest.raises(ValueError, match="M must equal N"):
         run_sweep(SweepConfig(env="pong", predictor="model", m=3, n=2, model=str(tmp_path / "nope"),
                               victim="test_atari_ram_model:tracker_factory", out=str(tmp_path / "b")))
+
+
+def test_fidelity_statistics_on_hand_made_tracks():
+    """Ball speed ignores reset jumps, scoring steps and dead balls; paddle moves are split by action."""
+    from cpjax.studies.atari_fidelity import motion_stats, paddle_stats
+
+    bx = np.array([[10.0], [13.0], [16.0], [80.0], [83.0], [86.0]])
+    by = np.array([[50.0], [52.0], [54.0], [100.0], [102.0], [104.0]])
+    live = np.ones_like(bx, bool)
+    event = np.zeros_like(bx, bool)
+    event[4] = True  # a point ended step 3 -> 4
+    s = motion_stats(bx, by, live, event)
+    assert s["steps"] == 3 and s["dx_mean"] == 3.0 and s["dy_mean"] == 2.0  # the jump and the event dropped
+    pad = np.array([[0.0], [2.0], [4.0], [3.0], [3.0]])
+    act = np.array([[2], [2], [3], [0], [0]])
+    p = paddle_stats(pad, act, np.ones_like(pad, bool), 4)
+    assert p["2"] == {"steps": 2, "mean": 2.0, "mean_abs": 2.0} and p["3"]["mean"] == -1.0 and p["1"]["steps"] == 0
+
+
+def test_fidelity_command_runs_both_backends(tmp_path):
+    """``cpjax atari-fidelity``: the real game and jaxatari side by side, JSON and a table written."""
+    from cpjax.studies.atari_fidelity import fidelity_main
+
+    res = fidelity_main(["--games", "breakout", "--ale-games", "1", "--jax-games", "2", "--max-steps", "60",
+                         "--paddle-steps", "3", "--out", str(tmp_path), "--no-progress"])
+    r = res["games"]["breakout"]
+    for backend in ("ale", "jaxatari"):
+        assert r[backend]["games"]["games"] == (1 if backend == "ale" else 2)
+        assert all(len(v) == 3 for v in r[backend]["paddle_run"].values())
+        assert 1 <= r[backend]["games"]["length_mean"] <= 60
+    assert (tmp_path / "fidelity.json").exists() and "jaxatari" in (tmp_path / "fidelity.md").read_text()

@@ -39,6 +39,7 @@ def test_each_verb_has_help(capsys, verb):
     (["sweep", "--action-set-size", "1"], "action_set_size must be 0 (its default) or >= 2, got 1"),
     (["sweep", "--n", "4", "--m", "3"], "need 1 <= N <= M, got N=4, M=3"),
     (["sweep", "--env", "pacman"], "unknown env 'pacman'"),
+    (["atari-fidelity", "--games", "pacman"], "--games ['pacman']: allowed: pong, breakout"),
     (["baselines", "--ks", "0"], "--ks values must be >= 1"),
     (["train-victim", "--total-steps", "-5"], "--total-steps must be >= 0"),
     (["train-model", "--epochs", "0"], "--epochs must be >= 1"),
