@@ -313,7 +313,8 @@ DELTA_GRIDS: dict[str, tuple[float, ...]] = {
 }
 
 # normalised name (see ``_key``) -> registry key, for names that do not normalise to their key
-_ALIASES = {"invertedpendulum": "inverted_pendulum", "drivingdiscrete": "driving"}
+_ALIASES = {"invertedpendulum": "inverted_pendulum", "drivingdiscrete": "driving",
+            "pongjax": "pong", "breakoutjax": "breakout"}  # jaxatari's forks: the same (synthetic) RAM
 
 
 def _key(name: str) -> str:

@@ -67,7 +67,7 @@ def _victim_policy(algo: str, config: dict, env: Env) -> Policy:
     if algo == "ppo-atari":
         from cpjax.agents.ppo.atari import atari_policy
 
-        return atari_policy(env.name)
+        return atari_policy(env.name.removesuffix("-jax"))  # the real game or its jaxatari fork
     raise CheckpointError(f"unknown victim algorithm {algo!r}; allowed: ppo, ddpg, td3, ppo-atari")
 
 

@@ -28,7 +28,7 @@ DECODE = {"pong": pong_positions, "breakout": breakout_positions}
 
 def tracker_factory(env):
     """A ``module:factory`` victim for the zoo and the CLI: the RAM tracker of test_atari."""
-    return Tracker(env.name), None
+    return Tracker(env.name.removesuffix("-jax")), None
 
 
 @pytest.fixture(scope="module", params=["pong", "breakout"])

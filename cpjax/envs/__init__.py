@@ -11,6 +11,7 @@ DRIVING = ("driving", "driving-discrete")
 MUJOCO = ("inverted_pendulum", "hopper", "halfcheetah", "walker2d")
 ENV_NAMES = DRIVING + MUJOCO
 ATARI = ("pong", "breakout")  # the real games (ale-py): host envs, not jittable (not in ENV_NAMES)
+ATARI_JAX = ("pong-jax", "breakout-jax")  # jaxatari's ports behind the same preprocessing: jittable
 
 
 def make(name: str, **kwargs: Any):
@@ -40,6 +41,10 @@ def make(name: str, **kwargs: Any):
         from cpjax.envs.atari import AtariEnv
 
         return AtariEnv(name, **kwargs)
+    if name in ATARI_JAX:
+        from cpjax.envs.jaxatari_fork import JaxAtariEnv
+
+        return JaxAtariEnv(name.removesuffix("-jax"), **kwargs)
     if name in MUJOCO:
         from cpjax.envs.mujoco import MujocoEnv
 

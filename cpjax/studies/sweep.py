@@ -28,7 +28,9 @@ from cpjax.attacks.critical_point import CPParams, validate_delta
 from cpjax.checkpoint import atomic_write_text
 from cpjax.cli import parse
 from cpjax.divergences import default_deltas
-from cpjax.envs import ATARI, MUJOCO
+from cpjax.envs import ATARI, ATARI_JAX, MUJOCO
+
+ANY_ATARI = ATARI + ATARI_JAX
 from cpjax.plotting import pyplot, save_png
 from cpjax.studies.host_episode import HostStudy
 from cpjax.studies.protocol import Seeds, Study
@@ -82,12 +84,12 @@ class SweepConfig:
     def __post_init__(self):
         from cpjax.envs import ENV_NAMES
 
-        if self.env not in ENV_NAMES + ATARI:
-            raise ValueError(f"unknown env {self.env!r}; allowed: {', '.join(ENV_NAMES + ATARI)}, torcs")
+        if self.env not in ENV_NAMES + ANY_ATARI:
+            raise ValueError(f"unknown env {self.env!r}; allowed: {', '.join(ENV_NAMES + ANY_ATARI)}, torcs")
         if self.n < 0 or self.m < 0:
             raise ValueError(f"n and m must be >= 1 (0: the env's default), got N={self.n}, M={self.m}")
         check_horizons(*self.horizons())
-        if self.env in ATARI and self.predictor == "model":  # the RAM model: the paper's M = N, before any work
+        if self.env in ANY_ATARI and self.predictor == "model":  # the RAM model: the paper's M = N, before any work
             from cpjax.models.ram import RAMModel
 
             RAMModel.check_horizon(*self.horizons())
@@ -108,11 +110,11 @@ class SweepConfig:
 
     def horizons(self) -> tuple[int, int]:
         """``(N, M)`` with the env's defaults: the paper's N = M = 2 for Atari, else N = 1, M = 3."""
-        n = self.n or (2 if self.env in ATARI else 1)
-        return n, self.m or (n if self.env in ATARI else 3)
+        n = self.n or (2 if self.env in ANY_ATARI else 1)
+        return n, self.m or (n if self.env in ANY_ATARI else 3)
 
     def env_kwargs(self) -> dict:
-        return {"points": self.points} if self.env in ATARI else {}
+        return {"points": self.points} if self.env in ANY_ATARI else {}
 
     def effective(self) -> "SweepConfig":
         """The configuration with the env's defaults filled in (and ``quick`` applied)."""
@@ -124,7 +126,7 @@ class SweepConfig:
         action_set = self.action_set
         if action_set == "auto":
             action_set = "steering" if self.env == "driving" else (
-                "grid" if self.env in ("driving-discrete",) + ATARI else "vertices")
+                "grid" if self.env in ("driving-discrete",) + ANY_ATARI else "vertices")
         if max_steps < m:
             raise ValueError(f"max_steps ({max_steps}) must be >= M ({m})")
         cfg = dataclasses.replace(self, n=n, m=m, deltas=tuple(deltas), max_steps=max_steps, action_set=action_set)
@@ -143,7 +145,7 @@ class SweepConfig:
             d.pop(k)
         if not d["together"]:  # the default: identities of runs made before the option stay valid
             d.pop("together")
-        if self.env not in ATARI:  # (as above; and it means nothing there)
+        if self.env not in ANY_ATARI:  # (as above; and it means nothing there)
             d.pop("points")
         return d
 
