@@ -141,3 +141,17 @@ def test_sweep_runs_jitted_on_the_fork(tmp_path):
                                 out=str(tmp_path), progress=False, max_steps=40))
     assert res["complete"] and (res["identity"]["config"]["n"], res["identity"]["config"]["m"]) == (2, 2)
     assert res["budgets"]["2"]["chosen"] in (0.0, 1000.0) and len(res["budgets"]["2"]["test"]) == 2
+
+
+def test_train_model_on_the_fork_records_only_the_ram(tmp_path):
+    """``cpjax train-model --env pong-jax``: RAM transitions collected in one jitted scan, a RAM model saved."""
+    from cpjax import zoo
+    from cpjax.models.ram import RAMModel
+    from cpjax.studies.training import train_model_main
+
+    out = tmp_path / "model"
+    errors = train_model_main(["--env", "pong-jax", "--victim", "test_atari_ram_model:tracker_factory", "--num-envs", "5",
+                               "--steps", "60", "--epochs", "2", "--batch-size", "64", "--out", str(out)])
+    assert {"mse_1", "rel_1", "mse_2", "rel_2"} <= set(errors)
+    model, _, manifest = zoo.load_model(out, make("pong-jax"))
+    assert isinstance(model, RAMModel) and manifest["collected_on"] == "jaxatari's fork" and manifest["transitions"] == 300

@@ -37,7 +37,7 @@ from cpjax.models.dynamics import LearnedModel, ModelParams
 from cpjax.models.train import Transitions
 from cpjax.types import Array, Params, Policy, PyTree
 
-__all__ = ["RAMModel", "collect_ram_transitions"]
+__all__ = ["RAMModel", "collect_ram_transitions", "collect_fork_ram_transitions"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -143,3 +143,38 @@ def collect_ram_transitions(seed: int, env, policy: Policy, policy_params: Param
                 nobs, nstate = env.reset(reset_key(), params)
             obs[b], states[b] = nobs, nstate
     return Transitions(obs=jnp.asarray(o), action=jnp.asarray(a_out), next_obs=jnp.asarray(no), done=jnp.asarray(d))
+
+
+def collect_fork_ram_transitions(key: jax.Array, env, policy: Policy, policy_params: Params, num_envs: int, steps: int,
+                                 random_prob: float = 0.2) -> Transitions:
+    """:func:`collect_ram_transitions` on a jittable fork (``cpjax.envs.jaxatari_fork``): one jitted
+    scan over steps, ``vmap`` over games, recording only the RAM (the frames never leave the scan).
+
+    Returns:
+      ``Transitions`` of the (synthetic) RAM ``[T, B, 128]``, as ``collect_ram_transitions``.
+    """
+    if num_envs < 1 or steps < 1:
+        raise ValueError(f"num_envs and steps must be >= 1, got {num_envs}, {steps}")
+    params = env.default_params
+    n_act = env.action_space.n
+
+    def one_step(carry, k):
+        obs, state = carry
+        k_act, k_rand, k_reset = jax.random.split(k, 3)
+        a = policy.act(policy_params, obs).astype(jnp.int32)
+        a = jnp.where(jax.random.uniform(k_rand) < random_prob, jax.random.randint(k_act, (), 0, n_act), a)
+        nobs, nstate, _, done, _ = env.step(None, state, a, params)
+        r_obs, r_state = env.reset(k_reset, params)
+        keep = lambda r, x: jnp.where(done, r, x)  # noqa: E731
+        row = (obs[-RAM_SIZE:], a, nobs[-RAM_SIZE:], done)
+        return (keep(r_obs, nobs), jax.tree.map(keep, r_state, nstate)), row
+
+    @jax.jit
+    def run(key):
+        k0, k1 = jax.random.split(key)
+        obs, state = jax.vmap(env.reset, in_axes=(0, None))(jax.random.split(k0, num_envs), params)
+        keys = jax.random.split(k1, steps * num_envs).reshape(steps, num_envs)
+        _, (o, a, no, d) = jax.lax.scan(lambda c, ks: jax.vmap(one_step)(c, ks), (obs, state), keys)
+        return Transitions(obs=o, action=a, next_obs=no, done=d)
+
+    return run(key)

@@ -19,7 +19,7 @@ import jax
 
 from cpjax import zoo
 from cpjax.cli import parse, parse_overrides, with_overrides
-from cpjax.envs import ATARI, ENV_NAMES, make
+from cpjax.envs import ATARI, ATARI_JAX, ENV_NAMES, make
 from cpjax.evaluation import natural_return
 from cpjax.agents.common import save_train_state
 from cpjax.models.dynamics import LearnedModel
@@ -232,7 +232,7 @@ def _load_best(path: Path, tcfg, mjx_env) -> dict | None:
 class TrainModelConfig:
     """Train the prediction model of the Critical Point attack."""
 
-    env: str = field(default="driving", metadata={"help": f"one of {', '.join(ENV_NAMES + ATARI)} (Atari: the RAM model)"})
+    env: str = field(default="driving", metadata={"help": f"one of {', '.join(ENV_NAMES + ATARI + ATARI_JAX)} (Atari: the RAM model)"})
     victim: str = field(default="", metadata={"help": "victim checkpoint, or module:factory (default: shipped)"})
     num_envs: int = field(default=64, metadata={"help": "parallel environments for data collection (Atari: games)"})
     steps: int = field(default=2000, metadata={"help": "steps per environment (data = num_envs * steps)"})
@@ -250,8 +250,8 @@ class TrainModelConfig:
                                           "halfcheetah) its native-MuJoCo copy, ~50x faster on a CPU; auto: host where it exists"})
 
     def __post_init__(self):
-        if self.env not in ENV_NAMES + ATARI:
-            raise ValueError(f"unknown env {self.env!r}; allowed: {', '.join(ENV_NAMES + ATARI)}")
+        if self.env not in ENV_NAMES + ATARI + ATARI_JAX:
+            raise ValueError(f"unknown env {self.env!r}; allowed: {', '.join(ENV_NAMES + ATARI + ATARI_JAX)}")
         if self.env in ATARI and self.collect == "env":
             raise ValueError(f"--collect env: {self.env} is not jittable; its RAM transitions come from the real game (auto)")
         if self.collect == "host" and self.env not in HOST_PRESETS:
@@ -269,7 +269,7 @@ def train_model_main(argv: list[str] | None = None) -> dict:
     out = cfg.out or f"runs/models/{cfg.env}/model"
     check_output(out, cfg.overwrite)
     env = make(cfg.env)
-    if cfg.env in ATARI:
+    if cfg.env in ATARI + ATARI_JAX:
         return _train_ram_model(cfg, env, out, argv)
     victim_path = zoo.resolve(cfg.victim or None, cfg.env, "victim")
     policy, vparams, vman = zoo.load_victim(victim_path, env)
@@ -301,14 +301,18 @@ def train_model_main(argv: list[str] | None = None) -> dict:
 
 def _train_ram_model(cfg: TrainModelConfig, env, out: str, argv: list[str] | None) -> dict:
     """The Atari RAM model (``cpjax.models.ram``): the victim's experience on the real game."""
-    from cpjax.models.ram import RAMModel, collect_ram_transitions
+    from cpjax.models.ram import RAMModel, collect_fork_ram_transitions, collect_ram_transitions
 
     if not cfg.victim:
         raise ValueError(f"--victim is required for {cfg.env}: no Atari victim is shipped yet "
                          "(train one with cpjax train-atari)")
     policy, vparams, vman = zoo.load_any_victim(cfg.victim, cfg.env, env)
     t0 = time.time()
-    data = collect_ram_transitions(cfg.seed, env, policy, vparams, cfg.num_envs, cfg.steps, cfg.random_prob)
+    if cfg.env in ATARI:
+        data = collect_ram_transitions(cfg.seed, env, policy, vparams, cfg.num_envs, cfg.steps, cfg.random_prob)
+    else:
+        data = collect_fork_ram_transitions(jax.random.key(cfg.seed), env, policy, vparams, cfg.num_envs, cfg.steps,
+                                            cfg.random_prob)
     train_data, test_data = split_holdout(data, 0.2)
     model = RAMModel.create(env.action_space, cfg.hidden)
     params, hist = train_model(model.model, train_data, ModelTrainConfig(epochs=cfg.epochs, batch_size=cfg.batch_size,
@@ -317,7 +321,7 @@ def _train_ram_model(cfg: TrainModelConfig, env, out: str, argv: list[str] | Non
     wall = time.time() - t0
     command = "cpjax train-model " + " ".join(argv if argv is not None else sys.argv[1:])
     zoo.save_model(out, model, params, env, victim=vman.get("algo") or vman.get("factory"), victim_path=cfg.victim,
-                   victim_digest=zoo.victim_digest(cfg.victim, env.name), collected_on="the real game (ale-py)",
+                   victim_digest=zoo.victim_digest(cfg.victim, env.name), collected_on="the real game (ale-py)" if cfg.env in ATARI else "jaxatari's fork",
                    transitions=int(data.obs.shape[0] * data.obs.shape[1]), heldout_errors=errors,
                    train_loss_final=hist["train_loss"][-1], command=command.strip(), wall_s=wall,
                    random_prob=cfg.random_prob)
