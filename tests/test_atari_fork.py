@@ -155,3 +155,16 @@ def test_train_model_on_the_fork_records_only_the_ram(tmp_path):
     assert {"mse_1", "rel_1", "mse_2", "rel_2"} <= set(errors)
     model, _, manifest = zoo.load_model(out, make("pong-jax"))
     assert isinstance(model, RAMModel) and manifest["collected_on"] == "jaxatari's fork" and manifest["transitions"] == 300
+
+
+def test_baselines_run_on_the_fork(tmp_path):
+    """``cpjax baselines --env pong-jax``: CP beside the strategically-timed attack (discrete victims),
+    each with its matched control, N = M = 2 by default; the figure handles negative returns."""
+    from cpjax.studies.baselines import CompareBaselinesConfig, run_baselines
+
+    res = run_baselines(CompareBaselinesConfig(
+        env="pong-jax", predictor="sim", victim="test_atari_ram_model:tracker_factory", methods=("cp", "strategically_timed"),
+        tune_seeds=1, test_seeds=1, max_steps=30, deltas=(0.0,), betas=(0.0,), cw_steps=2, cw_search=1,
+        out=str(tmp_path), progress=False))
+    assert res["methods"] == ["cp", "strategically_timed"] and not res["skipped"]
+    assert res["results"]["cp"]["test"][0]["attacked"] <= 2 and (tmp_path / "pong-jax" / "baselines.png").exists()

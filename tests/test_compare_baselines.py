@@ -14,8 +14,8 @@ def test_bad_input_is_named():
         C(ks=(0, 5))
     with pytest.raises(ValueError, match="--betas values must be in \\[0, 1\\]"):
         C(betas=(1.5,))
-    with pytest.raises(ValueError, match="unknown env 'pong'"):
-        C(env="pong")
+    with pytest.raises(ValueError, match="unknown env 'pacman'"):
+        C(env="pacman")
     with pytest.raises(ValueError, match="N=3, M=2"):
         C(n=3, m=2)
     with pytest.raises(ValueError, match="--tune-seeds must be >= 1"):

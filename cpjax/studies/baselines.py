@@ -34,8 +34,10 @@ from cpjax.checkpoint import atomic_write_text
 from cpjax.cli import parse
 from cpjax.divergences import default_deltas
 from cpjax.envs import ENV_NAMES
+from cpjax.studies.host_episode import HostStudy
 from cpjax.plotting import pyplot, save_png
 from cpjax.studies.protocol import Seeds, Study
+from cpjax.studies.sweep import ANY_ATARI, default_horizons
 from cpjax.studies.runs import check_horizons, device_name, ensure_writable, json_safe
 
 METHODS = ("cp", "strategically_timed", "uniform", "random", "fgsm_every_step")
@@ -45,8 +47,8 @@ METHODS = ("cp", "strategically_timed", "uniform", "random", "fgsm_every_step")
 class CompareBaselinesConfig:
     """Critical Point against strategically-timed, uniform, random and every-step FGSM attacks."""
 
-    env: str = field(default="driving", metadata={"help": f"one of {', '.join(ENV_NAMES)}"})
-    victim: str = field(default="", metadata={"help": "victim checkpoint (default: the shipped one)"})
+    env: str = field(default="driving", metadata={"help": f"one of {', '.join(ENV_NAMES + ANY_ATARI)}"})
+    victim: str = field(default="", metadata={"help": "victim checkpoint, or module:factory (default: the shipped one)"})
     model: str = field(default="", metadata={"help": "CP prediction model (default: the shipped one)"})
     predictor: Literal["model", "sim"] = field(default="model", metadata={"help": "CP predictor"})
     methods: tuple[str, ...] = field(default=METHODS, metadata={"help": f"any of {', '.join(METHODS)}"})
@@ -54,8 +56,9 @@ class CompareBaselinesConfig:
     test_seeds: int = field(default=20, metadata={"help": "test episodes (reported)"})
     budget: int = field(default=2, metadata={"help": "max attacked steps per episode (not FGSM every step)"})
     max_steps: int = field(default=0, metadata={"help": "episode length (0: the env's)"})
-    n: int = field(default=1, metadata={"help": "CP attack steps N"})
-    m: int = field(default=3, metadata={"help": "CP look-ahead M >= N"})
+    n: int = field(default=0, metadata={"help": "CP attack steps N (0: the env's: 2 for Atari, else 1)"})
+    m: int = field(default=0, metadata={"help": "CP look-ahead M >= N (0: the env's: N for Atari, else 3)"})
+    points: int = field(default=1, metadata={"help": "Atari: an episode ends after this many points / lost lives (0: whole games)"})
     deltas: tuple[float, ...] = field(default=(), metadata={"help": "CP Δ grid (empty: the env's)"})
     betas: tuple[float, ...] = field(default=(0.1, 0.3, 0.5, 0.7, 0.9, 0.95), metadata={"help": "strategically-timed β grid"})
     ks: tuple[int, ...] = field(default=(5, 10, 25, 50, 100), metadata={"help": "uniform: attack every k-th step"})
@@ -67,12 +70,14 @@ class CompareBaselinesConfig:
     progress: bool = field(default=True, metadata={"help": "show a progress bar"})
 
     def __post_init__(self):
-        if self.env not in ENV_NAMES:
-            raise ValueError(f"unknown env {self.env!r}; allowed: {', '.join(ENV_NAMES)}")
+        if self.env not in ENV_NAMES + ANY_ATARI:
+            raise ValueError(f"unknown env {self.env!r}; allowed: {', '.join(ENV_NAMES + ANY_ATARI)}")
+        if self.n < 0 or self.m < 0 or self.points < 0:
+            raise ValueError(f"n, m and points must be >= 0 (0: the env's), got {self.n}, {self.m}, {self.points}")
         bad = [m for m in self.methods if m not in METHODS]
         if bad or not self.methods:
             raise ValueError(f"unknown methods {bad or '(none)'}; allowed: {', '.join(METHODS)}")
-        check_horizons(self.n, self.m)
+        check_horizons(*default_horizons(self.env, self.n, self.m))
         for name in ("tune_seeds", "test_seeds", "budget", "cw_steps", "cw_search"):
             if getattr(self, name) < 1:
                 raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
@@ -89,11 +94,14 @@ class CompareBaselinesConfig:
 def run_baselines(cfg: CompareBaselinesConfig) -> dict:
     """Every method under the protocol; writes ``results.json`` and ``baselines.png`` to ``cfg.out/env``."""
     out = ensure_writable(Path(cfg.out) / cfg.env)
+    n, m = default_horizons(cfg.env, cfg.n, cfg.m)
     setup = zoo.build_cp_attack(
-        env_name=cfg.env, victim=cfg.victim or None, model=cfg.model or None, predictor=cfg.predictor, n=cfg.n,
-        m=cfg.m, action_set="steering" if cfg.env == "driving" else "vertices", perturbation="cw",
+        env_name=cfg.env, victim=cfg.victim or None, model=cfg.model or None, predictor=cfg.predictor, n=n,
+        m=m, action_set="steering" if cfg.env == "driving" else "vertices", perturbation="cw",
         cw_steps=cfg.cw_steps, cw_search=cfg.cw_search,
+        env_kwargs={"points": cfg.points} if cfg.env in ANY_ATARI else None,
     )
+    study_cls = Study if getattr(setup.env, "jittable", True) else HostStudy  # the real Atari games: the host loop
     env, policy = setup.env, setup.policy
     max_steps = cfg.max_steps or int(setup.env_params.max_steps)
     env_params = setup.env_params.replace(max_steps=max_steps)
@@ -121,7 +129,7 @@ def run_baselines(cfg: CompareBaselinesConfig) -> dict:
     results, reference, timing = {}, None, {}
     for method in tqdm(methods, desc=f"baselines ({cfg.env})", disable=not cfg.progress):
         sched, pert, hyper, knob, grid, sp, kh, budget = plans[method]
-        study = Study(env, env_params, policy, setup.victim_params, sched, pert, hyper, max_steps)
+        study = study_cls(env, env_params, policy, setup.victim_params, sched, pert, hyper, max_steps)
         if reference is None:
             reference = {"tune": study.reference(seeds.tune), "test": study.reference(seeds.test)}
         t = time.time()
@@ -187,7 +195,8 @@ def plot(result: dict, path: Path) -> None:
     ref = [r["return"] for r in result["reference"]["test"]]
     ref_mean = float(np.mean(ref))
     ax.axhline(ref_mean, color="gray", ls="--", label=f"unattacked ({ref_mean:.0f})")
-    ax.set_ylim(0, 1.18 * max(top, ref_mean))
+    low = min([0.0, ref_mean] + [v["return_mean"] - v["return_ci95"] for r in rows for v in (r["attack"], r["control"]) if v])
+    ax.set_ylim(low - 0.05 * abs(low), 1.18 * max(top, ref_mean, 1e-9))  # Atari returns can be negative
     ticks = []
     for r in rows:
         p = r.get("p_crash")

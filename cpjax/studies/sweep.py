@@ -39,6 +39,12 @@ from cpjax.studies.runs import RunMismatch, check_horizons, device_name, ensure_
 REFERENCE_DIR = Path("results/sweep_delta")  # the committed reference results (read, never written)
 
 
+def default_horizons(env: str, n: int = 0, m: int = 0) -> tuple[int, int]:
+    """``(N, M)``, a 0 replaced by the env's default: the paper's N = M = 2 for Atari, else N = 1, M = 3."""
+    n = n or (2 if env in ANY_ATARI else 1)
+    return n, m or (n if env in ANY_ATARI else 3)
+
+
 @dataclass(frozen=True)
 class SweepConfig:
     """Sweep the Critical Point threshold Δ on a shipped victim: tuned on tuning seeds, reported on test seeds."""
@@ -109,9 +115,8 @@ class SweepConfig:
             raise ValueError(f"cw_steps and cw_search must be >= 1, got {self.cw_steps}, {self.cw_search}")
 
     def horizons(self) -> tuple[int, int]:
-        """``(N, M)`` with the env's defaults: the paper's N = M = 2 for Atari, else N = 1, M = 3."""
-        n = self.n or (2 if self.env in ANY_ATARI else 1)
-        return n, self.m or (n if self.env in ANY_ATARI else 3)
+        """``(N, M)`` with the env's defaults (:func:`default_horizons`)."""
+        return default_horizons(self.env, self.n, self.m)
 
     def env_kwargs(self) -> dict:
         return {"points": self.points} if self.env in ANY_ATARI else {}
