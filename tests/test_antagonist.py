@@ -464,3 +464,19 @@ def test_study_control_places_exactly_the_antagonists_count(cliff):
     first = np.array([c["first_attack"] for c in r["control"]])
     assert len(set(first.tolist())) >= 6 and 1.7 < first.mean() < 2.8  # E[min of 3 of 12 slots] = 2.25
     assert r["comparison"]["crash_test"]["p_greater"] == 1.0 and r["comparison"]["attack"]["crashed"] == 0
+
+
+def test_observation_normaliser_leaves_the_budget_features_raw(cliff):
+    """With ``normalize_obs`` PPO's running statistics cover the victim's observation but keep the
+    budget features ``[(N-k)/N, k<N]`` (already in [0, 1]) unnormalised, as the host trainer does."""
+    import dataclasses
+
+    cfg = dataclasses.replace(CFG, normalize_obs=True, total_steps=32 * 24 * 3, iters_per_call=3)
+    aenv = cliff["aenv"]
+    assert aenv.unnormalized_features == 2
+    _, state, _ = train(cfg, aenv, cliff["params"], progress=False)
+    k = aenv.unnormalized_features
+    np.testing.assert_array_equal(np.asarray(state.obs_stats.mean[-k:]), 0.0)
+    np.testing.assert_array_equal(np.asarray(state.obs_stats.var[-k:]), 1.0)
+    assert float(state.obs_stats.count) > 0 and not np.allclose(np.asarray(state.obs_stats.var[:-k]), 1.0)
+    assert AttackEnv(cliff["env"], cliff["victim"], budget_n=1, budget_obs=False).unnormalized_features == 0

@@ -243,6 +243,11 @@ def _functions(cfg: PPOConfig, env: Env, head: nn.Module | None, devices: int = 
     def norm(stats: RunningMeanStd, obs: jax.Array) -> jax.Array:
         return normalize(stats, obs) if cfg.normalize_obs else obs
 
+    # features an env asks to leave unnormalised (its last ones: e.g. the antagonist's budget
+    # features, already in [0, 1] and nearly constant while attacks are rare, which a running
+    # std would blow up to tens of sigma)
+    keep_raw = int(getattr(env, "unnormalized_features", 0))
+
     @jax.jit
     def init(key: PRNGKey, env_params: PyTree) -> PPOState:
         k_actor, k_critic, k_env, k_state = jax.random.split(key, 4)
@@ -322,6 +327,9 @@ def _functions(cfg: PPOConfig, env: Env, head: nn.Module | None, devices: int = 
         obs_stats = state.obs_stats
         if cfg.normalize_obs:
             obs_stats = update_running_stats(obs_stats, traj["obs"])
+            if keep_raw:  # the env's last features stay as they are (identity statistics)
+                obs_stats = obs_stats.replace(mean=obs_stats.mean.at[-keep_raw:].set(0.0),
+                                              var=obs_stats.var.at[-keep_raw:].set(1.0))
         done = traj["done"].astype(jnp.float32)
         n_done = done.sum()
         metrics = {

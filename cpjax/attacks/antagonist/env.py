@@ -208,6 +208,14 @@ class AttackEnv:
     def obs_dim(self) -> int:
         return self.env.obs_dim + (NUM_BUDGET_FEATURES if self.budget_obs else 0)
 
+    @property
+    def unnormalized_features(self) -> int:
+        """The last features a learner's observation normaliser leaves as they are: the budget
+        features (already in [0, 1]; nearly constant while attacks are rare, so a running std
+        would turn a spent budget into an input of tens of sigma).  The host trainer
+        (``cpjax.studies.antagonist_host``) leaves them unnormalised too."""
+        return NUM_BUDGET_FEATURES if self.budget_obs else 0
+
     def __repr__(self) -> str:
         return f"AttackEnv({self.env.name}, mode={self.mode!r}, budget_obs={self.budget_obs})"
 
