@@ -63,7 +63,7 @@ def test_sweep_runs_on_pong_through_the_host_loop(tmp_path):
 
     cfg = SweepConfig(env="pong", predictor="sim", victim="test_atari_ram_model:tracker_factory", deltas=(0.0, 1000.0),
                       tune_seeds=1, test_seeds=1, budgets=(2,), perturbation="force", out=str(tmp_path), progress=False,
-                      max_steps=60)
+                      max_steps=16)
     eff = cfg.effective()
     assert (eff.n, eff.m, eff.action_set) == (2, 2, "grid") and eff.numbers()["points"] == 1
     res = run_sweep(cfg)

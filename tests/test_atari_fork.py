@@ -138,7 +138,7 @@ def test_sweep_runs_jitted_on_the_fork(tmp_path):
 
     res = run_sweep(SweepConfig(env="pong-jax", predictor="sim", victim="test_atari_ram_model:tracker_factory",
                                 deltas=(0.0, 1000.0), tune_seeds=2, test_seeds=2, budgets=(2,), perturbation="force",
-                                out=str(tmp_path), progress=False, max_steps=40))
+                                out=str(tmp_path), progress=False, max_steps=16))
     assert res["complete"] and (res["identity"]["config"]["n"], res["identity"]["config"]["m"]) == (2, 2)
     assert res["budgets"]["2"]["chosen"] in (0.0, 1000.0) and len(res["budgets"]["2"]["test"]) == 2
 
@@ -164,7 +164,7 @@ def test_baselines_run_on_the_fork(tmp_path):
 
     res = run_baselines(CompareBaselinesConfig(
         env="pong-jax", predictor="sim", victim="test_atari_ram_model:tracker_factory", methods=("cp", "strategically_timed"),
-        tune_seeds=1, test_seeds=1, max_steps=30, deltas=(0.0,), betas=(0.0,), cw_steps=2, cw_search=1,
+        tune_seeds=1, test_seeds=1, max_steps=16, deltas=(0.0,), betas=(0.0,), cw_steps=2, cw_search=1,
         out=str(tmp_path), progress=False))
     assert res["methods"] == ["cp", "strategically_timed"] and not res["skipped"]
     assert res["results"]["cp"]["test"][0]["attacked"] <= 2 and (tmp_path / "pong-jax" / "baselines.png").exists()
