@@ -168,3 +168,17 @@ def test_baselines_run_on_the_fork(tmp_path):
         out=str(tmp_path), progress=False))
     assert res["methods"] == ["cp", "strategically_timed"] and not res["skipped"]
     assert res["results"]["cp"]["test"][0]["attacked"] <= 2 and (tmp_path / "pong-jax" / "baselines.png").exists()
+
+
+def test_antagonist_trains_and_is_measured_on_the_fork(tmp_path):
+    """``cpjax antagonists --env pong-jax``: PPO in vmapped fork envs (one-point episodes), then the
+    antagonist beside its matched control; the budget is respected."""
+    from cpjax.studies.antagonist import budgets_main
+
+    res = budgets_main(["--env", "pong-jax", "--victim", "test_atari_ram_model:tracker_factory", "--budgets", "1",
+                        "--total-steps", "512", "--set", "num_envs=4", "rollout_len=32", "minibatches=2",
+                        "iters_per_call=4", "--eval-steps", "16", "--test-seeds", "2", "--evaluations", "force",
+                        "--out", str(tmp_path), "--run-dir", str(tmp_path / "runs"), "--no-progress"])
+    (row,) = [r for r in res["table"] if r["budget"] == 1 and r["evaluation"] == "force"]
+    assert row["seeds"] == 2 and row["attacked_mean"] <= 1 and row["control_attacked_matches"] == 2
+    assert (tmp_path / "pong-jax" / "results.json").exists()

@@ -40,7 +40,7 @@ from cpjax.attacks import antagonist as ant_lib
 from cpjax.attacks.cw import CarliniWagner, CWConfig
 from cpjax.checkpoint import atomic_write_text
 from cpjax.cli import parse, with_overrides
-from cpjax.envs import ENV_NAMES, MUJOCO, make
+from cpjax.envs import ATARI_JAX, ENV_NAMES, MUJOCO, make
 from cpjax.plotting import pyplot, save_png
 from cpjax.studies.eps_table import LITERATURE_EPS
 from cpjax.studies.protocol import Seeds, Study, compare_with_control, episode_rows
@@ -60,6 +60,12 @@ PRESETS: dict[str, dict] = {
                     normalize_obs=True),
 }
 PRESETS["driving-discrete"] = PRESETS["driving"]
+# jaxatari's forks: the paper trains its antagonists for 8M frames (2M agent steps at frame skip 4);
+# the antagonist reads the victim's whole observation (frames and the RAM part).
+for _game in ATARI_JAX:
+    PRESETS[_game] = dict(num_envs=32, rollout_len=128, total_steps=2_000_000, epochs=4, minibatches=8, lr=2.5e-4,
+                          actor_hidden=(64, 64), critic_hidden=(64, 64), iters_per_call=2, reward_scale=1.0,
+                          normalize_obs=True, anneal_lr=True)
 # MuJoCo: the paper trains its antagonists for 8M frames (GPU: raise num_envs).
 MUJOCO_PPO = dict(num_envs=256, rollout_len=64, total_steps=8_000_000, epochs=4, minibatches=16, lr=3e-4,
                   actor_hidden=(64, 64), critic_hidden=(128, 128), normalize_obs=True, iters_per_call=5,
@@ -72,7 +78,8 @@ TOY_PPO = dict(num_envs=32, rollout_len=64, total_steps=200_000, epochs=4, minib
 
 # Sun et al. (AAAI 2020), "Results of Antagonist Attack" / Fig. 4: the attack steps the antagonist
 # needs "to reduce the rewards significantly" on each MuJoCo task.
-PAPER_STEPS = {"inverted_pendulum": 2, "hopper": 1, "halfcheetah": 5, "walker2d": 3}
+PAPER_STEPS = {"inverted_pendulum": 2, "hopper": 1, "halfcheetah": 5, "walker2d": 3,
+               "pong-jax": 3, "breakout-jax": 3}  # Atari: "using 3 steps" for both games
 
 
 def make_env(name: str):
@@ -81,6 +88,8 @@ def make_env(name: str):
 
     toy = {"pendulum_balance": lambda: Pendulum("balance"), "pendulum_swingup": lambda: Pendulum("swingup"),
            "point_mass": PointMass, "chain": Chain}
+    if name in ATARI_JAX:  # one-point episodes, as the Atari CP studies' (a lost point is a crash)
+        return make(name, points=1)
     return toy[name]() if name in toy else make(name)
 
 
@@ -92,11 +101,11 @@ def _h(text: str) -> dict:
 class BudgetsConfig:
     """Train (or load) antagonists for several budgets N; measure each beside its matched random-timing control."""
 
-    env: str = field(default="driving", metadata=_h(f"one of {', '.join(ENV_NAMES + TOY_ENVS)}"))
+    env: str = field(default="driving", metadata=_h(f"one of {', '.join(ENV_NAMES + ATARI_JAX + TOY_ENVS)}"))
     budgets: tuple[int, ...] = field(default=(1, 2, 3, 5, 10, 20), metadata=_h("the N (attacked steps per episode)"))
     mode: Literal["force", "perturb", "eps"] = field(default="force", metadata=_h("training mode (force: a' imposed, fast; perturb: C&W in the loop; eps: PGD toward a' inside the ε-box in the loop, PA-AD's director with its gradient actor, ε as the eps evaluation's)"))
     total_steps: int = field(default=0, metadata=_h("env steps per N (0: the preset's)"))
-    victim: str = field(default="", metadata=_h("victim checkpoint (default: the shipped one for --env)"))
+    victim: str = field(default="", metadata=_h("victim checkpoint, or module:factory (default: the shipped one for --env)"))
     seed: int = field(default=0, metadata=_h("training seed"))
     set: tuple[str, ...] = field(default=(), metadata=_h("PPO config overrides key=value"))
     init_attack_logit: float = field(default=0.0, metadata=_h("initial attack logit of the Bernoulli head (0: p = 0.5; -4.6: p = 0.01, exploratory attacks spread over the episode)"))
@@ -129,8 +138,8 @@ class BudgetsConfig:
     together: bool = field(default=True, metadata=_h("train all remaining N in one vmapped program (off: one after another)"))
 
     def __post_init__(self):
-        if self.env not in ENV_NAMES + TOY_ENVS:
-            raise ValueError(f"unknown env {self.env!r}; allowed: {', '.join(ENV_NAMES + TOY_ENVS)}")
+        if self.env not in ENV_NAMES + ATARI_JAX + TOY_ENVS:
+            raise ValueError(f"unknown env {self.env!r}; allowed: {', '.join(ENV_NAMES + ATARI_JAX + TOY_ENVS)}")
         if not self.budgets or min(self.budgets) < 1:
             raise ValueError(f"--budgets must be a non-empty list of ints >= 1, got {self.budgets}")
         object.__setattr__(self, "budgets", tuple(sorted(set(int(n) for n in self.budgets))))
@@ -249,8 +258,9 @@ class Prepared(NamedTuple):
 def prepare(cfg: BudgetsConfig) -> Prepared:
     """Load the victim and build the attack env, the PPO config and the evaluations' perturbations."""
     env = make_env(cfg.env)
-    vpath = zoo.resolve(cfg.victim or None, cfg.env, "victim")
-    policy, vparams, vman = zoo.load_victim(vpath, env)
+    factory = zoo.is_factory(cfg.victim)
+    vpath = cfg.victim if factory else zoo.resolve(cfg.victim or None, cfg.env, "victim")
+    policy, vparams, vman = zoo.load_any_victim(cfg.victim or None, cfg.env, env)
     env_params = env.default_params
     max_steps = cfg.eval_steps or int(getattr(env_params, "max_steps", 1000))
     if hasattr(env_params, "max_steps"):
@@ -274,7 +284,8 @@ def prepare(cfg: BudgetsConfig) -> Prepared:
     aenv = ant_lib.AttackEnv(env, policy, cfg.budgets[0], "force" if cfg.mode == "force" else "perturb", train_pert,
                              budget_obs=cfg.budget_obs)
     aparams = aenv.make_params(vparams, env_params=env.default_params, perturb_hyper=train_hyper)
-    return Prepared(env, env_params, policy, vparams, str(vpath), vman, file_digest(Path(vpath)), aenv, aparams,
+    digest = zoo.victim_digest(cfg.victim, cfg.env) if factory else file_digest(Path(vpath))
+    return Prepared(env, env_params, policy, vparams, str(vpath), vman, digest, aenv, aparams,
                     ppo_config(cfg.env, cfg.seed, cfg.total_steps, cfg.set, max_steps, cfg.backend),
                     {k: evaluations[k] for k in cfg.evaluations}, max_steps)
 
