@@ -113,6 +113,22 @@ def ram_of(obs: Array) -> Array:
     return obs[..., PIXELS_DIM:]
 
 
+# the box a perturbation cannot leave: pixels in [0, 1], RAM bytes 0..255 (a pixel victim ignores
+# the RAM, so C&W's gradient there is 0 and it stays as it was)
+OBS_LOW = np.zeros(OBS_DIM, np.float32)
+OBS_HIGH = np.concatenate([np.ones(PIXELS_DIM, np.float32), np.full(RAM_SIZE, 255.0, np.float32)])
+
+
+def check_args(game: str, frame_skip: int, points: int) -> None:
+    """The arguments of an Atari env (the real game's or the fork's), or one ``ValueError`` line."""
+    if game not in GAMES:
+        raise ValueError(f"unknown Atari game {game!r}; allowed: {', '.join(GAMES)}")
+    if int(frame_skip) != frame_skip or frame_skip < 2:
+        raise ValueError(f"frame_skip must be an int >= 2 (the last two frames are max-pooled), got {frame_skip!r}")
+    if int(points) != points or points < 0:
+        raise ValueError(f"points must be an int >= 0 (0: whole games), got {points!r}")
+
+
 class AtariEnv:
     """ALE Pong or Breakout; satisfies ``cpjax.types.Env`` with numpy in and out.
 
@@ -131,12 +147,7 @@ class AtariEnv:
     jittable = False  # the host drivers (cpjax.studies.host_episode) call it eagerly
 
     def __init__(self, game: str = "pong", frame_skip: int = 4, points: int = 0):
-        if game not in GAMES:
-            raise ValueError(f"unknown Atari game {game!r}; allowed: {', '.join(GAMES)}")
-        if int(frame_skip) != frame_skip or frame_skip < 2:
-            raise ValueError(f"frame_skip must be an int >= 2 (the last two frames are max-pooled), got {frame_skip!r}")
-        if int(points) != points or points < 0:
-            raise ValueError(f"points must be an int >= 0 (0: whole games), got {points!r}")
+        check_args(game, frame_skip, points)
         self.points = int(points)
         import ale_py
 
@@ -145,10 +156,7 @@ class AtariEnv:
         self.game = GAMES[game]
         self.frame_skip = int(frame_skip)
         self.obs_dim = OBS_DIM
-        # the box a perturbation cannot leave: pixels in [0, 1], RAM bytes 0..255 (a pixel victim
-        # ignores the RAM, so C&W's gradient there is 0 and it stays as it was)
-        self.obs_low = np.zeros(OBS_DIM, np.float32)
-        self.obs_high = np.concatenate([np.ones(PIXELS_DIM, np.float32), np.full(RAM_SIZE, 255.0, np.float32)])
+        self.obs_low, self.obs_high = OBS_LOW, OBS_HIGH
         self.positions = POSITIONS[game]
         ale = ale_py.ALEInterface()
         ale.setLoggerMode(ale_py.LoggerMode.Error)

@@ -25,10 +25,10 @@ from __future__ import annotations
 import flax.struct
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from cpjax.envs import atari_ram as ar
-from cpjax.envs.atari import CROP_TOP, FRAME_SIZE, GAMES, OBS_DIM, PIXELS_DIM, STACK, AtariParams, observation
+from cpjax.envs.atari import (CROP_TOP, FRAME_SIZE, GAMES, OBS_DIM, OBS_HIGH, OBS_LOW, STACK, AtariParams, check_args,
+                              observation)
 from cpjax.types import DiscreteSpace, PRNGKey, StepResult
 
 LUMA = (0.299, 0.587, 0.114)
@@ -70,12 +70,7 @@ class JaxAtariEnv:
     jittable = True
 
     def __init__(self, game: str = "pong", frame_skip: int = 4, points: int = 0):
-        if game not in GAMES:
-            raise ValueError(f"unknown Atari game {game!r}; allowed: {', '.join(GAMES)}")
-        if int(frame_skip) != frame_skip or frame_skip < 2:
-            raise ValueError(f"frame_skip must be an int >= 2 (the last two frames are max-pooled), got {frame_skip!r}")
-        if int(points) != points or points < 0:
-            raise ValueError(f"points must be an int >= 0 (0: whole games), got {points!r}")
+        check_args(game, frame_skip, points)
         from cpjax.envs.atari_sprites import make as make_jaxatari
 
         self.game, self.frame_skip, self.points = game, int(frame_skip), int(points)
@@ -85,8 +80,7 @@ class JaxAtariEnv:
         if self.action_space.n != GAMES[game].num_actions:
             raise RuntimeError(f"jaxatari {game} has {self.action_space.n} actions, ALE's minimal set {GAMES[game].num_actions}")
         self.obs_dim = OBS_DIM
-        self.obs_low = np.zeros(OBS_DIM, np.float32)
-        self.obs_high = np.concatenate([np.ones(PIXELS_DIM, np.float32), np.full(ar.RAM_SIZE, 255.0, np.float32)])
+        self.obs_low, self.obs_high = OBS_LOW, OBS_HIGH
 
     @property
     def default_params(self) -> AtariParams:
