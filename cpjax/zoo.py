@@ -98,7 +98,9 @@ def load_victim(path: str | Path, env: Env) -> tuple[Policy, Params, dict]:
     manifest = checkpoint.load_manifest(path)
     if manifest.get("kind") != "victim":
         raise CheckpointError(f"{path} is not a victim checkpoint (kind={manifest.get('kind')!r})")
-    if manifest.get("env") != env.name:
+    # a victim of a real Atari game also plays its jaxatari fork (pong -> pong-jax): what transfers
+    # is the question there (cpjax atari-fidelity); any other env mismatch refuses
+    if manifest.get("env") not in (env.name, env.name.removesuffix("-jax")):
         raise CheckpointError(f"victim {path} was trained on env={manifest.get('env')!r}, not env={env.name!r}")
     policy = _victim_policy(manifest["algo"], manifest["config"], env)
     # the parameter template from the network's init alone, never evaluated (jax.eval_shape)

@@ -22,7 +22,8 @@ Preprocessing, each choice with its source:
   continuous images");
 * the minimal action set (Pong 6, Breakout 4); rewards are the raw score changes (not clipped);
   an episode ends at game over or after ``max_steps`` agent steps (27 000 = 108 000 frames, the
-  usual cap), or, with ``points = k``, after k points (Pong) / k lost lives (Breakout).  Losing a life does not end it (``info["lives"]`` tells).
+  usual cap), or, with ``points = k``, after k points (Pong) / k lost lives (Breakout).  Losing a
+  life does not end a whole game (``info["lives"]`` tells).
 
 Observation: flat float32 ``[OBS_DIM = 4·80·80 + 128]``: ``obs[:PIXELS_DIM]`` the frame stack
 ``[4, 80, 80]`` in [0, 1] (what the victim reads, ``pixels(obs)``), ``obs[PIXELS_DIM:]`` the RAM bytes

@@ -29,13 +29,12 @@ from cpjax.checkpoint import atomic_write_text
 from cpjax.cli import parse
 from cpjax.divergences import default_deltas
 from cpjax.envs import ATARI, ATARI_JAX, MUJOCO
-
-ANY_ATARI = ATARI + ATARI_JAX
 from cpjax.plotting import pyplot, save_png
 from cpjax.studies.host_episode import HostStudy
 from cpjax.studies.protocol import Seeds, Study
 from cpjax.studies.runs import RunMismatch, check_horizons, device_name, ensure_writable, file_digest, json_safe
 
+ANY_ATARI = ATARI + ATARI_JAX
 REFERENCE_DIR = Path("results/sweep_delta")  # the committed reference results (read, never written)
 
 
