@@ -106,3 +106,18 @@ def test_fidelity_command_runs_both_backends(tmp_path):
         assert all(len(v) == 3 for v in r[backend]["paddle_run"].values())
         assert 1 <= r[backend]["games"]["length_mean"] <= 60
     assert (tmp_path / "fidelity.json").exists() and "jaxatari" in (tmp_path / "fidelity.md").read_text()
+
+
+def test_fidelity_under_a_victim_plays_it_on_both_backends(tmp_path):
+    """``--victim``: the victim's greedy actions on the real game and on the fork (one game at a time)."""
+    from cpjax.studies.atari_fidelity import FidelityConfig, fidelity_main
+
+    with pytest.raises(ValueError, match="--victim plays one game"):
+        FidelityConfig(victim="test_atari_ram_model:tracker_factory")
+    res = fidelity_main(["--games", "pong", "--victim", "test_atari_ram_model:tracker_factory", "--ale-games", "1",
+                         "--jax-games", "2", "--max-steps", "40", "--paddle-steps", "2", "--out", str(tmp_path),
+                         "--no-progress"])
+    assert res["policy"].startswith("the victim")
+    for backend in ("ale", "jaxatari"):
+        used = {a for a, v in res["games"]["pong"][backend]["paddle"].items() if v["steps"]}
+        assert used <= {"2", "3"}  # the tracker only moves up or down

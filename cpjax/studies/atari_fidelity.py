@@ -1,8 +1,9 @@
 """``cpjax atari-fidelity``: how faithful jaxatari's Pong and Breakout are to the real games.
 
 The same policy plays both: the real game (ale-py, :class:`cpjax.envs.atari.AtariEnv`, positions
-decoded from the RAM by ``cpjax.envs.atari_ram``) and jaxatari's JAX port (positions read from its
-state; ``jit`` + ``vmap`` over games, one ``lax.scan`` over agent steps), both with frame skip 4
+decoded from the RAM by ``cpjax.envs.atari_ram``) and jaxatari's JAX port (the synthetic RAM of
+``cpjax.envs.jaxatari_fork``, decoded the same way; ``jit`` + ``vmap`` over games, one
+``lax.scan`` over agent steps), both with frame skip 4
 (one agent step = 4 frames of the same action).  Measured per game and pooled:
 
 * episode length (agent steps to game over, capped at ``--max-steps``) and score (the return:
@@ -13,8 +14,10 @@ state; ``jit`` + ``vmap`` over games, one ``lax.scan`` over agent steps), both w
   Breakout: its x), mean and mean absolute, and the displacement after k steps of the same action
   from rest (how fast the paddle reaches the ball);
 
-under a uniformly random policy (``--policy random``; the victim's policy is ``--victim``, on the
-real game's frames for both, so it only transfers as far as the frames do).  Positions are screen
+under a uniformly random policy, or the victim's greedy policy (``--victim``; it reads the real
+game's frames on both, so on the fork it plays only as well as the frames transfer).  Both sides
+go through cpjax's envs (``AtariEnv`` and ``cpjax.envs.jaxatari_fork``): the same preprocessing
+and the same RAM decoding.  Positions are screen
 pixels in both, so speeds and displacements compare directly (origins may differ; no absolute
 position is compared).  Writes ``fidelity.json`` and ``fidelity.md`` (a table) under ``--out``.
 """
@@ -51,6 +54,8 @@ class FidelityConfig:
     max_steps: int = field(default=5000, metadata={"help": "agent steps per game at most (4 frames each)"})
     paddle_steps: int = field(default=8, metadata={"help": "k for the paddle's displacement after k equal actions"})
     seed: int = field(default=0, metadata={"help": "seed of the policies' actions and ALE's no-op starts"})
+    victim: str = field(default="", metadata={"help": "play the victim (checkpoint or module:factory, greedy) "
+                                                     "instead of the random policy (one game: --games)"})
     out: str = field(default="runs/atari_fidelity", metadata={"help": "output folder"})
     progress: bool = field(default=True, metadata={"help": "progress bars"})
 
@@ -58,6 +63,8 @@ class FidelityConfig:
         bad = [g for g in self.games if g not in GAMES]
         if bad or not self.games:
             raise ValueError(f"--games {list(self.games)}: allowed: {', '.join(GAMES)}")
+        if self.victim and len(self.games) != 1:
+            raise ValueError(f"--victim plays one game: pass --games pong or --games breakout, got {list(self.games)}")
         for name in ("ale_games", "jax_games", "max_steps", "paddle_steps"):
             if getattr(self, name) < 1:
                 raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
@@ -95,26 +102,31 @@ def game_stats(length: np.ndarray, score: np.ndarray, over: np.ndarray) -> dict:
             "lengths": length.tolist(), "scores": score.tolist()}
 
 
-# ------------------------------------------------------------------------------------- ALE
-def play_ale(game: str, cfg: FidelityConfig) -> dict:
-    """Random games on the real game; positions from the RAM."""
+# ------------------------------------------------------------------------------------ games
+def _axis(game: str) -> str:
+    return "paddle_y" if game == "pong" else "paddle_x"
+
+
+def play_ale(game: str, cfg: FidelityConfig, victim=None) -> dict:
+    """Games on the real game (``victim``: ``(policy, params)`` greedy, else uniformly random);
+    positions from the RAM."""
     from cpjax.envs import make
     from cpjax.envs.atari_ram import POSITIONS
 
     env = make(game)
     params = dataclasses.replace(env.default_params, max_steps=cfg.max_steps)
-    decode = POSITIONS[game]
+    decode, axis = POSITIONS[game], _axis(game)
     n_act = env.action_space.n
     rng = np.random.default_rng(cfg.seed)
+    act_fn = None if victim is None else jax.jit(lambda o: victim[0].act(victim[1], o))
     t_max = cfg.max_steps + 1
     rec = {k: np.zeros((t_max, cfg.ale_games), np.float32) for k in ("bx", "by", "pad", "live")}
     act = np.zeros((t_max, cfg.ale_games), np.int32)
     event = np.zeros((t_max, cfg.ale_games), bool)
     valid = np.zeros((t_max, cfg.ale_games), bool)
     length, score, over = (np.zeros(cfg.ale_games, np.int64), np.zeros(cfg.ale_games), np.zeros(cfg.ale_games, bool))
-    axis = "paddle_y" if game == "pong" else "paddle_x"
     for g in tqdm(range(cfg.ale_games), desc=f"ALE {game}", disable=not cfg.progress):
-        _, s = env.reset(jax.random.key(cfg.seed * 100_003 + g), params)
+        obs, s = env.reset(jax.random.key(cfg.seed * 100_003 + g), params)
         for t in range(t_max):
             pos = decode(np.asarray(s.ram, np.float32))
             rec["bx"][t, g], rec["by"][t, g] = pos.ball_x, pos.ball_y
@@ -122,9 +134,9 @@ def play_ale(game: str, cfg: FidelityConfig) -> dict:
             valid[t, g] = True
             if t == t_max - 1:
                 break
-            a = int(rng.integers(n_act))
+            a = int(rng.integers(n_act)) if act_fn is None else int(act_fn(obs))
             act[t, g] = a
-            _, s, r, done, info = env.step(None, s, a, params)
+            obs, s, r, done, info = env.step(None, s, a, params)
             score[g] += float(r)
             event[t + 1, g] = r != 0 or info["life_lost"]
             length[g] = t + 1
@@ -134,96 +146,63 @@ def play_ale(game: str, cfg: FidelityConfig) -> dict:
     return {"games": game_stats(length, score, over),
             "ball": motion_stats(rec["bx"], rec["by"], (rec["live"] > 0.5) & valid, event),
             "paddle": paddle_stats(rec["pad"], act, valid, n_act),
-            "paddle_run": paddle_run_ale(env, game, cfg)}
+            "paddle_run": paddle_run(env, game, cfg, env.step)}
 
 
-def paddle_run_ale(env, game: str, cfg: FidelityConfig) -> dict:
-    """Displacement after k steps of one action from the serve position (the first frame)."""
+def play_jax(game: str, cfg: FidelityConfig, victim=None) -> dict:
+    """The same on jaxatari's fork (``cpjax.envs.jaxatari_fork``, the same preprocessing and RAM
+    decoding): ``vmap`` over games, one ``lax.scan`` over agent steps, a game frozen once over."""
+    from cpjax.envs import make
     from cpjax.envs.atari_ram import POSITIONS
 
-    params = dataclasses.replace(env.default_params, noop_max=0)
-    axis = "paddle_y" if game == "pong" else "paddle_x"
-    out = {}
-    for a in range(env.action_space.n):
-        _, s = env.reset(jax.random.key(0), params)
-        start = float(getattr(POSITIONS[game](np.asarray(s.ram, np.float32)), axis))
-        path = []
-        for _ in range(cfg.paddle_steps):
-            _, s, *_ = env.step(None, s, a, params)
-            path.append(float(getattr(POSITIONS[game](np.asarray(s.ram, np.float32)), axis)) - start)
-        out[str(a)] = path
-    return out
-
-
-# -------------------------------------------------------------------------------- jaxatari
-def _jax_positions(game: str, state):
-    if game == "pong":
-        return state.ball_x, state.ball_y, state.player_y
-    return state.ball_x, state.ball_y, state.player_x
-
-
-def play_jax(game: str, cfg: FidelityConfig, policy_actions: np.ndarray | None = None) -> dict:
-    """Random games on jaxatari, vmapped over games, one scan over agent steps."""
-    from cpjax.envs.atari_sprites import make as make_jaxatari
-
-    env = make_jaxatari(game)
-    n_act = int(env.action_space().n)
-    t_max = cfg.max_steps
-
-    def agent_step(state, a):
-        def frame(carry, _):
-            st, rew, done = carry
-            _, st2, r, d, _ = env.step(st, a)
-            st = jax.tree.map(lambda x, y: jnp.where(done, x, y), st, st2)
-            return (st, rew + jnp.where(done, 0.0, jnp.asarray(r, jnp.float32)), done | d), None
-
-        (state, rew, done), _ = jax.lax.scan(frame, (state, jnp.float32(0.0), jnp.asarray(False)), None,
-                                             length=FRAME_SKIP)
-        return state, rew, done
+    env = make(f"{game}-jax")
+    params = dataclasses.replace(env.default_params, max_steps=cfg.max_steps)
+    decode, axis = POSITIONS[game], _axis(game)
+    n_act = env.action_space.n
 
     def one_game(key):
         k_reset, k_act = jax.random.split(key)
-        _, state = env.reset(k_reset)
-        actions = jax.random.randint(k_act, (t_max,), 0, n_act)
+        obs, state = env.reset(k_reset, params)
 
-        def body(carry, a):
-            state, over = carry
-            bx, by, pad = _jax_positions(game, state)
-            lives = getattr(state, "lives", jnp.int32(0))
-            nstate, r, done = agent_step(state, a)
-            nstate = jax.tree.map(lambda x, y: jnp.where(over, x, y), state, nstate)
-            life_lost = getattr(nstate, "lives", jnp.int32(0)) < lives
-            row = (bx.astype(jnp.float32), by.astype(jnp.float32), jnp.asarray(pad, jnp.float32), a,
-                   jnp.where(over, 0.0, r), ~over, (r != 0) | life_lost)
-            return (nstate, over | done), row
+        def body(carry, k):
+            obs, state, over, finished = carry
+            pos = decode(obs[-128:])
+            a = jax.random.randint(k, (), 0, n_act) if victim is None else victim[0].act(victim[1], obs).astype(jnp.int32)
+            nobs, nstate, r, done, info = env.step(None, state, a, params)
+            keep = lambda x, y: jnp.where(over, x, y)  # noqa: E731
+            row = (pos.ball_x, pos.ball_y, getattr(pos, axis), pos.in_play, a, jnp.where(over, 0.0, r), ~over,
+                   (r != 0) | info["life_lost"])
+            finished = finished | (~over & done & ~info["truncated"])  # game over, not the step cap
+            return (keep(obs, nobs), jax.tree.map(keep, state, nstate), over | done, finished), row
 
-        (state, over), rows = jax.lax.scan(body, (state, jnp.asarray(False)), actions)
-        return rows, over
+        init = (obs, state, jnp.asarray(False), jnp.asarray(False))
+        (*_, finished), rows = jax.lax.scan(body, init, jax.random.split(k_act, cfg.max_steps))
+        return rows, finished
 
     t0 = time.time()
     keys = jax.random.split(jax.random.key(cfg.seed + 7), cfg.jax_games)
-    (bx, by, pad, act, rew, valid, event), over = jax.jit(jax.vmap(one_game))(keys)
-    bx, by, pad, act, rew, valid, event, over = (np.asarray(x) for x in (bx, by, pad, act, rew, valid, event, over))
-    t_of = lambda x: np.swapaxes(x, 0, 1)  # noqa: E731  [G, T] -> [T, G]
-    event = np.concatenate([np.zeros_like(event[:, :1]), event[:, :-1]], 1)  # the event ends step t
-    length = valid.sum(1)
-    live = valid & (by > 0)
-    res = {"games": game_stats(length, rew.sum(1), over),
-           "ball": motion_stats(t_of(bx), t_of(by), t_of(live), t_of(event)),
-           "paddle": paddle_stats(t_of(pad), t_of(act), t_of(valid), n_act),
-           "paddle_run": paddle_run_jax(env, game, agent_step, n_act, cfg), "wall_s": time.time() - t0}
-    return res
+    rows, over = jax.jit(jax.vmap(one_game))(keys)
+    bx, by, pad, live, act, rew, valid, event = (np.swapaxes(np.asarray(x), 0, 1) for x in rows)  # [T, G]
+    event = np.concatenate([np.zeros_like(event[:1]), event[:-1]], 0)  # the step t -> t+1's event, at t+1
+    return {"games": game_stats(valid.sum(0), rew.sum(0), np.asarray(over)),
+            "ball": motion_stats(bx, by, (live > 0.5) & valid, event),
+            "paddle": paddle_stats(pad, act, valid, n_act),
+            "paddle_run": paddle_run(env, game, cfg, jax.jit(env.step)), "wall_s": time.time() - t0}
 
 
-def paddle_run_jax(env, game: str, agent_step, n_act: int, cfg: FidelityConfig) -> dict:
+def paddle_run(env, game: str, cfg: FidelityConfig, step) -> dict:
+    """Per action: the paddle's displacement after 1..k steps of it from the serve (no no-ops)."""
+    from cpjax.envs.atari_ram import POSITIONS
+
+    params = dataclasses.replace(env.default_params, noop_max=0)
+    where = lambda obs: float(getattr(POSITIONS[game](np.asarray(obs)[-128:]), _axis(game)))  # noqa: E731
     out = {}
-    for a in range(n_act):
-        _, s = env.reset(jax.random.key(0))
-        start = float(_jax_positions(game, s)[2])
-        path = []
+    for a in range(env.action_space.n):
+        obs, s = env.reset(jax.random.key(0), params)
+        start, path = where(obs), []
         for _ in range(cfg.paddle_steps):
-            s, _, _ = agent_step(s, jnp.int32(a))
-            path.append(float(_jax_positions(game, s)[2]) - start)
+            obs, s, *_ = step(None, s, jnp.int32(a), params)
+            path.append(where(obs) - start)
         out[str(a)] = path
     return out
 
@@ -248,12 +227,19 @@ def fidelity_main(argv: list[str] | None = None) -> dict:
     """The ``cpjax atari-fidelity`` command."""
     cfg = parse(FidelityConfig, argv)
     out = ensure_writable(Path(cfg.out))
-    result = {"config": dataclasses.asdict(cfg), "policy": "uniform random", "frame_skip": FRAME_SKIP, "games": {}}
+    policy = f"the victim {cfg.victim}, greedy" if cfg.victim else "uniform random"
+    result = {"config": dataclasses.asdict(cfg), "policy": policy, "frame_skip": FRAME_SKIP, "games": {}}
     for game in cfg.games:
+        victim = None
+        if cfg.victim:
+            from cpjax import zoo
+            from cpjax.envs import make
+
+            victim = zoo.load_any_victim(cfg.victim, game, make(game))[:2]
         t0 = time.time()
-        ale = play_ale(game, cfg)
+        ale = play_ale(game, cfg, victim)
         ale["wall_s"] = time.time() - t0
-        result["games"][game] = {"ale": ale, "jaxatari": play_jax(game, cfg)}
+        result["games"][game] = {"ale": ale, "jaxatari": play_jax(game, cfg, victim)}
         atomic_write_text(out / "fidelity.json", json.dumps(json_safe(result), indent=1) + "\n")
     atomic_write_text(out / "fidelity.md", table(result))
     print(table(result), end="")
