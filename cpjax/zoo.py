@@ -36,7 +36,9 @@ def resolve(path: str | Path | None, env_name: str, kind: str) -> Path:
     if path:
         return Path(path)
     if env_name not in DEFAULT_VICTIM:
-        raise ValueError(f"no shipped {kind} for env {env_name!r}; allowed: {', '.join(DEFAULT_VICTIM)}")
+        hint = " (none is shipped for Atari yet: pass --victim PATH; cpjax train-atari trains one)" if env_name in (
+            "pong", "breakout", "pong-jax", "breakout-jax") else ""
+        raise ValueError(f"no shipped {kind} for env {env_name!r}{hint}; allowed: {', '.join(DEFAULT_VICTIM)}")
     victim = CHECKPOINTS / DEFAULT_VICTIM[env_name]
     return victim if kind == "victim" else victim.parent / ("critic_q" if kind == "critic" else "model")
 
