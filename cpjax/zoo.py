@@ -43,6 +43,18 @@ def resolve(path: str | Path | None, env_name: str, kind: str) -> Path:
     return victim if kind == "victim" else victim.parent / ("critic_q" if kind == "critic" else "model")
 
 
+NATIVE_TASKS = ("hopper", "walker2d", "halfcheetah")  # --predictor native: cpjax.models.native
+
+
+def recorded_path(path: str | Path) -> str:
+    """How a manifest records a checkpoint path: relative to the working directory when inside it
+    (``cpjax/checkpoints/hopper/victim_ppo``, not one machine's absolute path), else as given."""
+    try:
+        return str(Path(path).resolve().relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return str(path)
+
+
 # ------------------------------------------------------------------------------------- victims
 def _victim_policy(algo: str, config: dict, env: Env) -> Policy:
     """The exported victim's ``NetworkPolicy``, rebuilt from its training config (networks only: no
@@ -321,8 +333,15 @@ def build_cp_attack(
         pred, pred_params, mman = AtariSimulatorPredictor(env), env_params, None
     elif predictor == "sim":
         pred, pred_params, mman = SimulatorPredictor(env), env_params, None
+    elif predictor == "native" and env_name in NATIVE_TASKS:
+        from cpjax.models.native import NativeMujocoPredictor
+
+        pred, pred_params, mman = NativeMujocoPredictor(env), env_params, None
+    elif predictor == "native":
+        raise ValueError(f"--predictor native (native MuJoCo forks) exists for {', '.join(NATIVE_TASKS)}, "
+                         f"not {env_name!r}; allowed there: model, sim")
     else:
-        raise ValueError(f"unknown predictor {predictor!r}; allowed: model, sim")
+        raise ValueError(f"unknown predictor {predictor!r}; allowed: model, sim, native (MuJoCo tasks)")
     if env.action_space.discrete:
         action_set = "grid"
     elif action_set == "steering" and env.action_space.act_dim != 1:

@@ -51,3 +51,12 @@ def test_unknown_names_are_named():
         zoo.resolve(None, "ant", "victim")
     with pytest.raises(ValueError, match="unknown predictor 'oracle'"):
         zoo.build_cp_attack("driving", predictor="oracle")
+
+
+def test_manifests_record_paths_relative_to_the_working_directory(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "runs").mkdir()
+    assert zoo.recorded_path(tmp_path / "runs" / "victim") == "runs/victim"
+    assert zoo.recorded_path("runs/victim") == "runs/victim"
+    outside = tmp_path.parent / "elsewhere" / "victim"
+    assert zoo.recorded_path(outside) == str(outside)

@@ -99,3 +99,79 @@ def test_train_host_learns_exports_and_resumes(mjx_envs, tmp_path):
     _, st3, hist3 = train_host(longer, "hopper", progress=False, mjx_env=env, checkpoint_path=ckpt, resume=True)
     assert int(st3.iteration) == 5 and len(hist3) == 2
     assert isinstance(st3, HostPPOState) and st3.ret_stats.mean.shape == init_running_stats(1).mean.shape
+
+
+class _LinearPolicy:
+    """``a = tanh(W obs)``: a cheap deterministic victim for the predictor tests."""
+
+    def __init__(self, space):
+        self.action_space = space
+
+    def output(self, params, obs):
+        return jnp.tanh(params @ obs)
+
+    def act(self, params, obs):
+        return self.output(params, obs)
+
+
+def _host_fork(env, st):
+    """A native copy set to the MJX state (positions and velocities rounded to float32, as the predictor's are)."""
+    host = HostMujoco(env.name, 1, mjx_env=env)
+    d = host.data[0]
+    d.qpos[:] = np.asarray(st.brax_state.pipeline_state.q, np.float32)
+    d.qvel[:] = np.asarray(st.brax_state.pipeline_state.qd, np.float32)
+    mujoco.mj_forward(host.model, d)
+    return host
+
+
+def test_native_predictor_forks_like_the_host_copy_and_cp_scores_them(mjx_envs):
+    """``--predictor native``: jitted and vmapped forks step as ``HostMujoco`` steps from the MJX
+    state, and CP's DAM over the hopper's 8 vertices equals a brute-force enumeration on host copies."""
+    from cpjax.attacks.critical_point import CPConfig, CPParams, CriticalPoint
+    from cpjax.divergences import hopper_fall
+    from cpjax.models.native import NativeMujocoPredictor
+    from cpjax.planners.enumerate import Enumerate, grid_actions
+    from cpjax.studies.sweep import SweepConfig
+
+    env = mjx_envs["hopper"]
+    p = env.default_params
+    obs, st = env.reset(jax.random.key(3), p)
+    pred = NativeMujocoPredictor(env)
+    z0 = pred.init(p, st, obs)
+    np.testing.assert_allclose(np.asarray(pred.observe(p, z0)), np.asarray(obs))
+    acts = np.random.default_rng(0).uniform(-1, 1, (4, 3, env.action_space.act_dim)).astype(np.float32)
+
+    def roll(a):
+        def body(z, ai):
+            z = pred.step(p, z, ai)
+            return z, pred.observe(p, z)
+
+        return jax.lax.scan(body, z0, a)[1]
+
+    got = np.asarray(jax.jit(jax.vmap(roll))(jnp.asarray(acts)))
+    for k in range(4):
+        host = _host_fork(env, st)
+        for t in range(3):
+            final = host.step(acts[k, t][None])[4]
+            np.testing.assert_allclose(got[k, t], final[0], atol=1e-4)
+
+    policy = _LinearPolicy(env.action_space)
+    w = jnp.asarray(np.random.default_rng(1).normal(0, 0.3, (env.action_space.act_dim, env.obs_dim)), jnp.float32)
+    verts = grid_actions(env.action_space, 2)
+    cp = CriticalPoint(CPConfig(horizon_n=1, horizon_m=3), pred, policy, hopper_fall, Enumerate(verts, 1))
+    dec = jax.jit(cp.plan)(CPParams(delta=jnp.float32(0.0), predictor=p), jax.random.key(0), st, obs, w)
+
+    def t_after(first):
+        host = _host_fork(env, st)
+        o = np.asarray(obs)
+        for t in range(3):
+            a = np.asarray(first) if (t == 0 and first is not None) else np.asarray(policy.act(w, jnp.asarray(o)))
+            o = host.step(a[None])[4][0]
+        return float(hopper_fall(jnp.asarray(o)))
+
+    base = t_after(None)
+    dams = np.array([abs(t_after(v) - base) for v in np.asarray(verts)])
+    assert float(dec.score) == pytest.approx(dams.max(), abs=1e-3)
+    np.testing.assert_allclose(np.asarray(dec.plan[0]), np.asarray(verts)[np.argmax(dams)])
+    with pytest.raises(ValueError, match="native"):
+        SweepConfig(env="driving", predictor="native")

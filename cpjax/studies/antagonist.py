@@ -285,7 +285,8 @@ def prepare(cfg: BudgetsConfig) -> Prepared:
                              budget_obs=cfg.budget_obs)
     aparams = aenv.make_params(vparams, env_params=env.default_params, perturb_hyper=train_hyper)
     digest = zoo.victim_digest(cfg.victim, cfg.env) if factory else file_digest(Path(vpath))
-    return Prepared(env, env_params, policy, vparams, str(vpath), vman, digest, aenv, aparams,
+    shown = str(vpath) if factory else zoo.recorded_path(vpath)
+    return Prepared(env, env_params, policy, vparams, shown, vman, digest, aenv, aparams,
                     ppo_config(cfg.env, cfg.seed, cfg.total_steps, cfg.set, max_steps, cfg.backend),
                     {k: evaluations[k] for k in cfg.evaluations}, max_steps)
 

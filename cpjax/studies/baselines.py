@@ -34,10 +34,10 @@ from cpjax.checkpoint import atomic_write_text
 from cpjax.cli import parse
 from cpjax.divergences import default_deltas
 from cpjax.envs import ENV_NAMES
-from cpjax.studies.host_episode import HostStudy
+from cpjax.studies.host_episode import study_class
 from cpjax.plotting import pyplot, save_png
-from cpjax.studies.protocol import Seeds, Study
-from cpjax.studies.sweep import ANY_ATARI, default_horizons
+from cpjax.studies.protocol import Seeds
+from cpjax.studies.sweep import ANY_ATARI, default_horizons, env_kwargs_of
 from cpjax.studies.runs import check_horizons, device_name, ensure_writable, json_safe
 
 METHODS = ("cp", "strategically_timed", "uniform", "random", "fgsm_every_step")
@@ -99,9 +99,9 @@ def run_baselines(cfg: CompareBaselinesConfig) -> dict:
         env_name=cfg.env, victim=cfg.victim or None, model=cfg.model or None, predictor=cfg.predictor, n=n,
         m=m, action_set="steering" if cfg.env == "driving" else "vertices", perturbation="cw",
         cw_steps=cfg.cw_steps, cw_search=cfg.cw_search,
-        env_kwargs={"points": cfg.points} if cfg.env in ANY_ATARI else None,
+        env_kwargs=env_kwargs_of(cfg.env, cfg.points),
     )
-    study_cls = Study if getattr(setup.env, "jittable", True) else HostStudy  # the real Atari games: the host loop
+    study_cls = study_class(setup.env, cfg.predictor)
     env, policy = setup.env, setup.policy
     max_steps = cfg.max_steps or int(setup.env_params.max_steps)
     env_params = setup.env_params.replace(max_steps=max_steps)

@@ -113,7 +113,7 @@ def train_critic_main(argv: list[str] | None = None) -> dict:
     wall = time.time() - t0
     f = data.terminated
     command = "cpjax train-critic " + " ".join(argv if argv is not None else sys.argv[1:])
-    zoo.save_critic(out, critic, params, env, victim=vman.get("algo"), victim_path=str(victim_path),
+    zoo.save_critic(out, critic, params, env, victim=vman.get("algo"), victim_path=zoo.recorded_path(victim_path),
                     victim_sha256=zoo.victim_digest(str(victim_path), env.name), gamma=cfg.gamma,
                     collected_on="native MuJoCo (HostMujoco)", transitions=int(data.obs.shape[0] * data.obs.shape[1]),
                     terminations=int(f.sum()), truncations=int(data.truncated.sum()), config=json_safe(cfg.__dict__),

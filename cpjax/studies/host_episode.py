@@ -179,3 +179,12 @@ class HostStudy(Study):
             ep = HostEpisode(cfg, self.env, self.policy, sched, self.perturbation)
             self._fns[which] = _HostBatch(ep, self.on_episode)
         return self._fns[which]
+
+
+def study_class(env: Env, predictor: str = "") -> type[Study]:
+    """The study an env's episodes run in: ``Study`` (one jitted ``lax.scan``) for a jittable env,
+    ``HostStudy`` (the Python loop) for one that is not (the real Atari games, TORCS), and for CP with
+    native MuJoCo forks (``predictor="native"``): its planning runs on the host anyway, and the host
+    loop plans only while the budget lasts and stops at the episode's end, where a vmapped scan plans
+    at every step of every seed."""
+    return HostStudy if predictor == "native" or not getattr(env, "jittable", True) else Study

@@ -51,6 +51,7 @@ class ComparePlannersConfig:
     seed: int = field(default=0, metadata={"help": "episode seed of the victim's trajectory"})
     scale: int = field(default=1, metadata={"help": "multiplies every iterative planner's budget"})
     repeats: int = field(default=2, metadata={"help": "timed calls per planner (best reported)"})
+    progress: bool = field(default=True, metadata={"help": "a progress bar over the planners"})
     out: str = field(default="runs/planners/compare_planners_cpu.json",
                      metadata={"help": "output JSON (the committed one: results/planners/compare_planners_cpu.json)"})
 
@@ -91,7 +92,8 @@ def trajectory_states(s, states: int, stride: int, seed: int):
     return jax.tree.map(lambda *x: jnp.stack(x), *[st for st, _ in out]), jnp.stack([o for _, o in out])
 
 
-def compare_case(cfg: ComparePlannersConfig, env_name: str, predictor: str) -> list[dict]:
+def compare_case(cfg: ComparePlannersConfig, env_name: str, predictor: str, bar=None) -> list[dict]:
+    """Every planner at every N of one (env, predictor) case; ``bar`` (tqdm) advances per planner."""
     s = zoo.build_cp_attack(env_name, predictor=predictor, n=1, m=cfg.m, perturbation="force")
     base = s.scheduler
     states, obs = trajectory_states(s, cfg.states, cfg.stride, cfg.seed)
@@ -119,8 +121,13 @@ def compare_case(cfg: ComparePlannersConfig, env_name: str, predictor: str) -> l
                    "candidate_steps": k * m, "backward_steps": backward, "best_dam": dams.tolist(),
                    "seconds_per_decision": min(times) / cfg.states, "compile_s": compile_s}
             case_rows.append(row)
-            print(f"{env_name}/{predictor} N={n} {label:>18s}: K={k:>7d} DAM {np.round(dams, 4)} "
-                  f"{row['seconds_per_decision'] * 1e3:.1f} ms", flush=True)
+            line = (f"{env_name}/{predictor} N={n} {label:>18s}: K={k:>7d} DAM {np.round(dams, 4)} "
+                    f"{row['seconds_per_decision'] * 1e3:.1f} ms")
+            if bar is None:
+                print(line, flush=True)
+            else:
+                bar.write(line)
+                bar.update(1)
         ref = next(r for r in reversed(case_rows) if r["planner"].startswith("enumerate"))
         for r in case_rows:
             r["reference"] = ref["planner"]
@@ -155,13 +162,25 @@ def gradient_check(env_name: str, predictor: str, n: int = 2, m: int = 3, seed: 
 def run_comparison(cfg: ComparePlannersConfig) -> dict:
     dev = jax.devices()[0]
     result = {"device": {"kind": dev.device_kind, "platform": dev.platform}, "config": cfg.__dict__, "rows": [], "gradient_checks": []}
-    for c in cfg.cases.split(","):
-        env_name, _, predictor = c.partition(":")
-        result["rows"] += compare_case(cfg, env_name, predictor)
+    from tqdm.auto import tqdm
+
+    cases = [c.partition(":")[::2] for c in cfg.cases.split(",")]
+    total = sum(len(planner_grid(make_space(e), n, g, cfg.scale)) for e, p in cases for n, g in ENUM_GRIDS[(e, p)].items())
+    bar = tqdm(total=total, desc="planners", disable=not cfg.progress)
+    for c, (env_name, predictor) in zip(cfg.cases.split(","), cases):
+        result["rows"] += compare_case(cfg, env_name, predictor, bar)
         result["gradient_checks"].append(gradient_check(env_name, predictor, seed=cfg.seed,
                                                         mode=GRAD_MODE.get((env_name, predictor), "reverse")))
         print(f"gradient check {c}: relative error {result['gradient_checks'][-1]['relative_error']:.3g}", flush=True)
+    bar.close()
     return result
+
+
+def make_space(env_name: str):
+    """The env's action space (the planner grid's size depends on it only)."""
+    from cpjax.envs import make
+
+    return make(env_name).action_space
 
 
 def summary_lines(result: dict) -> list[str]:

@@ -30,12 +30,17 @@ from cpjax.cli import parse
 from cpjax.divergences import default_deltas
 from cpjax.envs import ATARI, ATARI_JAX, MUJOCO
 from cpjax.plotting import pyplot, save_png
-from cpjax.studies.host_episode import HostStudy
-from cpjax.studies.protocol import Seeds, Study
+from cpjax.studies.host_episode import study_class
+from cpjax.studies.protocol import Seeds
 from cpjax.studies.runs import RunMismatch, check_horizons, device_name, ensure_writable, file_digest, json_safe
 
 ANY_ATARI = ATARI + ATARI_JAX
 REFERENCE_DIR = Path("results/sweep_delta")  # the committed reference results (read, never written)
+
+
+def env_kwargs_of(env: str, points: int) -> dict:
+    """``make``'s keyword arguments for ``env`` from the studies' options: ``points`` for Atari only."""
+    return {"points": points} if env in ANY_ATARI else {}
 
 
 def default_horizons(env: str, n: int = 0, m: int = 0) -> tuple[int, int]:
@@ -51,7 +56,9 @@ class SweepConfig:
     env: str = field(default="driving", metadata={"help": "environment name (cpjax.envs.ENV_NAMES)"})
     victim: str = field(default="", metadata={"help": "victim checkpoint, or module:factory returning (policy, params) (default: the shipped one for --env)"})
     model: str = field(default="", metadata={"help": "prediction model checkpoint (default: shipped)"})
-    predictor: Literal["model", "sim"] = field(default="model", metadata={"help": "learned model or the true simulator"})
+    predictor: Literal["model", "sim", "native"] = field(default="model", metadata={
+        "help": "learned model, the true simulator (MJX forks), or native MuJoCo forks of the MJX state (CPU-fast; "
+                "hopper, walker2d, halfcheetah)"})
     n: int = field(default=0, metadata={"help": "attack steps N (0: the env's: 2 for Atari, the paper's; else 1)"})
     m: int = field(default=0, metadata={"help": "look-ahead M >= N (0: the env's: N for Atari, the paper's M = N; else 3)"})
     deltas: tuple[float, ...] = field(default=(), metadata={"help": "Δ grid (empty: the env's, cpjax.divergences.DELTA_GRIDS)"})
@@ -98,6 +105,9 @@ class SweepConfig:
             from cpjax.models.ram import RAMModel
 
             RAMModel.check_horizon(*self.horizons())
+        if self.predictor == "native" and self.env not in zoo.NATIVE_TASKS:
+            raise ValueError(f"--predictor native exists for {', '.join(zoo.NATIVE_TASKS)}, not {self.env!r}; "
+                             "allowed there: model, sim")
         if self.points < 0:
             raise ValueError(f"points must be >= 0 (0: whole games), got {self.points}")
         for d in self.deltas:
@@ -118,7 +128,7 @@ class SweepConfig:
         return default_horizons(self.env, self.n, self.m)
 
     def env_kwargs(self) -> dict:
-        return {"points": self.points} if self.env in ANY_ATARI else {}
+        return env_kwargs_of(self.env, self.points)
 
     def effective(self) -> "SweepConfig":
         """The configuration with the env's defaults filled in (and ``quick`` applied)."""
@@ -199,7 +209,7 @@ def run_sweep(cfg: SweepConfig) -> dict:
         max_sequences=cfg.max_sequences, env_kwargs=cfg.env_kwargs(),
     )
     force = cfg.perturbation == "force"
-    study_cls = Study if getattr(setup.env, "jittable", True) else HostStudy  # Atari: the host loop
+    study_cls = study_class(setup.env, cfg.predictor)
     study = study_cls(setup.env, setup.env_params, setup.policy, setup.victim_params, setup.scheduler,
                       None if force else setup.perturbation, setup.perturb_hyper, cfg.max_steps, force=force,
                       devices=cfg.devices)

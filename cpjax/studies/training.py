@@ -289,7 +289,7 @@ def train_model_main(argv: list[str] | None = None) -> dict:
     errors = evaluate_model(model, params, test_data, horizons=(1, 3, 5, 10))
     wall = time.time() - t0
     command = "cpjax train-model " + " ".join(argv if argv is not None else sys.argv[1:])
-    zoo.save_model(out, model, params, env, victim=vman.get("algo"), victim_path=str(victim_path),
+    zoo.save_model(out, model, params, env, victim=vman.get("algo"), victim_path=zoo.recorded_path(victim_path),
                    victim_digest=zoo.victim_digest(str(victim_path), env.name),
                    collected_on="native MuJoCo (HostMujoco)" if host else "the env", transitions=int(data.obs.shape[0] * data.obs.shape[1]),
                    heldout_errors=errors, train_loss_final=hist["train_loss"][-1], command=command.strip(), wall_s=wall,
