@@ -3,6 +3,7 @@
 
     cpjax cp-table                                           # hopper, walker2d, halfcheetah; model and sim
     cpjax cp-table --envs hopper --predictors model --quick  # a smoke run
+    cpjax cp-table --predictors native                       # the simulator column on a CPU (native MuJoCo forks)
     cpjax cp-table --collect-only                            # the table from the sweeps already in --out
 
 Each (task, predictor) is a ``cpjax sweep`` (:mod:`cpjax.studies.sweep`): Δ chosen per budget on
@@ -42,7 +43,8 @@ class CPTableConfig:
     """The Critical Point attack on the MuJoCo tasks: one protocol sweep per (task, predictor), one table."""
 
     envs: tuple[str, ...] = field(default=DEFAULT_ENVS, metadata={"help": f"tasks, any of {', '.join(MUJOCO)}"})
-    predictors: tuple[str, ...] = field(default=("model", "sim"), metadata={"help": "model and/or sim"})
+    predictors: tuple[str, ...] = field(default=("model", "sim"), metadata={
+        "help": "model, sim (MJX forks) and/or native (native MuJoCo forks: the simulator column on a CPU)"})
     victim: tuple[str, ...] = field(default=(), metadata={"help": "victim overrides: ENV=PATH, or one PATH with one env"})
     model: tuple[str, ...] = field(default=(), metadata={"help": "model overrides: ENV=PATH, or one PATH with one env"})
     budgets: tuple[int, ...] = field(default=DEFAULT_BUDGETS, metadata={"help": "attack budgets (max attacked steps)"})
@@ -61,9 +63,15 @@ class CPTableConfig:
         bad = [e for e in self.envs if e not in MUJOCO]
         if bad:
             raise ValueError(f"unknown envs {bad}; allowed: {', '.join(MUJOCO)}")
-        bad = [p for p in self.predictors if p not in ("model", "sim")]
+        bad = [p for p in self.predictors if p not in ("model", "sim", "native")]
         if bad:
-            raise ValueError(f"unknown predictors {bad}; allowed: model, sim")
+            raise ValueError(f"unknown predictors {bad}; allowed: model, sim, native")
+        if "native" in self.predictors:
+            from cpjax.zoo import NATIVE_TASKS
+
+            bad = [e for e in self.envs if e not in NATIVE_TASKS]
+            if bad:
+                raise ValueError(f"--predictors native exists for {', '.join(NATIVE_TASKS)}, not {bad}")
         if not self.budgets or min(self.budgets) < 1:
             raise ValueError(f"budgets must be >= 1, got {self.budgets}")
         for d in self.deltas:
