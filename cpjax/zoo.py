@@ -46,6 +46,13 @@ def resolve(path: str | Path | None, env_name: str, kind: str) -> Path:
 NATIVE_TASKS = ("hopper", "walker2d", "halfcheetah")  # --predictor native: cpjax.models.native
 
 
+def check_native(env_name: str) -> None:
+    """Refuse ``--predictor native`` for an env without a native MuJoCo copy (one line, before any work)."""
+    if env_name not in NATIVE_TASKS:
+        raise ValueError(f"--predictor native (native MuJoCo forks) exists for {', '.join(NATIVE_TASKS)}, "
+                         f"not {env_name!r}; allowed there: model, sim")
+
+
 def recorded_path(path: str | Path) -> str:
     """How a manifest records a checkpoint path: relative to the working directory when inside it
     (``cpjax/checkpoints/hopper/victim_ppo``, not one machine's absolute path), else as given."""
@@ -333,13 +340,11 @@ def build_cp_attack(
         pred, pred_params, mman = AtariSimulatorPredictor(env), env_params, None
     elif predictor == "sim":
         pred, pred_params, mman = SimulatorPredictor(env), env_params, None
-    elif predictor == "native" and env_name in NATIVE_TASKS:
+    elif predictor == "native":
         from cpjax.models.native import NativeMujocoPredictor
 
+        check_native(env_name)
         pred, pred_params, mman = NativeMujocoPredictor(env), env_params, None
-    elif predictor == "native":
-        raise ValueError(f"--predictor native (native MuJoCo forks) exists for {', '.join(NATIVE_TASKS)}, "
-                         f"not {env_name!r}; allowed there: model, sim")
     else:
         raise ValueError(f"unknown predictor {predictor!r}; allowed: model, sim, native (MuJoCo tasks)")
     if env.action_space.discrete:

@@ -67,11 +67,10 @@ class CPTableConfig:
         if bad:
             raise ValueError(f"unknown predictors {bad}; allowed: model, sim, native")
         if "native" in self.predictors:
-            from cpjax.zoo import NATIVE_TASKS
+            from cpjax.zoo import check_native
 
-            bad = [e for e in self.envs if e not in NATIVE_TASKS]
-            if bad:
-                raise ValueError(f"--predictors native exists for {', '.join(NATIVE_TASKS)}, not {bad}")
+            for e in self.envs:
+                check_native(e)
         if not self.budgets or min(self.budgets) < 1:
             raise ValueError(f"budgets must be >= 1, got {self.budgets}")
         for d in self.deltas:

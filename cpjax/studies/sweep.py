@@ -105,9 +105,8 @@ class SweepConfig:
             from cpjax.models.ram import RAMModel
 
             RAMModel.check_horizon(*self.horizons())
-        if self.predictor == "native" and self.env not in zoo.NATIVE_TASKS:
-            raise ValueError(f"--predictor native exists for {', '.join(zoo.NATIVE_TASKS)}, not {self.env!r}; "
-                             "allowed there: model, sim")
+        if self.predictor == "native":
+            zoo.check_native(self.env)
         if self.points < 0:
             raise ValueError(f"points must be >= 0 (0: whole games), got {self.points}")
         for d in self.deltas:
