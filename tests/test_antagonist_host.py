@@ -216,3 +216,34 @@ def test_study_backend_host_trains_saves_and_the_mjx_evaluator_runs_it(tmp_path)
     for extra in (other, {}):  # another ε; force mode (no perturbation) never resumes an eps-mode state
         with pytest.raises(CheckpointError, match="perturb"):
             train_host_antagonist(prep.ppo, "hopper", prep.victim_params, activation_of(prep), 1, **kw, **extra)
+
+
+def test_warm_start_begins_from_the_saved_antagonist_and_is_part_of_the_identity(tmp_path):
+    """``--warm-start``: another budget's training starts from a saved antagonist's actor (with lr 0 it
+    stays that actor), records where it came from, and refuses a start that does not fit."""
+    import dataclasses
+
+    from cpjax.checkpoint import load_manifest
+    from cpjax.studies.antagonist import BudgetsConfig, run_budgets
+
+    tiny = ("num_envs=2", "rollout_len=64", "minibatches=4", "epochs=1", "actor_hidden=16,16", "critic_hidden=16,16")
+    cfg = BudgetsConfig(env="hopper", backend="host", budgets=(1,), total_steps=128, attack_rate=4.0, attack_prior=0.3,
+                        set=tiny, evaluate=False, out=str(tmp_path / "src"), run_dir=str(tmp_path / "run"),
+                        progress=False)
+    src = run_budgets(cfg)["trained"][0]
+    warm = dataclasses.replace(cfg, budgets=(2,), warm_start=src, set=tiny + ("lr=0",), out=str(tmp_path / "warm"))
+    assert warm.numbers()["warm_start"] == src and "warm_start" not in cfg.numbers()
+    dst = run_budgets(warm)["trained"][0]
+    _, p_src, _ = ant_lib.load_antagonist(src)
+    _, p_dst, _ = ant_lib.load_antagonist(dst)
+    jax.tree.map(np.testing.assert_array_equal, p_src.actor, p_dst.actor)
+    assert int(p_dst.budget) == 2
+    ident = load_manifest(dst)["warm_start"]
+    assert ident["budget"] == 1 and ident["env_steps"] == 128 and len(ident["sha256"]) == 16
+    other = dataclasses.replace(cfg, set=("num_envs=2", "rollout_len=64", "minibatches=4", "epochs=1"),
+                                warm_start=src, out=str(tmp_path / "other"), run_dir=str(tmp_path / "run2"))
+    with pytest.raises(ValueError, match="does not fit"):  # the default 64x64 actor is not the 16x16 one
+        run_budgets(other)
+    for bad in (dict(warm_start=str(tmp_path / "nothing")), dict(warm_start=src, backend="jax", attack_prior=0.0)):
+        with pytest.raises(ValueError, match="--warm-start"):
+            dataclasses.replace(cfg, **bad)

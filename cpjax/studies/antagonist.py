@@ -114,6 +114,7 @@ class BudgetsConfig:
     freeze_attack_bias: bool = field(default=False, metadata=_h("host backend: keep the attack logit's bias at its initial value (only the state-dependent part learns)"))
     attack_prior: float = field(default=0.0, metadata=_h("host backend: weight of the KL of the attack probability to its initial value (budget-aware exploration)"))
     budget_obs: bool = field(default=True, metadata=_h("the antagonist observes its remaining budget"))
+    warm_start: str = field(default="", metadata=_h("host backend: start each N's actor and observation normaliser from this saved antagonist (a curriculum over budgets, e.g. cpjax/checkpoints/halfcheetah/antagonist_n3 for N = 1); the critic starts fresh"))
     train_cw_steps: int = field(default=20, metadata=_h("C&W Adam steps per round (perturb-mode training)"))
     train_cw_search: int = field(default=2, metadata=_h("C&W binary-search rounds (perturb-mode training)"))
     test_seeds: int = field(default=20, metadata=_h("test episodes (seeds 0..k-1)"))
@@ -172,6 +173,12 @@ class BudgetsConfig:
             raise ValueError("--freeze-attack-bias and --attack-prior are for --backend host")
         if self.attack_prior < 0:
             raise ValueError(f"--attack-prior must be >= 0, got {self.attack_prior}")
+        if self.warm_start:
+            if self.backend != "host":
+                raise ValueError("--warm-start is for --backend host")
+            if not all(Path(self.warm_start).with_suffix(x).exists() for x in (".json", ".msgpack")):
+                raise ValueError(f"--warm-start {self.warm_start}: no saved antagonist there (expected "
+                                 f"{self.warm_start}.json and .msgpack)")
         if self.backend == "host" and self.mode == "perturb":
             raise ValueError("--backend host trains with --mode force or --mode eps (C&W in the loop, --mode perturb, is --backend jax)")
         if self.attack_rate < 0:
@@ -206,7 +213,8 @@ class BudgetsConfig:
     def numbers(self) -> dict:
         """What changes an evaluated number (not budgets, output folders or run-control flags)."""
         d = dataclasses.asdict(self)
-        for k, default in (("backend", "jax"), ("attack_rate", 0.0), ("freeze_attack_bias", False), ("attack_prior", 0.0)):  # runs from before these fields match
+        for k, default in (("backend", "jax"), ("attack_rate", 0.0), ("freeze_attack_bias", False), ("attack_prior", 0.0),
+                           ("warm_start", "")):  # runs from before these fields match
             if d[k] == default:
                 d.pop(k)
         trains_with_eps = self.mode == "eps" and not self.eval_only
@@ -220,7 +228,7 @@ class BudgetsConfig:
             d.pop(k)
         if self.eval_only:  # the training settings are the loaded antagonists', recorded per budget
             for k in ("mode", "total_steps", "seed", "set", "init_attack_logit", "budget_obs", "train_cw_steps",
-                      "train_cw_search", "backend", "attack_rate", "freeze_attack_bias", "attack_prior"):
+                      "train_cw_search", "backend", "attack_rate", "freeze_attack_bias", "attack_prior", "warm_start"):
                 d.pop(k, None)
         return d
 
@@ -361,6 +369,7 @@ def train_antagonists(cfg: BudgetsConfig, prep: Prepared, todo: list[int], path_
     runs = []  # (n, trainer, state, history, train checkpoint)
     cpu0 = time.process_time()
     times: dict[int, tuple[float, float]] = {}
+    warm = None
     if cfg.backend == "host":
         from cpjax.studies.antagonist_host import export_host_antagonist, train_host_antagonist
 
@@ -372,6 +381,7 @@ def train_antagonists(cfg: BudgetsConfig, prep: Prepared, todo: list[int], path_
                                                         prep.aparams.perturb),
                                 perturb_identity={"kind": "pgd-target", "eps": cfg.resolved_eps, "steps": cfg.eps_steps,
                                                   "step": cfg.eps_step})
+        warm = warm_start(cfg.warm_start, prep) if cfg.warm_start else None
         for n in todo:
             ckpt = Path(cfg.run_dir) / f"antagonist_{cfg.env}_n{n}_host{'' if cfg.mode == 'force' else '_' + cfg.mode}_s{cfg.seed}"
             t_n, cpu_n = time.time(), time.process_time()
@@ -379,7 +389,7 @@ def train_antagonists(cfg: BudgetsConfig, prep: Prepared, todo: list[int], path_
                 prep.ppo, cfg.env, prep.victim_params, prep.victim_manifest["config"]["activation"], n,
                 init_attack_logit=cfg.attack_logit(n, prep.max_steps), budget_obs=cfg.budget_obs,
                 freeze_attack_bias=cfg.freeze_attack_bias, attack_prior=cfg.attack_prior,
-                checkpoint_path=ckpt, mjx_env=prep.env, **host_perturb, **kw)
+                checkpoint_path=ckpt, mjx_env=prep.env, warm_start=warm, **host_perturb, **kw)
             runs.append((n, export_host_antagonist(trainer, state), state, history, ckpt))
             times[n] = (time.time() - t_n, time.process_time() - cpu_n)  # one after another: each its own
             say(f"N={n}: {times[n][0]:.1f} s, {times[n][1]:.1f} s CPU")
@@ -408,6 +418,7 @@ def train_antagonists(cfg: BudgetsConfig, prep: Prepared, todo: list[int], path_
             ppo_config=dataclasses.asdict(prep.ppo), env_steps=int(state.iteration) * prep.ppo.steps_per_iter,
             train_wall_s_this_run=times.get(n, (wall, cpu))[0], train_cpu_s_this_run=times.get(n, (wall, cpu))[1], freeze_attack_bias=cfg.freeze_attack_bias,
             attack_prior=cfg.attack_prior,
+            **({"warm_start": warm.identity} if warm is not None else {}),
             trained_together=list(todo) if cfg.together and cfg.backend == "jax" else [n],
             init_attack_logit=cfg.attack_logit(n, prep.max_steps),
             **({"train_eps": {"eps": cfg.resolved_eps, "pgd_steps": cfg.eps_steps, "pgd_step": cfg.eps_step}}
@@ -423,6 +434,21 @@ def train_antagonists(cfg: BudgetsConfig, prep: Prepared, todo: list[int], path_
         ant_lib.save_antagonist(path, antagonist, params, **manifest)
         out.append(Trained(antagonist, params, str(path), manifest))
     return out
+
+
+def warm_start(path: str, prep: Prepared):
+    """``--warm-start``: a saved antagonist of this task and victim as a ``WarmStart`` (its normaliser
+    statistics weighted by the env steps it trained for)."""
+    from cpjax.studies.antagonist_host import WarmStart
+
+    antagonist, params, manifest = ant_lib.load_antagonist(path, prep.env)
+    trained_on = manifest.get("victim_sha256")
+    if trained_on is not None and trained_on != prep.victim_sha256:
+        raise ValueError(f"--warm-start {path} was trained against another victim (sha256 {trained_on}, this one "
+                         f"{prep.victim_sha256})")
+    steps = float(manifest.get("env_steps") or 0)
+    return WarmStart.from_antagonist(params, {"path": zoo.recorded_path(path), "sha256": file_digest(Path(path)),
+                                              "budget": int(params.budget), "env_steps": int(steps)}, steps)
 
 
 def load_trained(prep: Prepared, n: int, path: Path) -> Trained:
@@ -698,6 +724,7 @@ class TrainAntagonistConfig:
     freeze_attack_bias: bool = _same("freeze_attack_bias")
     attack_prior: float = _same("attack_prior")
     budget_obs: bool = _same("budget_obs")
+    warm_start: str = _same("warm_start")
     train_cw_steps: int = _same("train_cw_steps")
     train_cw_search: int = _same("train_cw_search")
     test_seeds: int = _same("test_seeds")

@@ -23,6 +23,7 @@ probability everywhere, the budget moves to the first steps and stays there).
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, NamedTuple
 
@@ -32,7 +33,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from cpjax.agents.common import load_train_state, save_train_state, train_resumable
-from cpjax.agents.normalization import STD_EPS, init_running_stats
+from cpjax.agents.normalization import STD_EPS, RunningMeanStd, init_running_stats
 from cpjax.agents.ppo.host import HostPPOState, _NumpyStats
 from cpjax.agents.ppo.losses import gae, ppo_objective
 from cpjax.agents.ppo.networks import PPONetworks, make_ppo_networks
@@ -44,7 +45,7 @@ from cpjax.checkpoint import CheckpointError
 from cpjax.envs.mujoco import MujocoEnv
 from cpjax.types import Array, BoxSpace, Params
 
-__all__ = ["HostAntagonistTrainer", "spread_logit", "train_host_antagonist", "export_host_antagonist",
+__all__ = ["HostAntagonistTrainer", "WarmStart", "spread_logit", "train_host_antagonist", "export_host_antagonist",
            "host_evaluate_antagonist"]
 
 ALGO = "ppo-host-antagonist"
@@ -168,6 +169,7 @@ def train_host_antagonist(
     mjx_env: MujocoEnv | None = None,
     perturb: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
     perturb_identity: dict | None = None,
+    warm_start: WarmStart | None = None,
 ) -> tuple[HostAntagonistTrainer, HostPPOState, list[dict]]:
     """Train an antagonist for budget N on ``task``'s native-MuJoCo copy, force mode (``a'`` imposed)
     or with a perturbation in the loop (``perturb``).
@@ -192,6 +194,9 @@ def train_host_antagonist(
         antagonist's own ``a'``, the env makes the victim take what the perturbation reaches.
       perturb_identity: what defines ``perturb`` (e.g. ``{"kind": "pgd", "eps": 0.075, ...}``), recorded
         in the checkpoint; resuming with another refuses.
+      warm_start: start the actor and the observation normaliser from a trained antagonist (a curriculum
+        over budgets: an N = 3 antagonist that attacks once or twice is a start for N = 1); the critic
+        and the optimiser start fresh.  Recorded in the checkpoint; resuming with another refuses.
     Returns:
       ``(trainer, state, history)``; history rows add ``attack_return`` (the antagonist's, ``-r``),
       ``victim_return``, ``fell`` (fraction of finished episodes ended by the health check),
@@ -230,8 +235,15 @@ def train_host_antagonist(
         k_actor, k_critic, k_state = jax.random.split(key, 3)
         params = {"actor": nets.actor.init(k_actor, jnp.zeros((env.obs_dim,))),
                   "critic": nets.critic.init(k_critic, jnp.zeros((c_dim,)))}
-        return HostPPOState(params=params, opt_state=tx.init(params), obs_stats=init_running_stats(env.obs_dim),
+        obs_stats = init_running_stats(env.obs_dim)
+        if warm_start is not None:
+            params["actor"], obs_stats = warm_start.actor, warm_start.obs_stats
+        return HostPPOState(params=params, opt_state=tx.init(params), obs_stats=obs_stats,
                             ret_stats=init_running_stats(1), key=k_state, iteration=jnp.zeros((), jnp.int32))
+
+    if warm_start is not None:
+        warm_start.check(jax.eval_shape(lambda: nets.actor.init(jax.random.key(0), jnp.zeros((env.obs_dim,)))),
+                         env.obs_dim)
 
     @jax.jit
     def learn(state: HostPPOState, tr: dict, key):
@@ -317,6 +329,8 @@ def train_host_antagonist(
              "budget_obs": bool(budget_obs), "normalize_reward": normalize_reward, "clip_reward": clip_reward}
     if perturb_identity is not None:  # force-mode checkpoints from before this key match
         extra["perturb"] = dict(perturb_identity)
+    if warm_start is not None:  # likewise: cold-started checkpoints have no such key
+        extra["warm_start"] = dict(warm_start.identity)
 
     prior_history = [{"from_iteration": 0, "attack_prior": float(attack_prior)}]
 
@@ -328,7 +342,7 @@ def train_host_antagonist(
     def load():
         s, manifest = load_train_state(checkpoint_path, lambda: init(jax.random.key(0)), algo=ALGO, env_name=env.name,
                                        config=cfg)
-        for k, v in {"perturb": None, **extra}.items():  # attack_prior may change: a run can continue with a weaker prior
+        for k, v in {"perturb": None, "warm_start": None, **extra}.items():  # attack_prior may change: a run can continue with a weaker prior
             if k != "attack_prior" and manifest.get(k) != v:
                 raise CheckpointError(f"checkpoint {checkpoint_path} was trained with {k}={manifest.get(k)!r}, this run has {v!r}")
         old = manifest.get("attack_prior_history") or [{"from_iteration": 0, "attack_prior": manifest.get("attack_prior")}]
@@ -343,6 +357,36 @@ def train_host_antagonist(
         steps_per_iter=cfg.steps_per_iter, progress=progress, desc=f"antagonist (host MuJoCo) {task} N={budget}",
     )
     return trainer, state, history
+
+
+@dataclass(frozen=True)
+class WarmStart:
+    """A trained antagonist's actor and observation statistics, to start another budget's training from.
+
+    ``identity`` (its path, digest, budget and env steps) goes into the new run's manifest.
+    """
+
+    actor: Params
+    obs_stats: RunningMeanStd
+    identity: dict
+
+    @classmethod
+    def from_antagonist(cls, params: AntagonistParams, identity: dict, count: float) -> "WarmStart":
+        """From a saved antagonist's parameters; ``count`` is the weight its normaliser statistics keep
+        (the env steps they were gathered over)."""
+        std = np.asarray(params.obs_std, np.float64)
+        var = np.maximum(std**2 - STD_EPS, 0.0)
+        stats = RunningMeanStd(count=jnp.float32(max(count, 1.0)), mean=jnp.asarray(params.obs_mean, jnp.float32),
+                               var=jnp.asarray(var, jnp.float32))
+        return cls(jax.tree_util.tree_map(jnp.asarray, params.actor), stats, dict(identity))
+
+    def check(self, template: Params, obs_dim: int) -> None:
+        """Refuse a start whose actor does not fit this run's (another architecture or observation)."""
+        shapes = lambda t: jax.tree_util.tree_map(lambda x: tuple(x.shape), t)  # noqa: E731
+        if self.obs_stats.mean.shape != (obs_dim,) or shapes(self.actor) != shapes(template):
+            raise ValueError(f"warm start {self.identity.get('path')}: its actor does not fit this run's (observation "
+                             f"{self.obs_stats.mean.shape[0]} vs {obs_dim}, or another network); it must come from "
+                             f"the same task and the same actor_hidden / budget_obs settings")
 
 
 def export_host_antagonist(trainer: HostAntagonistTrainer, state: HostPPOState) -> tuple[Antagonist, AntagonistParams]:
