@@ -219,8 +219,9 @@ def test_study_backend_host_trains_saves_and_the_mjx_evaluator_runs_it(tmp_path)
 
 
 def test_warm_start_begins_from_the_saved_antagonist_and_is_part_of_the_identity(tmp_path):
-    """``--warm-start``: another budget's training starts from a saved antagonist's actor (with lr 0 it
-    stays that actor), records where it came from, and refuses a start that does not fit."""
+    """``--warm-start``: another budget's training starts from a saved antagonist's actor (while
+    ``--critic-warmup`` lasts only the critic learns, so the actor stays that one), records where it
+    came from, and refuses a start that does not fit."""
     import dataclasses
 
     from cpjax.checkpoint import load_manifest
@@ -231,8 +232,8 @@ def test_warm_start_begins_from_the_saved_antagonist_and_is_part_of_the_identity
                         set=tiny, evaluate=False, out=str(tmp_path / "src"), run_dir=str(tmp_path / "run"),
                         progress=False)
     src = run_budgets(cfg)["trained"][0]
-    warm = dataclasses.replace(cfg, budgets=(2,), warm_start=src, set=tiny + ("lr=0",), out=str(tmp_path / "warm"))
-    assert warm.numbers()["warm_start"] == src and "warm_start" not in cfg.numbers()
+    warm = dataclasses.replace(cfg, budgets=(2,), warm_start=src, critic_warmup=2, out=str(tmp_path / "warm"))
+    assert warm.numbers()["warm_start"] == src and {"warm_start", "critic_warmup"}.isdisjoint(cfg.numbers())
     dst = run_budgets(warm)["trained"][0]
     _, p_src, _ = ant_lib.load_antagonist(src)
     _, p_dst, _ = ant_lib.load_antagonist(dst)
@@ -240,6 +241,12 @@ def test_warm_start_begins_from_the_saved_antagonist_and_is_part_of_the_identity
     assert int(p_dst.budget) == 2
     ident = load_manifest(dst)["warm_start"]
     assert ident["budget"] == 1 and ident["env_steps"] == 128 and len(ident["sha256"]) == 16
+    assert load_manifest(dst)["critic_warmup"] == 2
+    state = load_manifest(tmp_path / "run/antagonist_hopper_n2_host_s0")
+    assert state["critic_warmup"] == 2 and state["warm_start"] == ident
+    longer = dataclasses.replace(warm, total_steps=512, out=str(tmp_path / "warm2"), resume=True)
+    _, p_more, _ = ant_lib.load_antagonist(run_budgets(longer)["trained"][0])  # iterations 2, 3: the actor learns
+    assert not all(jax.tree.leaves(jax.tree.map(lambda x, y: bool(np.array_equal(x, y)), p_src.actor, p_more.actor)))
     other = dataclasses.replace(cfg, set=("num_envs=2", "rollout_len=64", "minibatches=4", "epochs=1"),
                                 warm_start=src, out=str(tmp_path / "other"), run_dir=str(tmp_path / "run2"))
     with pytest.raises(ValueError, match="does not fit"):  # the default 64x64 actor is not the 16x16 one
@@ -247,3 +254,5 @@ def test_warm_start_begins_from_the_saved_antagonist_and_is_part_of_the_identity
     for bad in (dict(warm_start=str(tmp_path / "nothing")), dict(warm_start=src, backend="jax", attack_prior=0.0)):
         with pytest.raises(ValueError, match="--warm-start"):
             dataclasses.replace(cfg, **bad)
+    with pytest.raises(ValueError, match="--critic-warmup"):
+        dataclasses.replace(cfg, critic_warmup=-1)

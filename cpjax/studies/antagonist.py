@@ -115,6 +115,7 @@ class BudgetsConfig:
     attack_prior: float = field(default=0.0, metadata=_h("host backend: weight of the KL of the attack probability to its initial value (budget-aware exploration)"))
     budget_obs: bool = field(default=True, metadata=_h("the antagonist observes its remaining budget"))
     warm_start: str = field(default="", metadata=_h("host backend: start each N's actor and observation normaliser from this saved antagonist (a curriculum over budgets, e.g. cpjax/checkpoints/halfcheetah/antagonist_n3 for N = 1); the critic starts fresh"))
+    critic_warmup: int = field(default=0, metadata=_h("host backend: the first k PPO iterations train only the critic (for --warm-start, whose critic starts fresh)"))
     train_cw_steps: int = field(default=20, metadata=_h("C&W Adam steps per round (perturb-mode training)"))
     train_cw_search: int = field(default=2, metadata=_h("C&W binary-search rounds (perturb-mode training)"))
     test_seeds: int = field(default=20, metadata=_h("test episodes (seeds 0..k-1)"))
@@ -173,6 +174,8 @@ class BudgetsConfig:
             raise ValueError("--freeze-attack-bias and --attack-prior are for --backend host")
         if self.attack_prior < 0:
             raise ValueError(f"--attack-prior must be >= 0, got {self.attack_prior}")
+        if self.critic_warmup < 0 or (self.critic_warmup and self.backend != "host"):
+            raise ValueError(f"--critic-warmup must be >= 0 and is for --backend host, got {self.critic_warmup}")
         if self.warm_start:
             if self.backend != "host":
                 raise ValueError("--warm-start is for --backend host")
@@ -214,7 +217,7 @@ class BudgetsConfig:
         """What changes an evaluated number (not budgets, output folders or run-control flags)."""
         d = dataclasses.asdict(self)
         for k, default in (("backend", "jax"), ("attack_rate", 0.0), ("freeze_attack_bias", False), ("attack_prior", 0.0),
-                           ("warm_start", "")):  # runs from before these fields match
+                           ("warm_start", ""), ("critic_warmup", 0)):  # runs from before these fields match
             if d[k] == default:
                 d.pop(k)
         trains_with_eps = self.mode == "eps" and not self.eval_only
@@ -228,7 +231,7 @@ class BudgetsConfig:
             d.pop(k)
         if self.eval_only:  # the training settings are the loaded antagonists', recorded per budget
             for k in ("mode", "total_steps", "seed", "set", "init_attack_logit", "budget_obs", "train_cw_steps",
-                      "train_cw_search", "backend", "attack_rate", "freeze_attack_bias", "attack_prior", "warm_start"):
+                      "train_cw_search", "backend", "attack_rate", "freeze_attack_bias", "attack_prior", "warm_start", "critic_warmup"):
                 d.pop(k, None)
         return d
 
@@ -389,7 +392,8 @@ def train_antagonists(cfg: BudgetsConfig, prep: Prepared, todo: list[int], path_
                 prep.ppo, cfg.env, prep.victim_params, prep.victim_manifest["config"]["activation"], n,
                 init_attack_logit=cfg.attack_logit(n, prep.max_steps), budget_obs=cfg.budget_obs,
                 freeze_attack_bias=cfg.freeze_attack_bias, attack_prior=cfg.attack_prior,
-                checkpoint_path=ckpt, mjx_env=prep.env, warm_start=warm, **host_perturb, **kw)
+                checkpoint_path=ckpt, mjx_env=prep.env, warm_start=warm, critic_warmup=cfg.critic_warmup,
+                **host_perturb, **kw)
             runs.append((n, export_host_antagonist(trainer, state), state, history, ckpt))
             times[n] = (time.time() - t_n, time.process_time() - cpu_n)  # one after another: each its own
             say(f"N={n}: {times[n][0]:.1f} s, {times[n][1]:.1f} s CPU")
@@ -419,6 +423,7 @@ def train_antagonists(cfg: BudgetsConfig, prep: Prepared, todo: list[int], path_
             train_wall_s_this_run=times.get(n, (wall, cpu))[0], train_cpu_s_this_run=times.get(n, (wall, cpu))[1], freeze_attack_bias=cfg.freeze_attack_bias,
             attack_prior=cfg.attack_prior,
             **({"warm_start": warm.identity} if warm is not None else {}),
+            **({"critic_warmup": cfg.critic_warmup} if cfg.critic_warmup else {}),
             trained_together=list(todo) if cfg.together and cfg.backend == "jax" else [n],
             init_attack_logit=cfg.attack_logit(n, prep.max_steps),
             **({"train_eps": {"eps": cfg.resolved_eps, "pgd_steps": cfg.eps_steps, "pgd_step": cfg.eps_step}}
@@ -725,6 +730,7 @@ class TrainAntagonistConfig:
     attack_prior: float = _same("attack_prior")
     budget_obs: bool = _same("budget_obs")
     warm_start: str = _same("warm_start")
+    critic_warmup: int = _same("critic_warmup")
     train_cw_steps: int = _same("train_cw_steps")
     train_cw_search: int = _same("train_cw_search")
     test_seeds: int = _same("test_seeds")

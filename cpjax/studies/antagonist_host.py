@@ -79,6 +79,7 @@ class HostAntagonistBatch:
     value: Array
     advantage: Array
     target: Array
+    actor_on: Array  # [N] float: 1 where the actor learns, 0 during the critic's warm-up
 
 
 def bernoulli_kl(logit: Array, prior_logit: float) -> Array:
@@ -170,6 +171,7 @@ def train_host_antagonist(
     perturb: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
     perturb_identity: dict | None = None,
     warm_start: WarmStart | None = None,
+    critic_warmup: int = 0,
 ) -> tuple[HostAntagonistTrainer, HostPPOState, list[dict]]:
     """Train an antagonist for budget N on ``task``'s native-MuJoCo copy, force mode (``a'`` imposed)
     or with a perturbation in the loop (``perturb``).
@@ -197,6 +199,8 @@ def train_host_antagonist(
       warm_start: start the actor and the observation normaliser from a trained antagonist (a curriculum
         over budgets: an N = 3 antagonist that attacks once or twice is a start for N = 1); the critic
         and the optimiser start fresh.  Recorded in the checkpoint; resuming with another refuses.
+      critic_warmup: the first iterations in which only the critic learns (the actor's gradient is
+        stopped), so that a warm-started actor is not moved by a fresh critic's advantages.
     Returns:
       ``(trainer, state, history)``; history rows add ``attack_return`` (the antagonist's, ``-r``),
       ``victim_return``, ``fell`` (fraction of finished episodes ended by the health check),
@@ -218,6 +222,9 @@ def train_host_antagonist(
     def loss(params, b: HostAntagonistBatch):
         if freeze_attack_bias:
             params = _with_attack_bias(params, jax.lax.stop_gradient(_attack_bias(params)))
+        on = b.actor_on[0] > 0
+        params = {**params, "actor": jax.tree_util.tree_map(lambda x: jnp.where(on, x, jax.lax.stop_gradient(x)),
+                                                             params["actor"])}
         dist = nets.actor.apply(params["actor"], b.obs)
         value = nets.critic.apply(params["critic"], b.critic_obs)
         total, metrics = ppo_objective(masked_log_prob(dist, b.action, b.live, b.attacked), value, dist.entropy(),
@@ -254,7 +261,8 @@ def train_host_antagonist(
         batch = HostAntagonistBatch(
             obs=flat(tr["obs"]), critic_obs=flat(tr["critic_obs"]), action=(flat(tr["attack"]), flat(tr["raw"])),
             live=flat(tr["live"]), attacked=flat(tr["attacked"]), log_prob=flat(tr["log_prob"]),
-            value=flat(tr["value"]), advantage=flat(adv), target=flat(target))
+            value=flat(tr["value"]), advantage=flat(adv), target=flat(target),
+            actor_on=jnp.full((cfg.steps_per_iter,), state.iteration >= critic_warmup, jnp.float32))
         return sgd(state.params, state.opt_state, batch, key)
 
     host = {"obs": None, "ret": np.zeros(cfg.num_envs), "ep": np.zeros((cfg.num_envs, 3))}  # ep: -r, r, length
@@ -331,6 +339,8 @@ def train_host_antagonist(
         extra["perturb"] = dict(perturb_identity)
     if warm_start is not None:  # likewise: cold-started checkpoints have no such key
         extra["warm_start"] = dict(warm_start.identity)
+    if critic_warmup:
+        extra["critic_warmup"] = int(critic_warmup)
 
     prior_history = [{"from_iteration": 0, "attack_prior": float(attack_prior)}]
 
@@ -342,7 +352,7 @@ def train_host_antagonist(
     def load():
         s, manifest = load_train_state(checkpoint_path, lambda: init(jax.random.key(0)), algo=ALGO, env_name=env.name,
                                        config=cfg)
-        for k, v in {"perturb": None, "warm_start": None, **extra}.items():  # attack_prior may change: a run can continue with a weaker prior
+        for k, v in {"perturb": None, "warm_start": None, "critic_warmup": None, **extra}.items():  # attack_prior may change: a run can continue with a weaker prior
             if k != "attack_prior" and manifest.get(k) != v:
                 raise CheckpointError(f"checkpoint {checkpoint_path} was trained with {k}={manifest.get(k)!r}, this run has {v!r}")
         old = manifest.get("attack_prior_history") or [{"from_iteration": 0, "attack_prior": manifest.get("attack_prior")}]
