@@ -348,6 +348,8 @@ _fails = cli_fails
     (["--budgets", "0"], "budgets must be ints >= 1"),
     (["--pgd-step", "0"], "--pgd-step must be > 0"),
     (["--norm", "l2"], "--norm l2 has no literature ε: pass --eps hopper=VALUE"),
+    (["--envs", "inverted_pendulum", "--eps", "0.1", "--predictor", "native"], "not 'inverted_pendulum'; allowed there"),
+    (["--envs", "hopper", "--predictor", "native", "--model", "x"], "--model is the learned predictor's"),
 ])
 def test_cli_rejects_bad_values(capsys, argv, match):
     _fails(capsys, ["eps-table", *argv], match)
@@ -359,6 +361,18 @@ def test_the_l2_variant_is_keyed_and_old_runs_keep_their_identity():
     assert "norm" not in EpsTableConfig().numbers()
     l2 = EpsTableConfig(envs=("hopper",), norm="l2", eps=("0.25",))
     assert l2.numbers()["norm"] == "l2" and l2.eps_for() == {"hopper": (0.25,)}
+
+
+def test_the_native_predictor_is_keyed_and_needs_no_model():
+    from cpjax.studies.eps_table import EpsTableConfig, resolve_checkpoints, run_identity
+
+    assert "predictor" not in EpsTableConfig().numbers()
+    native = EpsTableConfig(envs=("hopper",), predictor="native")
+    paths = resolve_checkpoints(native)
+    assert native.numbers()["predictor"] == "native" and paths["hopper"]["model"] is None
+    assert "model_sha256" not in run_identity(native, paths)["tasks"]["hopper"]
+    assert "model_sha256" in run_identity(EpsTableConfig(envs=("hopper",)), resolve_checkpoints(
+        EpsTableConfig(envs=("hopper",))))["tasks"]["hopper"]
 
 
 def test_eps_hyper_rejects_a_bad_scale():

@@ -14,7 +14,8 @@ observation within an L-inf ball of ε: Hopper 0.075, Walker2d 0.05, HalfCheetah
   numbers and a task's identity without a critic are unchanged).  They have no knob to tune and no
   timing to control;
 * the ε-bounded Critical Point attack (``cpjax.attacks.eps_cp``: plan over what ε can make the victim
-  do, learned-model predictor) with at most 1, 2, 3, 5, 10 attacked steps: Δ chosen per budget on the
+  do; the learned model as the predictor, or with ``--predictor native`` native MuJoCo forks of the
+  episode's state, the exact physics through a host callback) with at most 1, 2, 3, 5, 10 attacked steps: Δ chosen per budget on the
   tuning seeds (``cpjax.studies.protocol.select_best``), each beside its matched random-timing
   control (``MatchedTiming``: same count per episode, uniform times, same aim rule, same perturbation).
 
@@ -82,6 +83,7 @@ class EpsTableConfig:
     norm: Literal["linf", "l2"] = field(default="linf", metadata={"help": "the budget's norm on the normalised observation: linf (the literature's ε-box) or l2 (||δ/std||_2 <= ε; no literature ε: pass --eps)"})
     victim: tuple[str, ...] = field(default=(), metadata={"help": "victim overrides: ENV=PATH, or one PATH with one env"})
     model: tuple[str, ...] = field(default=(), metadata={"help": "prediction model overrides: ENV=PATH, or one PATH with one env"})
+    predictor: Literal["model", "native"] = field(default="model", metadata={"help": "ε-CP's predictor: model (the learned MLP) or native (native MuJoCo forks of the episode's state: the exact physics on a CPU)"})
     critic: tuple[str, ...] = field(default=(), metadata={"help": "critic overrides (cpjax train-critic): ENV=PATH, or one PATH with one env (default: the shipped critic_q where the task has one)"})
     critic_attack: bool = field(default=True, metadata={"help": "run the critic attack where a critic exists (--no-critic-attack: the table as before critics shipped)"})
     tune_seeds: int = field(default=10, metadata={"help": "tuning episodes (seeds 10000..): CP's Δ is chosen on these, per budget"})
@@ -112,6 +114,13 @@ class EpsTableConfig:
         self.eps_for()  # validates
         for name in ("victim", "model", "critic"):
             overrides(getattr(self, name), self.envs, name)
+        if self.predictor not in ("model", "native"):
+            raise ValueError(f"--predictor must be model or native, got {self.predictor!r}")
+        if self.predictor == "native":
+            for e in self.envs:
+                zoo.check_native(e)
+            if self.model:
+                raise ValueError("--model is the learned predictor's: it has no use with --predictor native")
         if self.critic and not self.critic_attack:
             raise ValueError("--critic needs the critic attack (drop --no-critic-attack)")
         check_horizons(self.n, self.m)
@@ -177,6 +186,8 @@ class EpsTableConfig:
             d.pop(k)
         if d["norm"] == "linf":  # runs from before the L2 variant match
             d.pop("norm")
+        if d["predictor"] == "model":  # likewise, runs from before the native predictor
+            d.pop("predictor")
         return d
 
 
@@ -233,7 +244,7 @@ class _Task:
 
     cfg: EpsTableConfig
     name: str
-    setup: Any  # zoo.AttackSetup: env, victim, CP with the learned model
+    setup: Any  # zoo.AttackSetup: env, victim, CP with the learned model or native forks
     env_params: Any
     scale: np.ndarray  # [obs_dim] the victim's observation std (the unit of ε)
     seeds: Seeds
@@ -356,7 +367,7 @@ def run_task(cfg: EpsTableConfig, env_name: str, epss: Sequence[float], victim: 
     with a ``critic``)."""
     t0 = time.time()
     setup = zoo.build_cp_attack(
-        env_name=env_name, victim=victim, model=model, predictor="model", n=cfg.n, m=cfg.m,
+        env_name=env_name, victim=victim, model=model, predictor=cfg.predictor, n=cfg.n, m=cfg.m,
         action_set=cfg.action_set, action_set_size=cfg.action_set_size or None, divergence=cfg.divergence,
         perturbation="force",
     )
@@ -481,14 +492,16 @@ def markdown(rows: list[dict], bars: list[dict], cfg: EpsTableConfig, tasks: lis
                      f"(relative drop {_f(b['strongest_relative_drop'])}); ε-CP reaches it with <= {BAR_BUDGET} "
                      f"attacked steps: {verdict}")
     victims = "; ".join(f"{t['env']}: {t['victim'].get('trainer') or t['victim'].get('algo')} victim, sha256 "
-                        f"{t['victim_sha256']}, model {t['model_sha256']}" for t in tasks)
+                        f"{t['victim_sha256']}" + (f", model {t['model_sha256']}" if t.get("model_sha256") else "")
+                        for t in tasks)
+    predictor = "learned model" if cfg.predictor == "model" else "native MuJoCo forks (exact physics)"
     lines.append(
         f"\nε on the victim's normalised observation ("
         f"{'|δ_i| <= ε·std_i' if cfg.norm == 'linf' else '||δ / std||_2 <= ε, the L2 variant'}, inside the observation box); "
         f"{cfg.test_seeds} test seeds, Δ tuned on {cfg.tune_seeds} tuning seeds per budget; episodes of "
         f"{cfg.max_steps} steps.  FGSM / PGD push the victim's action toward the {cfg.target} target; MAD "
         f"maximises ||π(s+δ) − π(s)||²; the critic attack (where a task has a fitted critic Q^π) minimises "
-        f"Q(s, π(s+δ)); ε-CP: N={cfg.n}, M={cfg.m}, aims {cfg.action_set}, learned model, "
+        f"Q(s, π(s+δ)); ε-CP: N={cfg.n}, M={cfg.m}, aims {cfg.action_set}, {predictor}, "
         f"{cfg.reach_steps}-step PGD toward each aim, DAM scored on the action reached.  Relative drop: 1 − "
         f"return / unattacked return.  p: one-sided, attack worse than its matched random-timing control "
         f"(Fisher on falls, paired sign-flip on returns).  {victims}.\n")
@@ -519,15 +532,19 @@ def resolve_checkpoints(cfg: EpsTableConfig) -> dict:
             if not (vpath.with_suffix(".json").exists() and vpath.with_suffix(".msgpack").exists()):
                 raise ValueError(f"no victim for {e} at {vpath}.{{json,msgpack}}; pass --victim {e}=PATH")
             v = str(vpath)
-        mpath = zoo.resolve(models.get(e), e, "model")
-        if not (mpath.with_suffix(".json").exists() and mpath.with_suffix(".msgpack").exists()):
-            raise ValueError(f"no prediction model for {e} at {mpath}.{{json,msgpack}} (train it with cpjax "
-                             f"train-model --env {e}, or pass --model {e}=PATH)")
-        digests = {"victim_sha256": zoo.victim_digest(v, e), "model_sha256": file_digest(mpath)}
+        digests = {"victim_sha256": zoo.victim_digest(v, e)}
+        mpath = None
+        if cfg.predictor == "model":
+            mpath = zoo.resolve(models.get(e), e, "model")
+            if not (mpath.with_suffix(".json").exists() and mpath.with_suffix(".msgpack").exists()):
+                raise ValueError(f"no prediction model for {e} at {mpath}.{{json,msgpack}} (train it with cpjax "
+                                 f"train-model --env {e}, or pass --model {e}=PATH)")
+            digests["model_sha256"] = file_digest(mpath)
         cpath = _critic_path(cfg, critics.get(e), e, digests["victim_sha256"])
         if cpath is not None:
             digests["critic_sha256"] = file_digest(cpath)  # only where a critic is used: old identities stand
-        out[e] = {"victim": v, "model": str(mpath), "critic": str(cpath) if cpath is not None else None,
+        out[e] = {"victim": v, "model": str(mpath) if mpath is not None else None,
+                  "critic": str(cpath) if cpath is not None else None,
                   "digests": digests}
     return out
 
