@@ -193,10 +193,14 @@ def test_study_backend_host_trains_saves_and_the_mjx_evaluator_runs_it(tmp_path)
     row = result["table"][0]
     assert row["budget"] == 1 and row["seeds"] == 2 and row["evaluation"] == "force"
     assert result["per_budget"]["1"]["training"]["backend"] == "host"
+    gate = run_budgets(dataclasses.replace(ev, gate_seeds=2, out=str(tmp_path / "gate"),  # the tuning-seed check
+                                           checkpoints=str(tmp_path / "out/hopper/checkpoints")))
+    assert gate["seeds"] == {"tune": [], "test": [10000, 10001]} and gate["table"][0]["seeds"] == 2
+    assert "over 2 tuning seeds" in (tmp_path / "gate/hopper/results.md").read_text()
     for bad in (dict(env="inverted_pendulum"), dict(mode="perturb"), dict(backend="jax"), dict(attack_prior=-1.0)):
         with pytest.raises(ValueError):
             dataclasses.replace(cfg, **bad)
-    assert {"backend", "attack_rate", "attack_prior", "freeze_attack_bias"}.isdisjoint(BudgetsConfig().numbers())
+    assert {"backend", "attack_rate", "attack_prior", "freeze_attack_bias", "gate_seeds"}.isdisjoint(BudgetsConfig().numbers())
     # --mode eps: the director trained with the ε-bounded PGD in its loop; ε is then part of the
     # identity and of the train state (resuming with another ε refuses)
     eps = dataclasses.replace(cfg, mode="eps", eps_steps=2, out=str(tmp_path / "eps"))

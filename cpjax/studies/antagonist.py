@@ -2,7 +2,8 @@
 
 For every N an antagonist is trained (PPO, ``cpjax.attacks.antagonist``; by default all N in one
 vmapped program) or loaded (``eval_only``), then run on the *test* seeds (``Seeds.split``: seeds
-``0..test_seeds-1``; an antagonist has no knob to tune, so no tuning seeds are used) twice: with its
+``0..test_seeds-1``; an antagonist has no knob to tune, but a choice among training runs is made on
+tuning seeds first, ``gate_seeds``: the same evaluation on seeds ``10000..``) twice: with its
 target imposed (``force``), with C&W in the loop (``cw``) and, on request, with an ε-bounded PGD
 toward a' in the loop (``eps``: PA-AD's pairing of a learned director with a gradient actor inside the
 literature's L-inf ball on the normalised observation; the action PGD reaches, not a', is what the
@@ -119,6 +120,7 @@ class BudgetsConfig:
     train_cw_steps: int = field(default=20, metadata=_h("C&W Adam steps per round (perturb-mode training)"))
     train_cw_search: int = field(default=2, metadata=_h("C&W binary-search rounds (perturb-mode training)"))
     test_seeds: int = field(default=20, metadata=_h("test episodes (seeds 0..k-1)"))
+    gate_seeds: int = field(default=0, metadata=_h("evaluate on this many tuning seeds (10000..) instead of the test seeds: the gate that chooses among training runs before any test seed is used (0: the test seeds)"))
     control_seed: int = field(default=0, metadata=_h("seed of the matched control's random attack times"))
     eval_steps: int = field(default=0, metadata=_h("evaluation episode length (0: the env's max_steps)"))
     evaluations: tuple[str, ...] = field(default=DEFAULT_EVALUATIONS, metadata=_h("force (a' imposed), cw (C&W in the loop), eps (PGD toward a' inside the ε-box in the loop)"))
@@ -159,7 +161,7 @@ class BudgetsConfig:
         for name in ("test_seeds", "cw_steps", "cw_search", "train_cw_steps", "train_cw_search", "eps_steps"):
             if getattr(self, name) < 1:
                 raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
-        for name in ("total_steps", "eval_steps", "checkpoint_every", "log_every", "max_minutes"):
+        for name in ("total_steps", "eval_steps", "checkpoint_every", "log_every", "max_minutes", "gate_seeds"):
             if getattr(self, name) < 0:
                 raise ValueError(f"--{name.replace('_', '-')} must be >= 0, got {getattr(self, name)}")
         if self.eval_only and not self.evaluate:
@@ -217,7 +219,7 @@ class BudgetsConfig:
         """What changes an evaluated number (not budgets, output folders or run-control flags)."""
         d = dataclasses.asdict(self)
         for k, default in (("backend", "jax"), ("attack_rate", 0.0), ("freeze_attack_bias", False), ("attack_prior", 0.0),
-                           ("warm_start", ""), ("critic_warmup", 0)):  # runs from before these fields match
+                           ("warm_start", ""), ("critic_warmup", 0), ("gate_seeds", 0)):  # runs from before these fields match
             if d[k] == default:
                 d.pop(k)
         trains_with_eps = self.mode == "eps" and not self.eval_only
@@ -545,12 +547,18 @@ def table(per_budget: dict) -> list[dict]:
     return rows
 
 
+def seed_kind(result: dict) -> str:
+    """``tuning`` for a ``gate_seeds`` run, else ``test``."""
+    return "tuning" if (result.get("config") or {}).get("gate_seeds") else "test"
+
+
 def markdown(result: dict) -> str:
     """``results.md``: the table of :func:`table` with the unattacked reference and the paper's count."""
     ref = [r["return"] for r in result.get("reference") or []]
     crashed = sum(bool(r.get("crashed")) for r in result.get("reference") or [])
     lines = [f"# Antagonist on {result['env']} vs its matched random-timing control", "",
-             (f"Unattacked: {np.mean(ref):.0f} over {len(ref)} test seeds, {crashed} crashed." if ref else "Unattacked: not yet.")
+             (f"Unattacked: {np.mean(ref):.0f} over {len(ref)} {seed_kind(result)} seeds, {crashed} crashed." if ref
+              else "Unattacked: not yet.")
              + (f"  Paper's antagonist steps: {result['paper_steps']}." if result.get("paper_steps") else ""), "",
              "| N | evaluation | antagonist return | crashed | attacked steps | C&W / PGD success | control return | "
              "control crashed | p (crashes) | p (return) |", "|---|---|---|---|---|---|---|---|---|---|"]
@@ -598,7 +606,7 @@ def plot(result: dict, path: Path) -> None:
         ax.set_title(titles.get(name, name), fontsize=9)
         ax.set_xlim(-0.6, len(budgets) - 0.4)  # room for the outer points' labels
         ax.legend(fontsize=8, loc="best")
-    axes[0][0].set_ylabel(f"victim return, {len(ref)} test seeds (mean, 95% CI)")
+    axes[0][0].set_ylabel(f"victim return, {len(ref)} {seed_kind(result)} seeds (mean, 95% CI)")
     fig.suptitle(f"Antagonist on {result['env']} vs its matched random-timing control (labels: crashes, attacked steps)", fontsize=10)
     save_png(fig, path)
 
@@ -641,7 +649,7 @@ def run_budgets(cfg: BudgetsConfig, command: str = "", checkpoint_path: Callable
                           "pass another --out, or delete that folder to start afresh")
     per_budget: dict[str, dict] = dict((prev or {}).get("per_budget", {}))
     reference = (prev or {}).get("reference")
-    seeds = Seeds.split(0, cfg.test_seeds)
+    seeds = Seeds((), Seeds.split(cfg.gate_seeds, 1).tune) if cfg.gate_seeds else Seeds.split(0, cfg.test_seeds)
     t0 = time.time()
 
     def save() -> dict:
@@ -734,6 +742,7 @@ class TrainAntagonistConfig:
     train_cw_steps: int = _same("train_cw_steps")
     train_cw_search: int = _same("train_cw_search")
     test_seeds: int = _same("test_seeds")
+    gate_seeds: int = _same("gate_seeds")
     control_seed: int = _same("control_seed")
     eval_steps: int = _same("eval_steps")
     evaluations: tuple[str, ...] = _same("evaluations")
@@ -775,7 +784,7 @@ def budgets_main(argv: list[str] | None = None) -> dict:
         print(f"--no-evaluate: saved {result['trained']}; evaluate them with --eval-only")
         return result
     ref = result["reference"] or []
-    print(f"unattacked return ({len(ref)} test seeds): {sum(r['return'] for r in ref) / max(len(ref), 1):.1f}")
+    print(f"unattacked return ({len(ref)} {seed_kind(result)} seeds): {sum(r['return'] for r in ref) / max(len(ref), 1):.1f}")
     for r in result["table"]:
         print(f"N={r['budget']:>2} {r['evaluation']:>5}: antagonist {r['return_mean']:.1f} ± {r['return_ci95']:.1f} "
               f"({r['crashed']}/{r['seeds']} crashed, {r['attacked_mean']:.2f} attacks)  control "
