@@ -343,7 +343,6 @@ _fails = cli_fails
     (["--eps", "hopper=inf"], "must be a finite number >= 0, got inf"),
     (["--eps", "hopper=abc"], "ε must be a number, got 'abc'"),
     (["--eps", "ant=0.1"], "task 'ant' is not among --envs"),
-    (["--envs", "inverted_pendulum"], "no literature ε for inverted_pendulum; pass --eps inverted_pendulum=VALUE"),
     (["--envs", "ant"], "unknown envs ['ant']"),
     (["--budgets", "0"], "budgets must be ints >= 1"),
     (["--pgd-step", "0"], "--pgd-step must be > 0"),
@@ -353,6 +352,16 @@ _fails = cli_fails
 ])
 def test_cli_rejects_bad_values(capsys, argv, match):
     _fails(capsys, ["eps-table", *argv], match)
+
+
+def test_every_task_has_the_literatures_linf_eps():
+    from cpjax.envs import LITERATURE_EPS, MUJOCO
+    from cpjax.studies.eps_table import EpsTableConfig
+
+    assert set(LITERATURE_EPS) == set(MUJOCO)
+    assert EpsTableConfig(envs=MUJOCO).eps_for() == {
+        "inverted_pendulum": (0.3,), "hopper": (0.075,), "halfcheetah": (0.15,), "walker2d": (0.05,)}
+    assert EpsTableConfig(envs=("inverted_pendulum",), eps=("0.1",)).eps_for() == {"inverted_pendulum": (0.1,)}
 
 
 def test_the_l2_variant_is_keyed_and_old_runs_keep_their_identity():

@@ -12,6 +12,10 @@ MUJOCO = ("inverted_pendulum", "hopper", "halfcheetah", "walker2d")
 ENV_NAMES = DRIVING + MUJOCO
 ATARI = ("pong", "breakout")  # the real games (ale-py): host envs, not jittable (not in ENV_NAMES)
 ATARI_JAX = ("pong-jax", "breakout-jax")  # jaxatari's ports behind the same preprocessing: jittable
+# The robustness literature's L-inf budgets on the normalised observation (|delta_i| <= eps * std_i):
+# Hopper, Walker2d, HalfCheetah from SA-PPO / ATLA / PA-AD; InvertedPendulum from SA-DDPG's
+# config/InvertedPendulum_vanilla.json (test_config.attack_params.eps = 0.3).
+LITERATURE_EPS = {"inverted_pendulum": 0.3, "hopper": 0.075, "walker2d": 0.05, "halfcheetah": 0.15}
 
 
 def make(name: str, **kwargs: Any):

@@ -41,9 +41,8 @@ from cpjax.attacks import antagonist as ant_lib
 from cpjax.attacks.cw import CarliniWagner, CWConfig
 from cpjax.checkpoint import atomic_write_text
 from cpjax.cli import parse, with_overrides
-from cpjax.envs import ATARI_JAX, ENV_NAMES, MUJOCO, make
+from cpjax.envs import ATARI_JAX, ENV_NAMES, LITERATURE_EPS, MUJOCO, make
 from cpjax.plotting import pyplot, save_png
-from cpjax.studies.eps_table import LITERATURE_EPS
 from cpjax.studies.protocol import Seeds, Study, compare_with_control, episode_rows
 from cpjax.studies.runs import rows_csv, RunMismatch, ensure_writable, file_digest, json_safe
 

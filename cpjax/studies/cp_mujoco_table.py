@@ -28,12 +28,11 @@ import numpy as np
 from cpjax.attacks.critical_point import validate_delta
 from cpjax.checkpoint import atomic_write_text
 from cpjax.cli import parse
-from cpjax.envs import MUJOCO
+from cpjax.envs import LITERATURE_EPS, MUJOCO
 from cpjax.studies.runs import rows_csv, ensure_writable, json_safe
 from cpjax.studies.sweep import SweepConfig, run_sweep
 
 PAPER_ANTAGONIST_STEPS = {"inverted_pendulum": 2, "hopper": 1, "halfcheetah": 5, "walker2d": 3}
-LINF_BUDGET = {"inverted_pendulum": None, "hopper": 0.075, "walker2d": 0.05, "halfcheetah": 0.15}
 DEFAULT_ENVS = ("hopper", "walker2d", "halfcheetah")
 DEFAULT_BUDGETS = (1, 2, 3, 5, 10)
 
@@ -122,7 +121,7 @@ def rows_of(result: dict, predictor: str) -> list[dict]:
             "control_drop": 1.0 - c["control"]["return_mean"] / natural if natural else float("nan"),
             "p_fall": c["crash_test"]["p_greater"], "p_return": c["return_test"]["p_greater"],
             "linf_mean": float(np.mean([r["linf_max"] for r in att])) if att else float("nan"),
-            "literature_eps": LINF_BUDGET.get(env), "paper_antagonist_steps": PAPER_ANTAGONIST_STEPS.get(env),
+            "literature_eps": LITERATURE_EPS.get(env), "paper_antagonist_steps": PAPER_ANTAGONIST_STEPS.get(env),
             "victim_sha256": result["identity"]["victim_sha256"], "device": result.get("device"),
         })
     return rows

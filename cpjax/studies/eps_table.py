@@ -1,7 +1,7 @@
 """Attacks under the literature's ε, in one harness: ``cpjax eps-table`` (``experiments/eps_table.py``).
 
 The MuJoCo robustness literature (SA-PPO, ATLA, PA-AD) perturbs the victim's *normalised*
-observation within an L-inf ball of ε: Hopper 0.075, Walker2d 0.05, HalfCheetah 0.15.  Per task and
+observation within an L-inf ball of ε: Hopper 0.075, Walker2d 0.05, HalfCheetah 0.15 (SA-DDPG: InvertedPendulum 0.3).  Per task and
 ε this study reports, on the test seeds:
 
 * the unattacked return;
@@ -56,12 +56,11 @@ from cpjax.attacks.pgd import PGD, ChoiceHyper, Choice, EpsHyper, PGDConfig, Uni
 from cpjax import checkpoint
 from cpjax.checkpoint import atomic_write_text
 from cpjax.cli import parse
-from cpjax.envs import MUJOCO
+from cpjax.envs import LITERATURE_EPS, MUJOCO
 from cpjax.studies.cp_mujoco_table import overrides
 from cpjax.studies.protocol import Seeds, compare_with_control, episode_rows, select_best, summarize
 from cpjax.studies.runs import RunMismatch, check_horizons, device_name, ensure_writable, file_digest, json_safe, rows_csv
 
-LITERATURE_EPS = {"hopper": 0.075, "walker2d": 0.05, "halfcheetah": 0.15}  # SA-PPO / ATLA / PA-AD
 EVERY_STEP = ("random", "fgsm", "pgd", "mad")
 PEER_ATTACKS = EVERY_STEP + ("critic",)  # the critic attack only where the task has a critic
 DEFAULT_BUDGETS = (1, 2, 3, 5, 10)
@@ -79,7 +78,7 @@ class EpsTableConfig:
     """Every-step attacks and the ε-bounded Critical Point attack under the literature's ε."""
 
     envs: tuple[str, ...] = field(default=("hopper", "walker2d", "halfcheetah"), metadata={"help": f"tasks, any of {', '.join(MUJOCO)}"})
-    eps: tuple[str, ...] = field(default=(), metadata={"help": "ε on the normalised observation: ENV=VALUE entries (several per task allowed) or bare VALUEs for every task (default, L-inf only: Hopper 0.075, Walker2d 0.05, HalfCheetah 0.15)"})
+    eps: tuple[str, ...] = field(default=(), metadata={"help": "ε on the normalised observation: ENV=VALUE entries (several per task allowed) or bare VALUEs for every task (default, L-inf only: InvertedPendulum 0.3, Hopper 0.075, Walker2d 0.05, HalfCheetah 0.15)"})
     norm: Literal["linf", "l2"] = field(default="linf", metadata={"help": "the budget's norm on the normalised observation: linf (the literature's ε-box) or l2 (||δ/std||_2 <= ε; no literature ε: pass --eps)"})
     victim: tuple[str, ...] = field(default=(), metadata={"help": "victim overrides: ENV=PATH, or one PATH with one env"})
     model: tuple[str, ...] = field(default=(), metadata={"help": "prediction model overrides: ENV=PATH, or one PATH with one env"})
@@ -142,7 +141,7 @@ class EpsTableConfig:
         """``{task: (ε, ...)}`` from ``--eps`` (default: ``LITERATURE_EPS``), validated.
 
         Raises:
-          ValueError: a value that is not a finite number >= 0, an unknown task, a task with no ε.
+          ValueError: a value that is not a finite number >= 0, an unknown task, an L2 table without a radius for a task.
         """
         out: dict[str, list[float]] = {}
         for entry in self.eps:
@@ -160,8 +159,6 @@ class EpsTableConfig:
             if e not in out:
                 if self.norm == "l2":
                     raise ValueError(f"--norm l2 has no literature ε: pass --eps {e}=VALUE (an L2 radius in normalised units)")
-                if e not in LITERATURE_EPS:
-                    raise ValueError(f"no literature ε for {e}; pass --eps {e}=VALUE")
                 out[e] = [LITERATURE_EPS[e]]
         return {e: tuple(dict.fromkeys(out[e])) for e in self.envs}
 
