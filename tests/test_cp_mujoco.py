@@ -285,5 +285,11 @@ def test_cp_table_collates_the_protocol_sweeps(tmp_path):
     md = (tmp_path / "table.md").read_text()
     assert "| hopper | model | 2 | 0.2 | 2000 | 1000 (1/2) | 1900 (0) | 50 % vs 5 % |" in md
     assert (tmp_path / "table.csv").read_text().startswith("env,predictor,budget")
+    # collecting the native column skips a task that has no native copy; running it is refused
+    table = t.table_main(["--envs", "inverted_pendulum", "hopper", "--predictors", "model", "native",
+                          "--collect-only", "--out", str(tmp_path)])
+    assert table["missing"] == ["inverted_pendulum/model", "hopper/native"] and len(table["rows"]) == 1
+    with pytest.raises(ValueError, match="not 'inverted_pendulum'"):
+        t.CPTableConfig(envs=("inverted_pendulum",), predictors=("native",))
     with pytest.raises(ValueError, match="unknown predictors"):
         t.CPTableConfig(predictors=("oracle",))

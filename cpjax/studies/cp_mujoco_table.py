@@ -31,6 +31,7 @@ from cpjax.cli import parse
 from cpjax.envs import LITERATURE_EPS, MUJOCO
 from cpjax.studies.runs import rows_csv, ensure_writable, json_safe
 from cpjax.studies.sweep import SweepConfig, run_sweep
+from cpjax.zoo import NATIVE_TASKS
 
 PAPER_ANTAGONIST_STEPS = {"inverted_pendulum": 2, "hopper": 1, "halfcheetah": 5, "walker2d": 3}
 DEFAULT_ENVS = ("hopper", "walker2d", "halfcheetah")
@@ -65,7 +66,7 @@ class CPTableConfig:
         bad = [p for p in self.predictors if p not in ("model", "sim", "native")]
         if bad:
             raise ValueError(f"unknown predictors {bad}; allowed: model, sim, native")
-        if "native" in self.predictors:
+        if "native" in self.predictors and not self.collect_only:  # collecting skips a task without it
             from cpjax.zoo import check_native
 
             for e in self.envs:
@@ -175,15 +176,16 @@ def table_main(argv: list[str] | None = None) -> dict:
     rows, missing = [], []
     for env in cfg.envs:
         for pred in cfg.predictors:
-            scfg = cfg.sweep(env, pred)
-            path = Path(scfg.out) / env / "results.json"
             if cfg.collect_only:
+                if pred == "native" and env not in NATIVE_TASKS:
+                    continue  # no native copy of this task: nothing to collect
+                path = Path(cfg.out) / f"sweep_{pred}" / env / "results.json"  # where cfg.sweep(env, pred) writes
                 if not path.exists():
                     missing.append(f"{env}/{pred}")
                     continue
                 result = json.loads(path.read_text())
             else:
-                result = run_sweep(scfg)
+                result = run_sweep(cfg.sweep(env, pred))
             rows.extend(rows_of(result, pred))
     table = {"config": json_safe(cfg.__dict__), "rows": json_safe(rows), "missing": missing}
     atomic_write_text(out / "table.json", json.dumps(table, indent=1) + "\n")
