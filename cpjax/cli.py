@@ -156,6 +156,8 @@ VERBS: dict[str, tuple[str, str, str]] = {
                  "CP on the MuJoCo tasks: one protocol sweep per (task, predictor), collated into one table"),
     "eps-table": ("cpjax.studies.eps_table", "eps_table_main",
                   "every-step attacks and the ε-bounded CP under the literature's ε (MuJoCo, the protocol)"),
+    "eps-blocks": ("cpjax.studies.eps_blocks", "eps_blocks_main",
+                   "one block of k consecutive ε-bounded steps at every start of victim episodes: the best drop (native MuJoCo)"),
     "atari-fidelity": ("cpjax.studies.atari_fidelity", "fidelity_main",
                        "jaxatari's Pong and Breakout against the real games: lengths, scores, ball and paddle motion"),
 }
