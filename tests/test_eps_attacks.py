@@ -8,6 +8,7 @@ moment is known; the study once on inverted_pendulum in ``--quick`` mode.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import jax
@@ -429,3 +430,49 @@ def test_the_bar_needs_a_real_drop():
     assert res["strongest_every_step"] == "pgd" and res["met"] and res["met_at_budget"] == 5
     nothing = [dict(r, relative_drop=0.0) for r in rows]
     assert not bar(nothing, "hopper", 0.075)["met"]  # where nothing hurts, nothing is reached
+
+
+def test_chunk_cache_reads_back_what_it_kept(tmp_path):
+    from cpjax.attacks.episode import EpisodeMetrics
+    from cpjax.studies.eps_table import ChunkCache, chunk_key
+
+    m = EpisodeMetrics(ret=np.array([1.5, -2.25], np.float32), steps=np.array([3, 4], np.int32),
+                       attacked=np.array([0, 2], np.int32), perturb_success=np.array([0, 1], np.int32),
+                       l2_sum=np.array([0.0, 0.1], np.float32), linf_max=np.array([0.0, 0.3], np.float32),
+                       crashed=np.array([False, True]), first_attack=np.array([-1, 1], np.int32),
+                       invalid_obs=np.array([0, 0], np.int32))
+    key = chunk_key("hopper: ε-CP", [0, 1], {"delta": np.array([0.1, 0.2], np.float32)})
+    assert key != chunk_key("hopper: ε-CP", [0, 1], {"delta": np.array([0.1, 0.3], np.float32)})
+    assert key != chunk_key("hopper: controls", [0, 1], {"delta": np.array([0.1, 0.2], np.float32)})
+    ChunkCache(tmp_path / "p.json", {"run": 1}).put(key, m)
+    back = ChunkCache(tmp_path / "p.json", {"run": 1}).get(key)
+    for f in dataclasses.fields(m):
+        a, b = np.asarray(getattr(m, f.name)), np.asarray(getattr(back, f.name))
+        assert a.dtype == b.dtype and np.array_equal(a, b), f.name
+    assert ChunkCache(tmp_path / "p.json", {"run": 2}).get(key) is None  # another run's batches are not read
+
+
+@pytest.mark.slow
+def test_an_interrupted_task_resumes_at_its_next_batch(tmp_path, monkeypatch):
+    import cpjax.studies.eps_table as et
+    from cpjax.cli import parse
+
+    cfg = parse(et.EpsTableConfig, ["--quick", "--envs", "inverted_pendulum", "--eps", "0.1", "--out", str(tmp_path),
+                                    "--no-progress"])
+    real_controls = et._controls
+
+    def interrupted(*a, **k):
+        raise RuntimeError("interrupted")
+
+    monkeypatch.setattr(et, "_controls", interrupted)
+    with pytest.raises(RuntimeError, match="interrupted"):
+        et.run_table(cfg)
+    kept = json.loads((tmp_path / "partial.json").read_text())["chunks"]
+    assert len(kept) >= 2  # the every-step batch and ε-CP's
+    monkeypatch.setattr(et, "_controls", real_controls)
+    computed = []
+    real_put = et.ChunkCache.put
+    monkeypatch.setattr(et.ChunkCache, "put", lambda self, key, m: (computed.append(key), real_put(self, key, m)))
+    res = et.run_table(cfg)
+    assert res["complete"] and len(computed) >= 1 and not set(computed) & set(kept)  # only the controls ran
+    assert not (tmp_path / "partial.json").exists()

@@ -28,12 +28,16 @@ unattacked reference in one, ``pgd.Choice``; ε-CP; its control), each called on
 of episodes whose knobs (ε, Δ, budget, which attack) are traced per episode.  Results go to a run
 folder (``runs/eps_table`` by default; ``results.json``, ``results.csv``, ``table.md``, written
 atomically after every task); a re-run resumes the tasks of an identical run (configuration and
-checkpoint contents) and refuses to mix with any other.
+checkpoint contents) and refuses to mix with any other.  Inside a task, every finished batch of
+episodes is kept in ``partial.json`` (keyed by a digest of its seeds and knobs, under the run's
+identity), so an interrupted task (the native predictor's take hours on a CPU) resumes at its
+next batch; the file is removed when the run completes.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import math
 import time
@@ -50,7 +54,7 @@ from cpjax import zoo
 from cpjax.attacks.baselines import EveryStep, MatchedTiming, matched_starts
 from cpjax.attacks.box import obs_box
 from cpjax.attacks.critical_point import CPParams, validate_delta
-from cpjax.attacks.episode import AttackParams, EpisodeConfig, make_episode_fn
+from cpjax.attacks.episode import AttackParams, EpisodeConfig, EpisodeMetrics, make_episode_fn
 from cpjax.attacks.eps_cp import EpsCPParams, EpsCriticalPoint
 from cpjax.attacks.pgd import PGD, ChoiceHyper, Choice, EpsHyper, PGDConfig, UniformNoise, validate_eps, victim_obs_scale
 from cpjax import checkpoint
@@ -189,9 +193,45 @@ class EpsTableConfig:
 
 
 # ------------------------------------------------------------------------------------ one task
+class ChunkCache:
+    """Finished batches of episodes, kept in a JSON file under the run's identity (another identity
+    starts it empty): ``get(key)`` / ``put(key, metrics)``, each put written atomically."""
+
+    def __init__(self, path: Path, identity: dict):
+        self.path, self.identity, self.chunks = Path(path), identity, {}
+        if self.path.exists():
+            prev = json.loads(self.path.read_text())
+            if prev.get("identity") == identity:
+                self.chunks = prev["chunks"]
+
+    def get(self, key: str) -> EpisodeMetrics | None:
+        c = self.chunks.get(key)
+        return None if c is None else EpisodeMetrics(**{k: np.asarray(v, dtype=c["dtypes"][k]) for k, v in c["values"].items()})
+
+    def put(self, key: str, m: EpisodeMetrics) -> None:
+        fields = {f.name: np.asarray(getattr(m, f.name)) for f in dataclasses.fields(m)}
+        self.chunks[key] = {"values": {k: v.tolist() for k, v in fields.items()},
+                            "dtypes": {k: str(v.dtype) for k, v in fields.items()}}
+        atomic_write_text(self.path, json.dumps({"identity": self.identity, "chunks": self.chunks}) + "\n")
+
+    def remove(self) -> None:
+        self.path.unlink(missing_ok=True)
+
+
+def chunk_key(desc: str, seeds: Sequence[int], params: Any) -> str:
+    """A batch's digest: its label, its episodes' seeds and every leaf of its stacked knobs."""
+    h = hashlib.sha256(f"{desc}|{list(seeds)}".encode())
+    for leaf in jax.tree.leaves(params):
+        a = np.asarray(leaf)
+        h.update(f"{a.dtype}{a.shape}".encode())
+        h.update(np.ascontiguousarray(a).tobytes())
+    return h.hexdigest()[:24]
+
+
 @dataclass
 class _Batched:
-    """A jitted episode function called on fixed-size batches of episodes (one compile)."""
+    """A jitted episode function called on fixed-size batches of episodes (one compile); with a
+    ``cache``, a batch run before (same seeds and knobs, same run) is read back, not run."""
 
     fn: Callable
     size: int
@@ -200,6 +240,7 @@ class _Batched:
     desc: str
     progress: bool
     calls: int = 0
+    cache: ChunkCache | None = None
 
     def __call__(self, seeds: Sequence[int], params: Sequence[AttackParams]) -> list:
         """Episodes of ``seeds[i]`` with the unbatched ``params[i]``; returns their ``EpisodeMetrics``
@@ -211,8 +252,13 @@ class _Batched:
             pad = chunk + [chunk[-1]] * (self.size - len(chunk))
             keys = jax.vmap(jax.random.key)(jnp.asarray([seeds[i] for i in pad], jnp.int32))
             p = jax.tree.map(lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]), *[params[i] for i in pad])
-            m = jax.device_get(self.fn(keys, self.env_params, self.victim_params, p)[0])
-            self.calls += 1
+            key = chunk_key(self.desc, [seeds[i] for i in pad], p) if self.cache is not None else None
+            m = self.cache.get(key) if key else None
+            if m is None:
+                m = jax.device_get(self.fn(keys, self.env_params, self.victim_params, p)[0])
+                self.calls += 1
+                if key:
+                    self.cache.put(key, m)
             out.extend(jax.tree.map(lambda x, j=j: x[j], m) for j in range(len(chunk)))
         return out
 
@@ -245,6 +291,7 @@ class _Task:
     env_params: Any
     scale: np.ndarray  # [obs_dim] the victim's observation std (the unit of ε)
     seeds: Seeds
+    cache: ChunkCache | None = None
 
     def hyper(self, eps: float, step: float, seed: int) -> EpsHyper:
         low, high = obs_box(self.setup.env)
@@ -254,7 +301,7 @@ class _Task:
         s, cfg = self.setup, self.cfg
         fn = jax.jit(make_episode_fn(EpisodeConfig(max_steps=cfg.max_steps), s.env, s.policy, scheduler, perturbation))
         return _Batched(fn, batch_size(sizes, cfg.batch_episodes), self.env_params, s.victim_params,
-                        f"{self.name}: {what}", cfg.progress)
+                        f"{self.name}: {what}", cfg.progress, cache=self.cache)
 
 
 def _every_step(task: _Task, epss: Sequence[float]) -> tuple[dict, dict, _Batched]:
@@ -359,7 +406,7 @@ def _controls(task: _Task, eps_cp: EpsCriticalPoint, reach: PGD, params: Callabl
 
 
 def run_task(cfg: EpsTableConfig, env_name: str, epss: Sequence[float], victim: str | None, model: str | None,
-             critic: str | None = None) -> dict:
+             critic: str | None = None, cache: ChunkCache | None = None) -> dict:
     """Every row of one task for each ε in ``epss``: three compiled episode functions in all (four
     with a ``critic``)."""
     t0 = time.time()
@@ -370,7 +417,7 @@ def run_task(cfg: EpsTableConfig, env_name: str, epss: Sequence[float], victim: 
     )
     scale = victim_obs_scale(setup.victim_params, setup.env.obs_dim)
     task = _Task(cfg, env_name, setup, setup.env_params.replace(max_steps=cfg.max_steps), scale,
-                 Seeds.split(cfg.tune_seeds, cfg.test_seeds))
+                 Seeds.split(cfg.tune_seeds, cfg.test_seeds), cache)
 
     reference, every_rows, run_every = _every_step(task, epss)
     t_every = time.time() - t0
@@ -604,6 +651,9 @@ def run_table(cfg0: EpsTableConfig) -> dict:
     ident = run_identity(cfg, paths)
     out, prev = prepare_output(cfg, ident)
     tasks = {t["env"]: t for t in (prev or {}).get("tasks", [])}  # other tasks of the same run are kept
+    if not cfg.resume:
+        (out / "partial.json").unlink(missing_ok=True)
+    cache = ChunkCache(out / "partial.json", ident)  # the finished batches of an interrupted task
     t0 = time.time()
 
     def save(final: bool = False) -> dict:
@@ -627,11 +677,13 @@ def run_table(cfg0: EpsTableConfig) -> dict:
             continue
         print(f"[{e}] ε = {', '.join(map(str, epss))}: {cfg.tune_seeds} tuning + {cfg.test_seeds} test seeds, "
               f"budgets {', '.join(map(str, cfg.budgets))}", flush=True)
-        task = run_task(cfg, e, epss, paths[e]["victim"], paths[e]["model"], paths[e]["critic"])
+        task = run_task(cfg, e, epss, paths[e]["victim"], paths[e]["model"], paths[e]["critic"], cache)
         tasks[e] = {**task, **paths[e]["digests"]}
         print(f"[{e}] {task['wall_s']:.0f} s", flush=True)
         save()
-    return save(final=True)
+    result = save(final=True)
+    cache.remove()
+    return result
 
 
 def eps_table_main(argv: list[str] | None = None) -> dict:
