@@ -34,6 +34,8 @@ def test_the_literature_eps_moves_the_return_and_an_identical_run_resumes(tmp_pa
     assert any(abs(c - ep["natural"]) > 1e-3 for v in ep["k"].values() for c in v["curve"])
     (row1, row3) = res["summary"]
     assert (row1["k"], row3["k"]) == (1, 3) and row1["episodes"] == 1
+    assert row1["upto_drop_mean"] == row1["drop_mean"]
+    assert row3["upto_drop_mean"] == max(row1["drop_mean"], row3["drop_mean"])  # one episode: its best k' <= 3
     back = json.loads((tmp_path / "hopper" / "results.json").read_text())
     assert back["summary"] == res["summary"]
     assert (tmp_path / "hopper" / "blocks.png").stat().st_size > 0

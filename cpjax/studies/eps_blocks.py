@@ -173,12 +173,17 @@ def run_episode(cfg: EpsBlocksConfig, seed: int, env, attacker: _Attacker, bar=N
 
 
 def summary(episodes: list[dict], ks) -> list[dict]:
-    """One row per k: the oracle-timed block's drop, mean over episodes, and per episode."""
+    """One row per k: the oracle-timed block's drop (mean over episodes, lowest, highest) and, since a
+    longer block does not contain a shorter one (every step of it is perturbed), the best block of *at
+    most* k steps (``upto_*``: per episode the largest drop over the block lengths <= k)."""
     rows = []
     for k in ks:
         d = [e["k"][str(k)]["drop"] for e in episodes]
+        upto = [max(e["k"][str(j)]["drop"] for j in ks if j <= k) for e in episodes]
         rows.append({"k": k, "episodes": len(episodes), "drop_mean": float(np.mean(d)), "drop_min": float(np.min(d)),
-                     "drop_max": float(np.max(d)), "natural_mean": float(np.mean([e["natural"] for e in episodes])),
+                     "drop_max": float(np.max(d)), "upto_drop_mean": float(np.mean(upto)),
+                     "upto_drop_min": float(np.min(upto)), "upto_drop_max": float(np.max(upto)),
+                     "natural_mean": float(np.mean([e["natural"] for e in episodes])),
                      "best_return_mean": float(np.mean([e["k"][str(k)]["best_return"] for e in episodes])),
                      "episodes_felled": sum(e["k"][str(k)]["best_fall"] >= 0 for e in episodes),
                      "best_starts": [e["k"][str(k)]["best_start"] for e in episodes]})
@@ -216,7 +221,8 @@ def run_eps_blocks(cfg: EpsBlocksConfig) -> dict:
         save()
     bar.close()
     result = save()
-    fields = ["k", "episodes", "drop_mean", "drop_min", "drop_max", "natural_mean", "best_return_mean", "episodes_felled"]
+    fields = ["k", "episodes", "drop_mean", "drop_min", "drop_max", "upto_drop_mean", "upto_drop_min", "upto_drop_max",
+              "natural_mean", "best_return_mean", "episodes_felled"]
     atomic_write_text(out / "results.csv", rows_csv(result["summary"], fields))
     plot(result, out / "blocks.png")
     return result
@@ -242,6 +248,7 @@ def eps_blocks_main(argv: list[str] | None = None) -> dict:
     res = run_eps_blocks(cfg)
     for r in res["summary"]:
         print(f"k={r['k']}: oracle-timed block drop {100 * r['drop_mean']:.1f} % (episodes {100 * r['drop_min']:.0f}"
-              f"..{100 * r['drop_max']:.0f} %), felled {r['episodes_felled']}/{r['episodes']}, starts {r['best_starts']}")
+              f"..{100 * r['drop_max']:.0f} %), at most k steps {100 * r['upto_drop_mean']:.1f} %, "
+              f"felled {r['episodes_felled']}/{r['episodes']}, starts {r['best_starts']}")
     print(f"written: {Path(cfg.out) / cfg.env}/results.json, results.csv, blocks.png")
     return res
