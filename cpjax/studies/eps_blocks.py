@@ -232,8 +232,9 @@ def plot(result: dict, path: Path) -> None:
     plt = pyplot()
     e = result["episodes"][0]
     fig, ax = plt.subplots(figsize=(10, 3.6))
-    for k, v in e["k"].items():
-        ax.plot(e["starts"], v["curve"], lw=1.1, label=f"k = {k}: lowest {v['best_return']:.0f} at t = {v['best_start']}")
+    for k, v in sorted(e["k"].items(), key=lambda kv: -int(kv[0])):  # the longest block first, the others over it
+        ax.plot(e["starts"], v["curve"], lw=1.1, alpha=0.85,
+                label=f"k = {k}: lowest {v['best_return']:.0f} at t = {v['best_start']}")
     ax.axhline(e["natural"], color="grey", lw=0.8, ls=":", label=f"unattacked {e['natural']:.0f}")
     ax.set_xlabel(f"block start t (episode seed {e['seed']})")
     ax.set_ylabel("episode return with the block")
