@@ -31,7 +31,7 @@ from cpjax.cli import parse
 from cpjax.envs import LITERATURE_EPS, MUJOCO
 from cpjax.studies.runs import rows_csv, ensure_writable, json_safe
 from cpjax.studies.sweep import SweepConfig, run_sweep
-from cpjax.zoo import NATIVE_TASKS
+from cpjax.zoo import NATIVE_TASKS, check_native
 
 PAPER_ANTAGONIST_STEPS = {"inverted_pendulum": 2, "hopper": 1, "halfcheetah": 5, "walker2d": 3}
 DEFAULT_ENVS = ("hopper", "walker2d", "halfcheetah")
@@ -67,8 +67,6 @@ class CPTableConfig:
         if bad:
             raise ValueError(f"unknown predictors {bad}; allowed: model, sim, native")
         if "native" in self.predictors and not self.collect_only:  # collecting skips a task without it
-            from cpjax.zoo import check_native
-
             for e in self.envs:
                 check_native(e)
         if not self.budgets or min(self.budgets) < 1:
