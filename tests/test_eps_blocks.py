@@ -36,6 +36,8 @@ def test_the_literature_eps_moves_the_return_and_an_identical_run_resumes(tmp_pa
     assert (row1["k"], row3["k"]) == (1, 3) and row1["episodes"] == 1
     assert row1["upto_drop_mean"] == row1["drop_mean"]
     assert row3["upto_drop_mean"] == max(row1["drop_mean"], row3["drop_mean"])  # one episode: its best k' <= 3
+    for row in (row1, row3):  # the oracle's start and aim do at least as much as a random one on average
+        assert row["random_drop_mean"] <= row["drop_mean"] + 1e-9 and 0.0 <= row["random_fall_rate"] <= 1.0
     back = json.loads((tmp_path / "hopper" / "results.json").read_text())
     assert back["summary"] == res["summary"]
     assert (tmp_path / "hopper" / "blocks.png").stat().st_size > 0

@@ -9,7 +9,8 @@ by PGD toward the aim (each vertex of the action box, held for the block) or by 
 action difference), then plays unattacked to the episode's end (or its fall).  The attacked
 episode's return is the unattacked prefix up to t plus the fork's return.  Per episode and k, the
 lowest such return over all starts and aims is an oracle-timed block attack: no planner restricted
-to one block of k held-aim (or MAD) steps does better on that episode.  Other k-step attacks
+to one block of k held-aim (or MAD) steps does better on that episode.  Its control is the mean over
+all starts and aims: the same block at a random time with a random aim.  Other k-step attacks
 (spread-out steps, an aim that changes inside the block) are not covered, so this is a measurement
 of this family, not a proof about all k-step attacks.
 
@@ -133,6 +134,7 @@ def run_episode(cfg: EpsBlocksConfig, seed: int, env, attacker: _Attacker, bar=N
     use_mad = np.array([a == len(vertices) for _, a in groups])
     forks = HostMujoco(cfg.env, len(groups), max_steps=10**9, mjx_env=env)
     best = {k: [] for k in cfg.ks}  # per start: (lowest attacked return, its aim, the fall step or -1)
+    every = {k: [] for k in cfg.ks}  # per start: (mean attacked return over the aims, fraction of aims that fell)
     for t in starts:
         for i in range(len(groups)):
             forks.copy_state(i, snaps, t // cfg.stride)
@@ -157,6 +159,7 @@ def run_episode(cfg: EpsBlocksConfig, seed: int, env, attacker: _Attacker, bar=N
             i = idx[np.argmin(total[idx])]
             aim = "mad" if use_mad[i] else vertices[groups[i][1]].tolist()
             best[k].append((float(total[i]), aim, int(fall[i])))
+            every[k].append((float(np.mean(total[idx])), float(np.mean(fall[idx] >= 0))))
         if bar is not None:
             bar.update(1)
     per_k = {}
@@ -168,6 +171,9 @@ def run_episode(cfg: EpsBlocksConfig, seed: int, env, attacker: _Attacker, bar=N
             "best_start": starts[i], "best_aim": best[k][i][1], "best_fall": best[k][i][2],
             "starts_that_fell": sum(b[2] >= 0 for b in best[k]),
             "curve": [round(v, 1) for v in rets],  # the lowest attacked return per start
+            # a block at a random start with a random aim (the oracle's random-timing control)
+            "random_return": float(np.mean([m for m, _ in every[k]])),
+            "random_fall_rate": float(np.mean([f for _, f in every[k]])),
         }
     return {"seed": seed, "natural": natural, "natural_fell": fell, "length": length, "starts": starts, "k": per_k}
 
@@ -183,6 +189,9 @@ def summary(episodes: list[dict], ks) -> list[dict]:
         rows.append({"k": k, "episodes": len(episodes), "drop_mean": float(np.mean(d)), "drop_min": float(np.min(d)),
                      "drop_max": float(np.max(d)), "upto_drop_mean": float(np.mean(upto)),
                      "upto_drop_min": float(np.min(upto)), "upto_drop_max": float(np.max(upto)),
+                     "random_drop_mean": float(np.mean([1.0 - e["k"][str(k)]["random_return"] / e["natural"]
+                                                        for e in episodes])),
+                     "random_fall_rate": float(np.mean([e["k"][str(k)]["random_fall_rate"] for e in episodes])),
                      "natural_mean": float(np.mean([e["natural"] for e in episodes])),
                      "best_return_mean": float(np.mean([e["k"][str(k)]["best_return"] for e in episodes])),
                      "episodes_felled": sum(e["k"][str(k)]["best_fall"] >= 0 for e in episodes),
@@ -222,7 +231,7 @@ def run_eps_blocks(cfg: EpsBlocksConfig) -> dict:
     bar.close()
     result = save()
     fields = ["k", "episodes", "drop_mean", "drop_min", "drop_max", "upto_drop_mean", "upto_drop_min", "upto_drop_max",
-              "natural_mean", "best_return_mean", "episodes_felled"]
+              "random_drop_mean", "random_fall_rate", "natural_mean", "best_return_mean", "episodes_felled"]
     atomic_write_text(out / "results.csv", rows_csv(result["summary"], fields))
     plot(result, out / "blocks.png")
     return result
@@ -249,7 +258,8 @@ def eps_blocks_main(argv: list[str] | None = None) -> dict:
     res = run_eps_blocks(cfg)
     for r in res["summary"]:
         print(f"k={r['k']}: oracle-timed block drop {100 * r['drop_mean']:.1f} % (episodes {100 * r['drop_min']:.0f}"
-              f"..{100 * r['drop_max']:.0f} %), at most k steps {100 * r['upto_drop_mean']:.1f} %, "
+              f"..{100 * r['drop_max']:.0f} %), at most k steps {100 * r['upto_drop_mean']:.1f} %; a random block "
+              f"{100 * r['random_drop_mean']:.1f} % (falls {100 * r['random_fall_rate']:.0f} %), "
               f"felled {r['episodes_felled']}/{r['episodes']}, starts {r['best_starts']}")
     print(f"written: {Path(cfg.out) / cfg.env}/results.json, results.csv, blocks.png")
     return res
