@@ -12,3 +12,10 @@ def test_api_quickstart_runs():
                          capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stderr[-2000:]
     assert "attack now:" in out.stdout and "crashed" in out.stdout
+
+
+def test_attack_actions_runs():
+    out = subprocess.run([sys.executable, "examples/attack_actions.py", "--env", "inverted_pendulum", "--steps", "20"],
+                         cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "ε = 0.3, 20 unattacked steps" in out.stdout and "MAD: mean |Δa|" in out.stdout
