@@ -76,6 +76,10 @@ class CPTableConfig:
         for name in ("victim", "model"):
             overrides(getattr(self, name), self.envs, name)  # validates
 
+    def sweep_dir(self, predictor: str) -> Path:
+        """Where the sweeps of one predictor live (one subfolder per task)."""
+        return Path(self.out) / f"sweep_{predictor}"
+
     def sweep(self, env: str, predictor: str) -> SweepConfig:
         """The sweep of one (task, predictor)."""
         victims, models = overrides(self.victim, self.envs, "victim"), overrides(self.model, self.envs, "model")
@@ -83,7 +87,7 @@ class CPTableConfig:
                            model=models.get(env, "") if predictor == "model" else "", n=1, m=self.m,
                            deltas=self.deltas, tune_seeds=self.tune_seeds, test_seeds=self.test_seeds,
                            budgets=self.budgets, action_set=self.action_set, perturbation=self.perturbation,
-                           quick=self.quick, out=str(Path(self.out) / f"sweep_{predictor}"), progress=self.progress)
+                           quick=self.quick, out=str(self.sweep_dir(predictor)), progress=self.progress)
 
 
 def overrides(entries: tuple[str, ...], envs: tuple[str, ...], what: str) -> dict[str, str]:
@@ -177,7 +181,7 @@ def table_main(argv: list[str] | None = None) -> dict:
             if cfg.collect_only:
                 if pred == "native" and env not in NATIVE_TASKS:
                     continue  # no native copy of this task: nothing to collect
-                path = Path(cfg.out) / f"sweep_{pred}" / env / "results.json"  # where cfg.sweep(env, pred) writes
+                path = cfg.sweep_dir(pred) / env / "results.json"
                 if not path.exists():
                     missing.append(f"{env}/{pred}")
                     continue
