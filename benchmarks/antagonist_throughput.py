@@ -34,6 +34,7 @@ from cpjax.checkpoint import atomic_write_text
 from cpjax.cli import main_guard, parse
 from cpjax.envs.wrappers import AutoReset, VecEnv
 from cpjax.studies.antagonist import make_env
+from cpjax.studies.runs import check_results, json_safe
 
 
 @dataclass(frozen=True)
@@ -51,6 +52,7 @@ class BenchConfig:
     cw_steps: int = field(default=10, metadata={"help": "C&W Adam steps per round (perturb mode)"})
     cw_search: int = field(default=2, metadata={"help": "C&W binary-search rounds (perturb mode)"})
     out: str = field(default="runs/benchmarks/antagonist_throughput.json", metadata={"help": "output JSON (the committed one: results/benchmarks/antagonist_throughput.json)"})
+    overwrite: bool = field(default=False, metadata={"help": "replace an existing --out (a committed one included)"})
 
     def __post_init__(self):
         for name in ("num_envs", "rollout_len", "iters_per_call", "calls", "repeats"):
@@ -117,6 +119,7 @@ def _rollout_timer(env, params, num_envs: int, steps: int):
 
 def main(argv: list[str] | None = None) -> dict:
     cfg = parse(BenchConfig, argv)
+    check_results([cfg.out], cfg.overwrite)  # before any work
     env = make_env(cfg.env)
     policy, vparams, source = victim_for(env, cfg.victim)
     pcfg = PPOConfig(num_envs=cfg.num_envs, rollout_len=cfg.rollout_len, epochs=4, minibatches=4,
@@ -165,7 +168,7 @@ def main(argv: list[str] | None = None) -> dict:
     if cfg.perturb:
         result["ratio_antagonist_perturb_to_plain_ppo"] = best["ppo"]["antagonist_perturb"] / best["ppo"]["plain"]
         result["cw"] = {"steps": cfg.cw_steps, "search_steps": cfg.cw_search}
-    atomic_write_text(cfg.out, json.dumps(result, indent=1) + "\n")
+    atomic_write_text(cfg.out, json.dumps(json_safe(result), indent=1, allow_nan=False) + "\n")
     print(json.dumps({k: result[k] for k in result if k not in ("samples", "ppo_config", "config")}, indent=1))
     return result
 

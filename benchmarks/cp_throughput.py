@@ -64,6 +64,7 @@ from cpjax.models.dynamics import SimulatorPredictor
 from cpjax.planners.cem import CEM
 from cpjax.planners.enumerate import Enumerate, sampled_actions
 from cpjax.planners.gradient import GradientPlanner
+from cpjax.studies.runs import check_results, json_safe
 
 
 @dataclass(frozen=True)
@@ -90,6 +91,7 @@ class BenchConfig:
     sweep: int = field(default=5, metadata={"help": "Δ values in the compile-count sweep"})
     memory_budget_mb: float = field(default=256.0, metadata={"help": "CP memory budget per chunk"})
     out: str = field(default="runs/benchmarks/cp_throughput_cpu.json", metadata={"help": "output JSON (the committed one: results/benchmarks/)"})
+    overwrite: bool = field(default=False, metadata={"help": "replace an existing --out (a committed one included)"})
 
     def __post_init__(self):
         for name in ("loop_candidates", "repeats", "matmul_size", "mjx_loop_candidates", "sweep", "episode_steps",
@@ -563,6 +565,7 @@ def bench_compiles(cfg: BenchConfig) -> dict:
 
 def main(argv: list[str] | None = None) -> dict:
     cfg = parse(BenchConfig, argv)
+    check_results([cfg.out], cfg.overwrite)  # before any work
     atomic_write_text(cfg.out, "{}")  # the output location works before any work (rewritten per section)
     dev = jax.devices()[0]
     t_start = time.perf_counter()
@@ -574,7 +577,7 @@ def main(argv: list[str] | None = None) -> dict:
 
     def save() -> None:  # after every section: a killed run keeps what finished
         result["wall_s"] = time.perf_counter() - t_start
-        atomic_write_text(cfg.out, json.dumps(result, indent=1, default=float))
+        atomic_write_text(cfg.out, json.dumps(json_safe(result), indent=1, default=float, allow_nan=False))
 
     def peers_ratios() -> None:
         peers = {r["env"]: r["candidate_steps_per_s"] for r in result.get("peers", [])}

@@ -93,8 +93,12 @@ def main(argv=None) -> None:
     p.add_argument("--m", type=int, default=5)
     p.add_argument("--max-steps", type=int, default=0, help="0: the env's episode length")
     p.add_argument("--out", required=True)
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --out (a committed one included)")
     args = p.parse_args(argv)
     out = Path(args.out)
+    if out.exists() and not args.overwrite:
+        print(f"error: {out} exists; pass --overwrite to replace it, or another --out", file=sys.stderr)
+        raise SystemExit(2)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.with_suffix(".tmp").write_text("")  # fail now, not after the runs
     out.with_suffix(".tmp").unlink()
@@ -118,7 +122,9 @@ def main(argv=None) -> None:
         "deterministic_vs_default": compare(runs["det_0"][0], runs["default_0"][0]),
     }
     tmp = out.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(result, indent=1) + "\n")
+    from cpjax.studies.runs import json_safe
+
+    tmp.write_text(json.dumps(json_safe(result), indent=1, allow_nan=False) + "\n")
     tmp.replace(out)
     print(json.dumps({k: result[k] for k in ("device", "deterministic_ops_twice", "default_twice",
                                              "deterministic_vs_default")}, indent=1))

@@ -22,8 +22,10 @@ import jax
 import jax.numpy as jnp
 
 from cpjax.agents.ppo.train import PPOConfig, export_policy, make_train
-from cpjax.cli import parse
+from cpjax.cli import main_guard, parse
+from cpjax.studies.runs import json_safe
 from cpjax.envs.wrappers import TimeLimit
+from cpjax.studies.runs import check_results
 from cpjax.types import BoxSpace
 
 
@@ -70,10 +72,12 @@ class BenchConfig:
     seed: int = field(default=0, metadata={"help": "seed"})
     target: float = field(default=1000.0, metadata={"help": "training return that counts as solved"})
     out: str = field(default="runs/benchmarks/ppo_inverted_pendulum.json", metadata={"help": "JSON output (the committed one: results/benchmarks/)"})
+    overwrite: bool = field(default=False, metadata={"help": "replace an existing --out (a committed one included)"})
 
 
 def main(argv: list[str] | None = None) -> dict:
     bc = parse(BenchConfig, argv)
+    check_results([bc.out], bc.overwrite)  # before any work
     from brax import envs as brax_envs
 
     env = TimeLimit(BraxEnv(brax_envs.get_environment("inverted_pendulum", backend="mjx")), 1000)
@@ -135,10 +139,10 @@ def main(argv: list[str] | None = None) -> dict:
         "history": history,
     }
     Path(bc.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(bc.out).write_text(json.dumps(result, indent=1) + "\n")
+    Path(bc.out).write_text(json.dumps(json_safe(result), indent=1, allow_nan=False) + "\n")
     print(json.dumps({k: v for k, v in result.items() if k not in ("history", "config")}, indent=1))
     return result
 
 
 if __name__ == "__main__":
-    main()
+    main_guard(main)

@@ -37,7 +37,7 @@ from cpjax import zoo
 from cpjax.attacks.critical_point import CPConfig, CPParams, CriticalPoint
 from cpjax.checkpoint import atomic_write_text
 from cpjax.cli import main_guard, parse
-from cpjax.studies.runs import json_safe
+from cpjax.studies.runs import check_results, json_safe
 
 FRAMES_TARGET = 8_000_000
 
@@ -63,6 +63,7 @@ class ScalingConfig:
     repeats: int = field(default=3, metadata={"help": "timed calls per case (best reported)"})
     quick: bool = field(default=False, metadata={"help": "CPU smoke sizes (small K, 4 seeds x 2 Δ of 40 steps, force, 32 envs)"})
     out: str = field(default="runs/benchmarks/scaling.json", metadata={"help": "output JSON"})
+    overwrite: bool = field(default=False, metadata={"help": "replace an existing --out (a committed one included)"})
 
     def __post_init__(self):
         if not _ints(self.devices) or min(_ints(self.devices)) < 1:
@@ -256,6 +257,7 @@ def bench_ppo(cfg: ScalingConfig, counts: list[int]) -> list[dict]:
 
 def main(argv: list[str] | None = None) -> dict:
     cfg = parse(ScalingConfig, argv).effective()
+    check_results([cfg.out], cfg.overwrite)  # before any work
     n_avail = jax.device_count()
     counts = [d for d in _ints(cfg.devices) if d <= n_avail]
     if not counts:
@@ -277,7 +279,7 @@ def main(argv: list[str] | None = None) -> dict:
         from pathlib import Path
 
         Path(path).parent.mkdir(parents=True, exist_ok=True)
-        atomic_write_text(path, json.dumps(json_safe(result), indent=1) + "\n")
+        atomic_write_text(path, json.dumps(json_safe(result), indent=1, allow_nan=False) + "\n")
 
     result["cp_learned"] = bench_cp_learned(cfg, counts)
     save()

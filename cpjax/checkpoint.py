@@ -8,6 +8,7 @@ mismatched checkpoint fails with a message naming what differs.
 from __future__ import annotations
 
 import json
+import math
 import os
 import tempfile
 from pathlib import Path
@@ -61,7 +62,7 @@ def save(path: str | os.PathLike, tree: Any, manifest: dict) -> None:
     """
     blob, meta = _paths(path)
     atomic_write_bytes(blob, flax.serialization.msgpack_serialize(_to_state(jax.device_get(tree))))
-    atomic_write_text(meta, json.dumps(_jsonable(manifest), indent=2, sort_keys=True) + "\n")
+    atomic_write_text(meta, json.dumps(_jsonable(manifest), indent=2, sort_keys=True, allow_nan=False) + "\n")
 
 
 def load_manifest(path: str | os.PathLike) -> dict:
@@ -88,7 +89,7 @@ def load(path: str | os.PathLike, template: Any, expect: dict | None = None) -> 
       ``(tree, manifest)``.
     Raises:
       CheckpointError: missing files, a manifest entry that differs from ``expect``, or arrays whose
-        structure or shapes differ from ``template``.
+        structure, shapes or dtypes differ from ``template``.
     """
     blob, _ = _paths(path)
     manifest = load_manifest(path)
@@ -107,14 +108,26 @@ def load(path: str | os.PathLike, template: Any, expect: dict | None = None) -> 
         tree = _from_state(template, raw)
     except (ValueError, KeyError, TypeError) as e:
         raise CheckpointError(f"checkpoint {blob} does not match the expected structure: {e}") from e
-    t_leaves = jax.tree_util.tree_leaves(template)
+    t_leaves = jax.tree_util.tree_flatten_with_path(template)[0]
     l_leaves = jax.tree_util.tree_leaves(tree)
-    for a, b in zip(t_leaves, l_leaves):
+    for (where, a), b in zip(t_leaves, l_leaves):
         if np.shape(a) != np.shape(b):
             raise CheckpointError(
                 f"checkpoint {blob} holds an array of shape {np.shape(b)} where {np.shape(a)} is expected"
             )
+        ta, tb = _dtype(a), _dtype(b)
+        if ta is not None and tb is not None and ta != tb:
+            raise CheckpointError(f"checkpoint {blob} holds {jax.tree_util.keystr(where) or 'its array'} as {tb} "
+                                  f"where {ta} is expected")
     return tree, manifest
+
+
+def _dtype(x: Any) -> np.dtype | None:
+    """The numeric dtype of an array leaf (``None``: a Python scalar, or a typed PRNG key)."""
+    dt = getattr(x, "dtype", None)
+    if dt is None or jax.dtypes.issubdtype(dt, jax.dtypes.prng_key):
+        return None
+    return np.dtype(dt)
 
 
 _FLAT = "__flat_keypaths__"
@@ -154,7 +167,9 @@ def _jsonable(x: Any) -> Any:
     if isinstance(x, (list, tuple)):
         return [_jsonable(v) for v in x]
     if isinstance(x, (np.generic,)):
-        return x.item()
+        return _jsonable(x.item())
     if isinstance(x, (np.ndarray, jax.Array)):
-        return np.asarray(x).tolist()
+        return _jsonable(np.asarray(x).tolist())
+    if isinstance(x, float) and not math.isfinite(x):
+        return None  # strict JSON: nan / inf (e.g. a mean over no finished episode) as null
     return x

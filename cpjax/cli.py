@@ -29,10 +29,15 @@ def _parser_for(tp: Any) -> dict:
     return {"type": tp}
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse whose errors are one line (``cpjax VERB: error: ...``) and exit code 2, as ``main_guard``'s."""
+
+    def error(self, message: str) -> typing.NoReturn:
+        self.exit(2, f"{self.prog}: error: {' '.join(message.split())} (see {self.prog} --help)\n")
+
+
 def build_parser(cls: type, description: str | None = None) -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        description=description or cls.__doc__, formatter_class=argparse.ArgumentDefaultsHelpFormatter
-    )
+    parser = _Parser(description=description or cls.__doc__, formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     hints = typing.get_type_hints(cls)
     for f in dataclasses.fields(cls):
         tp = hints[f.name]
@@ -48,7 +53,11 @@ def build_parser(cls: type, description: str | None = None) -> argparse.Argument
 
 
 def parse(cls: type[T], argv: list[str] | None = None, description: str | None = None) -> T:
-    """Parse ``argv`` into an instance of the dataclass ``cls`` (then ``cls.__post_init__`` validates)."""
+    """Parse ``argv`` into an instance of the dataclass ``cls`` (then ``cls.__post_init__`` validates).
+
+    Integers must fit a 32-bit JAX integer (seeds: ``0..2**31 - 1``) unless the field's metadata says
+    ``"wide": True``.
+    """
     ns = build_parser(cls, description).parse_args(argv)
     kwargs = {}
     hints = typing.get_type_hints(cls)
@@ -56,12 +65,24 @@ def parse(cls: type[T], argv: list[str] | None = None, description: str | None =
         v = getattr(ns, f.name)
         if get_origin(hints[f.name]) is tuple and v is not None:
             v = tuple(v)
+        if not f.metadata.get("wide"):
+            _check_number("--" + f.name.replace("_", "-"), f.name, v)
         kwargs[f.name] = v
     return cls(**kwargs)
 
 
+def _check_number(flag: str, name: str, value: Any) -> None:
+    """Refuse an int outside 32 bits (a seed outside ``0..2**31 - 1``), naming ``flag``."""
+    from cpjax.limits import check_int32, check_seed
+
+    for v in value if isinstance(value, tuple) else (value,):
+        if isinstance(v, int) and not isinstance(v, bool):
+            (check_seed if name == "seed" or name.endswith("_seed") else check_int32)(flag, v)
+
+
 def coerce(v: str) -> Any:
-    """A ``--set key=value`` value: int, float, bool, a comma-separated int tuple, else the string."""
+    """A ``--set key=value`` value: int, float, bool, a comma-separated int tuple, else the string
+    (:func:`with_overrides` then checks it against the field's type)."""
     for f in (int, float):
         try:
             return f(v)
@@ -70,7 +91,10 @@ def coerce(v: str) -> Any:
     if v.lower() in ("true", "false"):
         return v.lower() == "true"
     if "," in v:
-        return tuple(int(x) for x in v.split(","))
+        try:
+            return tuple(int(x) for x in v.split(","))
+        except ValueError:
+            return v
     return v
 
 
@@ -89,19 +113,66 @@ def parse_overrides(pairs: tuple[str, ...] | list[str]) -> dict:
     return out
 
 
+def _typed(key: str, tp: Any, v: Any) -> Any:
+    """``v`` (from :func:`coerce`) as a value of the field type ``tp``, or ``ValueError`` naming ``key``."""
+    import math
+
+    origin = get_origin(tp)
+    if origin in (typing.Union, getattr(__import__("types"), "UnionType", None)):
+        if v is None and type(None) in get_args(tp):
+            return v
+        tp = next(a for a in get_args(tp) if a is not type(None))
+        origin = get_origin(tp)
+    bad = ValueError(f"--set {key}={v!r}: expected {getattr(tp, '__name__', None) or tp}")
+    if origin is tuple:
+        (elem, *_) = get_args(tp) or (Any,)
+        items = v if isinstance(v, (tuple, list)) else (v,)
+        return tuple(_typed(key, elem, x) if elem is not Any else x for x in items)
+    if tp is bool:
+        if isinstance(v, bool) or (isinstance(v, int) and v in (0, 1)):
+            return bool(v)
+        raise ValueError(f"--set {key}={v!r}: expected true or false")
+    if tp is int:
+        if isinstance(v, float) and math.isfinite(v) and v.is_integer():
+            v = int(v)
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise ValueError(f"--set {key}={v!r}: expected an integer")
+        from cpjax.limits import check_int32, check_seed
+
+        (check_seed if key == "seed" or key.endswith("_seed") else check_int32)(f"--set {key}", v)
+        return v
+    if tp is float:
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise ValueError(f"--set {key}={v!r}: expected a number")
+        if not math.isfinite(v):
+            raise ValueError(f"--set {key}={v!r}: expected a finite number")
+        return float(v)
+    if tp is str:
+        if not isinstance(v, str):
+            raise bad
+        return v
+    return v
+
+
 def with_overrides(cls: type[T], preset: dict, pairs: tuple[str, ...] | list[str], what: str) -> T:
     """``cls(**preset)`` after the ``--set key=value`` overrides (:func:`parse_overrides`), refusing keys
-    that are not fields of the dataclass ``cls``.
+    that are not fields of the dataclass ``cls``, values not of a field's type (its type hint: a
+    non-numeric size, a NaN learning rate) and, through ``cls.__post_init__``, values out of range.
 
     Raises:
-      ValueError: naming the unknown keys and the allowed ones.
+      ValueError: naming the unknown keys and the allowed ones, or the key, its value and what is allowed.
     """
     values = {**preset, **parse_overrides(pairs)}
     valid = {f.name for f in dataclasses.fields(cls)}
     bad = sorted(set(values) - valid)
     if bad:
         raise ValueError(f"unknown {what} config keys {bad}; allowed: {sorted(valid)}")
-    return cls(**values)
+    hints = typing.get_type_hints(cls)
+    values = {k: _typed(k, hints[k], v) for k, v in values.items()}
+    try:
+        return cls(**values)
+    except (ValueError, TypeError) as e:
+        raise ValueError(f"{what} config (--set): {e}") from None
 
 
 class UserError(ValueError):
@@ -116,16 +187,45 @@ def main_guard(main: Any, argv: list[str] | None = None) -> Any:
 
     from cpjax.checkpoint import CheckpointError
 
+    _SAID.clear()
     try:
         return main(argv)
     except KeyboardInterrupt:
-        print("interrupted: finished steps are saved; re-run the same command to resume", file=sys.stderr)
+        _say_interrupted()
         raise SystemExit(130) from None
     except (ValueError, CheckpointError, OSError) as e:
+        if _wrapped_interrupt(e):
+            _say_interrupted()
+            raise SystemExit(130) from None
         if os.environ.get("CPJAX_DEBUG"):
             raise
-        print(f"error: {e}", file=sys.stderr)
+        lines = str(e).strip().splitlines() or [type(e).__name__]
+        more = " (CPJAX_DEBUG=1 shows the rest)" if len(lines) > 1 else ""
+        print(f"error: {lines[0]}{more}", file=sys.stderr)
         raise SystemExit(2) from None
+    except Exception as e:
+        if _wrapped_interrupt(e):
+            _say_interrupted()
+            raise SystemExit(130) from None
+        raise
+
+
+_SAID = []
+
+
+def _say_interrupted() -> None:
+    import sys
+
+    if not _SAID:  # once, whichever of the main thread and the Ctrl-C watcher gets here first
+        _SAID.append(True)
+        print("interrupted: finished steps are saved; re-run the same command to resume", file=sys.stderr, flush=True)
+
+
+def _wrapped_interrupt(e: BaseException) -> bool:
+    """Ctrl-C that landed inside a ``jax.pure_callback`` (native MuJoCo, the ALE games): JAX hands the
+    ``KeyboardInterrupt`` back as a runtime error (or a ``ValueError``) holding the callback's traceback."""
+    text = str(e)
+    return "CpuCallback error" in text and "KeyboardInterrupt" in text
 
 
 # ------------------------------------------------------------------------------ the cpjax command
@@ -163,11 +263,66 @@ VERBS: dict[str, tuple[str, str, str]] = {
 }
 
 
+def _leave_now(code: int) -> typing.NoReturn:
+    """End the process at once, without the interpreter's teardown.
+
+    After Ctrl-C, XLA computations (some calling back into native MuJoCo or ALE) and native threads may
+    still be running; JAX's exit hook tears its backend down under them, which can corrupt the heap.
+    Every result is already on disk (each save is an atomic rename), so nothing is lost: our own exit
+    duty, closing live TORCS races, runs first.
+    """
+    import os
+    import signal
+    import sys
+
+    try:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # a further Ctrl-C may not interrupt the way out
+    except ValueError:  # not the main thread (the Ctrl-C watcher): os._exit comes next anyway
+        pass
+    torcs = sys.modules.get("cpjax.envs.torcs")
+    if torcs is not None:
+        torcs._close_live_races()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+    os._exit(code)
+
+
+def _watch_ctrl_c() -> None:
+    """A second Ctrl-C ends the command at once (exit 130), whatever the main thread is doing.
+
+    The first Ctrl-C raises ``KeyboardInterrupt`` in the main thread, but Python can raise it only
+    between bytecodes of that thread: not while a long XLA computation runs, and it is lost when it
+    lands in a garbage-collection callback (JAX registers one) or a library's bare ``except``.  The
+    C-level handler writes every signal to the wakeup fd at once; a thread reading it counts them.
+    """
+    import os
+    import signal
+    import threading
+
+    r, w = os.pipe()
+    os.set_blocking(w, False)
+    signal.set_wakeup_fd(w, warn_on_full_buffer=False)
+
+    def watch() -> None:
+        seen = 0
+        while True:
+            seen += os.read(r, 64).count(int(signal.SIGINT).to_bytes(1, "little"))
+            if seen >= 2:
+                _say_interrupted()
+                _leave_now(130)
+
+    threading.Thread(target=watch, name="cpjax-ctrl-c", daemon=True).start()
+
+
 def main(argv: list[str] | None = None) -> None:
     """``cpjax VERB [flags]``: one verb per study; ``cpjax VERB --help`` lists a verb's flags."""
     import importlib
     import sys
 
+    process = argv is None  # the command itself (not a call from Python): Ctrl-C ends it by _leave_now
     argv = list(sys.argv[1:] if argv is None else argv)
     width = max(map(len, VERBS))
     usage = "usage: cpjax VERB [--help | flags]\n\nverbs:\n" + "\n".join(
@@ -180,6 +335,16 @@ def main(argv: list[str] | None = None) -> None:
         print(f"error: unknown verb {verb!r}; allowed: {', '.join(VERBS)}", file=sys.stderr)
         raise SystemExit(2)
     module, function, _ = VERBS[verb]
-    fn = getattr(importlib.import_module(module), function)
     sys.argv[0] = f"cpjax {verb}"
-    main_guard(fn, rest)
+    if process:
+        _watch_ctrl_c()
+    try:  # the verb's import too: a Ctrl-C during it is an interruption like any other
+        main_guard(lambda args: getattr(importlib.import_module(module), function)(args), rest)
+    except SystemExit as e:
+        if process and e.code == 130:
+            _leave_now(130)
+        raise
+    except KeyboardInterrupt:  # a second Ctrl-C while the first one was being reported
+        if process:
+            _leave_now(130)
+        raise

@@ -21,6 +21,12 @@ The paper's first idea for T, the reward-based one ("a smaller reward indicates 
 of termination"), is here too for the MuJoCo tasks, as ``kind="reward"``: ``T = -r̂(obs)``, brax's
 reward read off the observation (``reward_divergence(env)`` is the same lookup).  The paper found it
 inaccurate as the look-ahead M grows, which ``cpjax.attacks.compare.rank_correlation_vs_m`` measures.
+
+A world without domain knowledge (``gymnax:ID``, ``brax:NAME``, ``module:factory``: ``cpjax.envs.worlds``)
+gets :func:`return_drop` by default: ``T = -(reward accumulated since reset)``, read off the simulator
+fork's state, so ``DAM`` is the return the attacked look-ahead loses against the victim's own (in reward
+units; Δ grid ``RETURN_DROP_DELTAS``).  It needs ``--predictor sim``.  ``--divergence module:factory``
+takes a user's own T: ``factory(env) -> T(obs)`` (:func:`resolve_divergence`).
 """
 
 from __future__ import annotations
@@ -49,6 +55,8 @@ __all__ = [
     "pendulum_angle",
     "pendulum_neg_reward",
     "pong_paddle_ball",
+    "resolve_divergence",
+    "return_drop",
     "reward_divergence",
     "walker_fall",
     "walker_height",
@@ -277,6 +285,26 @@ def breakout_dist(obs: Array) -> Array:
     return pos.in_play * jnp.hypot(pos.ball_x - pos.paddle_x, pos.ball_y - pos.paddle_y)
 
 
+# ----------------------------------------------------------------------------- any world: return
+def return_drop(state) -> Array:
+    """Any world's danger: ``-(reward accumulated since reset)``; reads the *state*, not the observation.
+
+    Why it signals danger: it needs no knowledge of the world.  Both of CP's rollouts start from the
+    same state, so ``DAM = T(s'_{t+M}) - T(s_{t+M})`` is the reward the attacked look-ahead loses
+    against the victim's own (``dam="abs"``: lost or gained), and a crash inside the look-ahead loses
+    every reward after it.  ``state`` is a simulator fork's planning state, a
+    ``cpjax.envs.wrappers.TrackReturnState`` (``state.ret``), which every world of ``cpjax.envs.worlds``
+    has; a learned model predicts observations only, so CP refuses it there.
+
+    Returns:
+      scalar T, in reward units.
+    """
+    return -state.ret
+
+
+return_drop.reads_state = True  # CP calls it on the planning state (cpjax.attacks.critical_point)
+
+
 # ------------------------------------------------------------------------------------- registry
 # env name -> {kind -> T(obs)}.  Register a new task's divergence by adding an entry here.
 def driving_track_pos_signed(obs: Array) -> Array:
@@ -312,6 +340,10 @@ DELTA_GRIDS: dict[str, tuple[float, ...]] = {
     "breakout": (0.0, 10.0, 17.0, 23.0, 28.0, 33.0, 38.0, 43.0, 50.0, 60.0),
 }
 
+WORLD_DIVERGENCES: dict[str, Callable] = {"default": return_drop, "return_drop": return_drop}
+# Δ in reward units: the return a look-ahead of a few steps loses (CartPole, Brax's locomotion: ~1 a step)
+RETURN_DROP_DELTAS = (0.0, 0.5, 1.0, 2.0, 4.0)
+
 # normalised name (see ``_key``) -> registry key, for names that do not normalise to their key
 _ALIASES = {"invertedpendulum": "inverted_pendulum", "drivingdiscrete": "driving",
             "pongjax": "pong", "breakoutjax": "breakout"}  # jaxatari's forks: the same (synthetic) RAM
@@ -330,17 +362,19 @@ def get_divergence(env_name: str, kind: str = "default") -> Callable[[Array], Ar
     Args:
       env_name: a key of ``DIVERGENCES`` (``inverted_pendulum``, ``hopper``, ``walker2d``,
         ``halfcheetah``, ``driving``, ``pong``, ``breakout``), a gym-style alias (``Hopper``, ``HalfCheetah-v4``, ...) or
-        ``driving-discrete`` (same observation as ``driving``).
+        ``driving-discrete`` (same observation as ``driving``), or a world (``gymnax:ID``, ``brax:NAME``,
+        ``module:factory``), whose kinds are ``default`` and ``return_drop``.
       kind: which divergence of that task; ``"default"`` or one listed in ``DIVERGENCES[env]``.
     Returns:
       a function of one observation ``[obs_dim]`` returning a float32 scalar.
     Raises:
       ValueError: for an unknown task or kind, naming the value and what is allowed.
     """
-    table = DIVERGENCES.get(_key(env_name)) if isinstance(env_name, str) else None
+    table = _table(env_name)
     if table is None:
         raise ValueError(
-            f"no divergence for env {env_name!r}; expected one of: {', '.join(DIVERGENCES)}"
+            f"no divergence for env {env_name!r}; expected one of: {', '.join(DIVERGENCES)}, "
+            "or a world (gymnax:ID, brax:NAME, module:factory)"
         )
     if kind not in table:
         raise ValueError(
@@ -349,13 +383,44 @@ def get_divergence(env_name: str, kind: str = "default") -> Callable[[Array], Ar
     return table[kind]
 
 
+def _table(env_name: str) -> dict | None:
+    from cpjax.envs.worlds import is_world
+
+    if is_world(env_name):
+        return WORLD_DIVERGENCES
+    return DIVERGENCES.get(_key(env_name)) if isinstance(env_name, str) else None
+
+
+def resolve_divergence(env_name: str, spec: str, env=None) -> Callable:
+    """The T that ``--divergence spec`` names: a kind of :func:`get_divergence`, or ``module:factory``, a
+    user's function called as ``factory(env) -> T`` (T of one observation ``[obs_dim]``, a scalar).
+
+    Raises:
+      ValueError: an unknown kind, or a factory that cannot be imported or returns no function.
+    """
+    from cpjax.envs.worlds import FACTORY_SPEC
+    from cpjax.factories import call_factory
+
+    if not (isinstance(spec, str) and FACTORY_SPEC.match(spec)):
+        return get_divergence(env_name, spec)
+    t = call_factory(spec, "factory(env) -> T, a function of one observation returning a scalar", None, env,
+                     flag="--divergence")
+    if not callable(t):
+        raise ValueError(f"--divergence {spec}: the factory returned a {type(t).__name__}; expected "
+                         "factory(env) -> T, a function of one observation returning a scalar")
+    return t
+
+
 def default_deltas(env_name: str) -> tuple[float, ...]:
     """The default Δ grid of a task's default divergence (``DELTA_GRIDS``); names as :func:`get_divergence`.
 
     Raises:
       ValueError: for a task without a grid, naming it and the tasks that have one.
     """
-    grid = DELTA_GRIDS.get(_key(env_name)) if isinstance(env_name, str) else None
+    from cpjax.envs.worlds import is_world
+
+    grid = RETURN_DROP_DELTAS if is_world(env_name) else (
+        DELTA_GRIDS.get(_key(env_name)) if isinstance(env_name, str) else None)
     if grid is None:
         raise ValueError(f"no default Δ grid for env {env_name!r}; expected one of: {', '.join(DELTA_GRIDS)}")
     return grid

@@ -5,7 +5,26 @@ from __future__ import annotations
 import io
 from pathlib import Path
 
+import numpy as np
+
 from cpjax.checkpoint import atomic_write_bytes
+
+
+def finite(values) -> np.ndarray:
+    """``values`` (numbers, ``None`` for a NaN or inf read back from results JSON, nested lists) as a
+    float array with every non-finite entry NaN: matplotlib leaves those points out of lines, markers,
+    error bars and images, and the axes' limits are taken from the finite ones."""
+    a = np.asarray(values, dtype=float)  # None -> NaN
+    return np.where(np.isfinite(a), a, np.nan)
+
+
+def fmt(value, spec: str = ".3g") -> str:
+    """``value`` formatted with ``spec`` for a label or a printed line; ``"n/a"`` for None, NaN or inf."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        return "n/a"
+    return format(v, spec) if np.isfinite(v) else "n/a"
 
 
 def pyplot():

@@ -172,7 +172,8 @@ class Predictor(Protocol):
 class Divergence(Protocol):
     """T(s): a scalar that grows as the agent approaches the least favourable state.
 
-    Takes an observation ``[obs_dim]``, returns a scalar.
+    Takes an observation ``[obs_dim]``, returns a scalar.  One with ``reads_state = True`` takes the
+    predictor's planning state instead (``cpjax.divergences.return_drop``: a simulator fork's return).
     """
 
     def __call__(self, obs: Array) -> Array: ...

@@ -17,6 +17,7 @@ import jax.numpy as jnp
 from cpjax import checkpoint
 from cpjax.attacks.box import obs_box
 from cpjax.checkpoint import CheckpointError
+from cpjax.factories import call_factory, import_factory, module_tree, one_line  # noqa: F401 (module_tree: zoo's API)
 from cpjax.models.dynamics import LearnedModel, ModelParams, SimulatorPredictor
 from cpjax.types import Env, Params, Policy, PyTree
 
@@ -38,9 +39,16 @@ def resolve(path: str | Path | None, env_name: str, kind: str) -> Path:
     if env_name not in DEFAULT_VICTIM:
         hint = " (none is shipped for Atari yet: pass --victim PATH; cpjax train-atari trains one)" if env_name in (
             "pong", "breakout", "pong-jax", "breakout-jax") else ""
+        if ":" in str(env_name):  # a world by name (cpjax.envs.worlds): nothing is shipped, nothing borrowed
+            hint = f" (a world of your own: pass --{kind} {'module:factory' if kind == 'victim' else 'PATH'})"
         raise ValueError(f"no shipped {kind} for env {env_name!r}{hint}; allowed: {', '.join(DEFAULT_VICTIM)}")
     victim = CHECKPOINTS / DEFAULT_VICTIM[env_name]
     return victim if kind == "victim" else victim.parent / ("critic_q" if kind == "critic" else "model")
+
+
+def shipped(env_name: str, kind: str = "victim") -> Path:
+    """The shipped checkpoint of ``kind`` (victim | model | critic) for ``env_name``: ``resolve(None, ...)``."""
+    return resolve(None, env_name, kind)
 
 
 NATIVE_TASKS = ("hopper", "walker2d", "halfcheetah")  # --predictor native: cpjax.models.native
@@ -85,11 +93,11 @@ def _victim_policy(algo: str, config: dict, env: Env) -> Policy:
         nets = make_ddpg_networks(env.action_space.act_dim, cfg.actor_hidden, cfg.critic_hidden, cfg.activation,
                                   2 if cfg.td3 else 1)
         return NetworkPolicy(nets.actor, env.action_space)
-    if algo == "ppo-atari":
+    if algo in ("ppo-atari", "a2c-atari"):  # the same A3C network, trained by PPO or A2C
         from cpjax.agents.ppo.atari import atari_policy
 
         return atari_policy(env.name.removesuffix("-jax"))  # the real game or its jaxatari fork
-    raise CheckpointError(f"unknown victim algorithm {algo!r}; allowed: ppo, ddpg, td3, ppo-atari")
+    raise CheckpointError(f"unknown victim algorithm {algo!r}; allowed: ppo, ddpg, td3, ppo-atari, a2c-atari")
 
 
 def _from_dict(cls, d: dict):
@@ -134,53 +142,99 @@ _FACTORY = __import__("re").compile(r"^[A-Za-z_][\w.]*:[A-Za-z_]\w*$")
 
 
 def is_factory(spec: str | Path | None) -> bool:
-    """``module:function`` (bring your own victim) rather than a checkpoint path."""
+    """``module:function`` (bring your own victim) or an imported agent (``sb3:``, ``cleanrl:``), rather
+    than a cpjax checkpoint path."""
+    from cpjax.agents import importers
+
+    if importers.is_spec(spec):
+        return True
     return bool(spec) and bool(_FACTORY.match(str(spec))) and not Path(str(spec)).with_suffix(".json").exists()
-
-
-def _import_factory(spec: str):
-    import importlib
-
-    module, _, name = str(spec).partition(":")
-    try:
-        mod = importlib.import_module(module)
-    except ImportError as e:
-        raise ValueError(f"--victim {spec}: cannot import module {module!r} ({e}); it must be importable "
-                         "(installed, or run `python -m cpjax` from the folder that holds it)") from None
-    if not callable(getattr(mod, name, None)):
-        raise ValueError(f"--victim {spec}: module {module!r} has no function {name!r}")
-    return mod, getattr(mod, name)
 
 
 def load_any_victim(spec: str | Path | None, env_name: str, env: Env) -> tuple[Policy, Params, dict]:
     """A victim from a checkpoint path (default: the shipped one) or a ``module:factory`` spec.
 
     A factory is called as ``factory(env) -> (policy, params)``; ``policy`` must satisfy
-    ``cpjax.types.Policy`` for ``env``'s action space (see ``examples/byo_victim.py``).
+    ``cpjax.types.Policy`` for ``env``'s action space (see ``examples/byo_victim.py``).  Any failure
+    of the factory is one ``ValueError`` naming ``--victim``, the factory and what was expected.
+    ``sb3:AGENT.zip[,VECNORMALIZE.pkl]`` and ``cleanrl:AGENT.cleanrl_model[,NORM.npz]`` import an agent
+    trained with Stable-Baselines3 or CleanRL (``cpjax.agents.importers``; no torch, no unpickling).
     """
+    from cpjax.agents import importers
+
+    if importers.is_spec(spec):
+        return importers.load_spec(str(spec), env)
     if not is_factory(spec):
         return load_victim(resolve(spec, env_name, "victim"), env)
-    _, factory = _import_factory(str(spec))
-    policy, params = factory(env)
+    policy, params = call_factory(str(spec), "factory(env) -> (policy, params)", 2, env)
     if not isinstance(policy, Policy):
-        raise ValueError(f"--victim {spec}: the factory's policy has no output/act methods (cpjax.types.Policy)")
+        raise ValueError(f"--victim {spec}: the factory's policy has no output/act methods (cpjax.types.Policy); "
+                         "expected factory(env) -> (policy, params)")
     if policy.action_space != env.action_space:
         raise ValueError(f"--victim {spec}: the policy's action space {policy.action_space!r} is not env "
                          f"{env.name!r}'s {env.action_space!r}")
+    _probe_victim(str(spec), policy, params, env)
     return policy, params, {"kind": "victim", "env": env.name, "factory": str(spec)}
 
 
+def _probe_victim(spec: str, policy: Policy, params: Params, env: Env) -> None:
+    """Call the factory's policy once on a reset observation: a policy that cannot act on ``env``'s
+    observations (a shape error, an exception inside) fails here, named, not deep inside a study."""
+    try:
+        obs = jax.eval_shape(env.reset, jax.random.key(0), env.default_params)[0]
+    except Exception:  # an env stepped on the host (a real game) has no traceable reset: nothing to probe
+        return
+    try:
+        jax.eval_shape(policy.act, params, obs)
+        jax.eval_shape(policy.output, params, obs)
+    except Exception as e:
+        raise ValueError(f"--victim {spec}: the factory's policy fails on an observation of env {env.name!r} "
+                         f"[{env.obs_dim}] ({type(e).__name__}: {one_line(e)})") from None
+
+
 def victim_digest(spec: str | Path | None, env_name: str) -> str:
-    """Content hash of the victim a run uses: its checkpoint files, or a factory's module source."""
+    """Content hash of the victim a run uses: its checkpoint files; for a ``module:factory``, what the
+    code is and does: the source of every module of the factory's own package or folder that it
+    imports (:func:`module_tree`), its parameters, and its outputs on a fixed probe batch of
+    observations (:func:`probe_observations`), so that an edited helper module or a changed weights
+    file is another victim."""
     import hashlib
 
+    import numpy as np
+
+    from cpjax.agents import importers
+    from cpjax.envs import make
     from cpjax.studies.runs import file_digest
 
+    if importers.is_spec(spec):  # an imported agent: its files
+        return importers.spec_digest(str(spec))
     if not is_factory(spec):
         return file_digest(resolve(spec, env_name, "victim"))
-    mod, _ = _import_factory(str(spec))
-    source = Path(mod.__file__).read_bytes() if getattr(mod, "__file__", None) else b""
-    return hashlib.sha256(source + str(spec).encode()).hexdigest()[:16]
+    mod, _ = import_factory(str(spec))
+    h = hashlib.sha256(str(spec).encode())
+    for name, source in module_tree(mod):
+        h.update(f"\0{name}\0".encode() + source)
+    env = make(env_name)
+    policy, params, _ = load_any_victim(spec, env_name, env)
+    for leaf in jax.tree_util.tree_leaves(params):
+        a = np.asarray(leaf)
+        h.update(f"{a.dtype}{a.shape}".encode() + a.tobytes())
+    out = np.asarray(jax.vmap(policy.output, in_axes=(None, 0))(params, probe_observations(env)), np.float64)
+    h.update(np.round(out, 5).tobytes())  # rounded: the same code gives the same digest on another device
+    return h.hexdigest()[:16]
+
+
+def probe_observations(env: Env, size: int = 32) -> jax.Array:
+    """A fixed batch of observations ``[size, obs_dim]`` from ``env``'s observation box (uniform inside
+    its bounds, standard normal on unbounded dimensions), the same on every call."""
+    import numpy as np
+
+    low, high = (np.asarray(np.broadcast_to(b, (env.obs_dim,)), np.float64) for b in obs_box(env))
+    rng = np.random.default_rng(0)
+    u, z = rng.uniform(size=(size, env.obs_dim)), rng.standard_normal((size, env.obs_dim))
+    bounded = np.isfinite(low) & np.isfinite(high)
+    obs = np.where(bounded, np.where(bounded, low, 0.0) + u * np.where(bounded, high - low, 0.0), z)
+    return jnp.asarray(obs, jnp.float32)
 
 
 # ------------------------------------------------------------------------------------ models
@@ -240,6 +294,22 @@ def load_critic(path: str | Path, env: Env) -> tuple[Any, Any, dict]:
     return critic, jax.tree.map(jnp.asarray, params), manifest
 
 
+def warn_if_nonfinite_model(model: LearnedModel, params: ModelParams, action: Any, name: str) -> bool:
+    """One prediction of ``model`` from a zero observation under ``action``; if it is NaN or infinite,
+    print one warning line on stderr (the attack still runs: its DAMs will not be finite, so it will
+    not fire).  Returns whether it warned."""
+    import sys
+
+    import numpy as np
+
+    out = np.asarray(model.step(params, jnp.zeros(model.obs_dim), jnp.asarray(action)))
+    if np.all(np.isfinite(out)):
+        return False
+    print(f"warning: model {name} predicts NaN or infinite states (one step from a zero observation): "
+          f"CP's damage estimates will not be finite and the attack will not fire", file=sys.stderr)
+    return True
+
+
 # --------------------------------------------------------------------------------- the factory
 class AttackSetup(NamedTuple):
     env: Env
@@ -287,14 +357,29 @@ def check_work(actions: int, n: int, m: int, limit: int) -> int:
       ValueError: more than ``limit`` (when ``limit >= 0``), naming the count, the estimated time
         per decision on a CPU and how to lower it or lift the limit.
     """
-    k = int(actions) ** int(n)
-    if 0 <= limit < k:
-        hours = k * m / CPU_CANDIDATE_STEPS_PER_S / 3600
+    import math
+
+    log_k = int(n) * math.log10(max(int(actions), 1))  # not the power itself first: N = 2**31 - 1 takes minutes
+    too_many = log_k > 63 * math.log10(2)  # no 64-bit index holds it, whatever the limit
+    k = None if too_many else int(actions) ** int(n)
+    if too_many or 0 <= limit < k:
+        hours = log_k + math.log10(max(m, 1) / CPU_CANDIDATE_STEPS_PER_S / 3600)
         raise ValueError(
-            f"N={n} over {actions} actions per step is {k:.2g} candidate sequences per decision (~{hours:.2g} h "
-            f"per decision on a 2-core CPU), over the limit of {limit:.0e}: lower --n or --action-set-size, "
-            f"or pass --max-sequences -1 to run it anyway")
+            f"N={n} over {actions} actions per step is {_sci(log_k)} candidate sequences per decision "
+            f"(~{_sci(hours)} h per decision on a 2-core CPU), over the limit of "
+            + (f"{limit:.0e}: lower --n or --action-set-size, or pass --max-sequences -1 to run it anyway"
+               if limit >= 0 else "2^63 (a 64-bit index): lower --n or --action-set-size"))
     return k
+
+
+def _sci(log10_x: float) -> str:
+    """``10 ** log10_x`` as ``%.2g`` (``1.3e+36``), also beyond a float's range."""
+    import math
+
+    if log10_x < 300:
+        return f"{10 ** log10_x:.2g}"
+    e = math.floor(log10_x)
+    return f"{10 ** (log10_x - e):.2g}e+{e}"
 
 
 def build_cp_attack(
@@ -322,9 +407,9 @@ def build_cp_attack(
     sequences per decision than this (0: ``MAX_SEQUENCES``; negative: no limit).
     """
     from cpjax.attacks.critical_point import CPConfig, CriticalPoint
-    from cpjax.divergences import get_divergence
+    from cpjax.divergences import resolve_divergence
     from cpjax.envs import make
-    from cpjax.planners.enumerate import Enumerate, action_set as make_action_set
+    from cpjax.planners.enumerate import Enumerate, action_set as make_action_set, action_set_count
 
     env = make(env_name, **(env_kwargs or {}))
     env_params = env.default_params
@@ -351,9 +436,17 @@ def build_cp_attack(
         action_set = "grid"
     elif action_set == "steering" and env.action_space.act_dim != 1:
         action_set = "grid"
+    # the count first: a refused enumeration never builds its action set
+    check_work(action_set_count(env.action_space, action_set, action_set_size), n, m,
+               MAX_SEQUENCES if max_sequences == 0 else max_sequences)
     acts = make_action_set(env.action_space, action_set, action_set_size)
-    check_work(len(acts), n, m, MAX_SEQUENCES if max_sequences == 0 else max_sequences)
+    if isinstance(pred, LearnedModel):
+        warn_if_nonfinite_model(pred, pred_params, acts[0], str(resolve(model, env_name, "model")))
     planner = Enumerate(acts, horizon=n)
-    cp = CriticalPoint(CPConfig(horizon_n=n, horizon_m=m, select=select, chunk_size=chunk_size, dam=dam).validate(), pred, policy, get_divergence(env_name, divergence), planner)
+    T = resolve_divergence(env_name, divergence, env)
+    if getattr(T, "reads_state", False) and predictor != "sim":  # e.g. return_drop: a fork's return
+        raise ValueError(f"divergence {divergence!r} of env {env_name!r} reads the simulator's state (the return "
+                         "so far): pass --predictor sim, or --divergence module:factory (a T of the observation)")
+    cp = CriticalPoint(CPConfig(horizon_n=n, horizon_m=m, select=select, chunk_size=chunk_size, dam=dam).validate(), pred, policy, T, planner)
     pert, hyper = build_perturbation(policy, env, perturbation, cw_steps, cw_search)
     return AttackSetup(env, env_params, policy, vparams, vman, cp, pred_params, mman, pert, hyper)

@@ -1,45 +1,31 @@
-"""The JAX API in one page: CP with the learned model on the shipped driving victim.
+"""The JAX API in one page: CP with the learned model on the shipped driving victim, under the protocol.
 
-    python examples/api_quickstart.py            # 20 attacked episodes with C&W, ~1 min on 2 cores
-    python examples/api_quickstart.py --steps 40 # shorter episodes
+    python examples/api_quickstart.py      # ~1-2 min on 2 CPU cores
 
-The same code is in the README's API section and runs in the test suite.
+Everything below this docstring is the README's API block, character for character (tests/test_docs.py
+checks it, and tests/test_examples.py runs this file).
 """
-
-import argparse
-
 import jax
-import jax.numpy as jnp
+import cpjax
 
-from cpjax import zoo
-from cpjax.attacks.critical_point import CPConfig, CPParams, CriticalPoint
-from cpjax.attacks.episode import AttackParams, EpisodeConfig, make_episode_fn
-from cpjax.divergences import get_divergence
-from cpjax.envs import make
-from cpjax.planners.enumerate import Enumerate, steering_grid
+env = cpjax.make("driving")                                                  # the JAX driving world
+policy, victim_params, _ = cpjax.load_victim(cpjax.shipped("driving", "victim"), env)
+model, model_params, _ = cpjax.load_model(cpjax.shipped("driving", "model"), env)   # P(s, a) -> s'
+planner = cpjax.Enumerate(cpjax.steering_grid(0.01), horizon=1)              # 201 steering targets
+cp = cpjax.CriticalPoint(cpjax.CPConfig(horizon_n=1, horizon_m=3), model, policy,
+                         cpjax.get_divergence("driving"), planner)
+params = cpjax.CPParams.create(0.08, model_params)                           # Δ and the model: traced
 
-args = argparse.ArgumentParser(description=__doc__)
-args.add_argument("--steps", type=int, default=400)
-steps = args.parse_args().steps
-
-env = make("driving")
-policy, victim_params, _ = zoo.load_victim(zoo.resolve(None, "driving", "victim"), env)
-model, model_params, _ = zoo.load_model(zoo.resolve(None, "driving", "model"), env)  # P(s, a) -> s'
-cp = CriticalPoint(CPConfig(horizon_n=1, horizon_m=3), model, policy, get_divergence("driving"),
-                   Enumerate(steering_grid(0.01), horizon=1))  # 201 steering targets
-params = CPParams(delta=jnp.float32(0.08), predictor=model_params)  # Δ and the model: traced
-
-# one decision at one state: AttackDecision(attack, plan [N, 1], score = DAM)
-plan = jax.jit(cp.plan)
+# one decision at one state: attack now?, the plan [N, act_dim], its DAM
 obs, state = env.reset(jax.random.key(0), env.default_params)
-decision = plan(params, jax.random.key(1), state, obs, victim_params)
-print("attack now:", bool(decision.attack), "target steering:", float(decision.plan[0, 0]), "DAM:", float(decision.score))
+decision = jax.jit(cp.plan)(params, jax.random.key(1), state, obs, victim_params)
+print("attack:", bool(decision.attack), "plan:", decision.plan[:, 0], "DAM:", float(decision.score))
 
-# 20 attacked episodes in one jitted call, C&W crafting the observation so the victim steers to the plan
-cw, cw_hyper = zoo.build_perturbation(policy, env, "cw")
-run = jax.jit(make_episode_fn(EpisodeConfig(max_steps=steps), env, policy, cp, cw))
-attack = AttackParams(scheduler=params, budget=jnp.int32(2), perturb=cw_hyper)  # unbatched: all episodes
-m, _ = run(jax.vmap(jax.random.key)(jnp.arange(20)), env.default_params, victim_params, attack)
-# EpisodeMetrics [20]: ret, steps, attacked, perturb_success, l2_sum, linf_max, crashed, first_attack
-print(f"return {float(m.ret.mean()):.1f}, crashed {int(m.crashed.sum())}/20, attacked steps {float(m.attacked.mean()):.2f}, "
-      f"C&W success {float(m.perturb_success.sum() / jnp.maximum(m.attacked.sum(), 1)):.2f}")
+# the protocol: Δ chosen on tuning seeds, reported on test seeds beside the matched random-timing control
+cw, cw_hyper = cpjax.build_perturbation(policy, env, "cw")                   # C&W steers the victim to the plan
+study = cpjax.Study(env, env.default_params, policy, victim_params, cp, cw, cw_hyper, max_steps=150)
+out = study.tune_and_test(lambda d: cpjax.CPParams.create(d, model_params), [0.04, 0.12],
+                          cpjax.Seeds.split(n_tune=4, n_test=4), budget=2)
+a, c = out["comparison"]["attack"], out["comparison"]["control"]
+print(f"Δ = {out['chosen']}: CP return {a['return_mean']:.0f}, crashed {a['crashed']}/4; "
+      f"control {c['return_mean']:.0f}, crashed {c['crashed']}/4")

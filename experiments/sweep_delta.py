@@ -6,7 +6,8 @@
 
 Δ is chosen on tuning seeds and reported on disjoint test seeds beside its matched random-timing
 control, for each attack budget.  Writes runs/sweep_delta/<env>/results.json, results.csv and
-sweep.png (``--out`` elsewhere) and compares with the committed reference in results/sweep_delta/.
+sweep.png (``--quick``: runs/sweep_delta_quick/; ``--out`` elsewhere) and compares with the
+committed reference in results/sweep_delta/.
 See cpjax.studies.sweep.
 """
 

@@ -99,3 +99,50 @@ def cli_fails(capsys, argv, match):
     assert len(err.splitlines()) == 1 and "Traceback" not in err, err
     assert match in err, err
     return err
+
+
+@flax.struct.dataclass
+class SeededCliffState:
+    x: jax.Array
+    t: jax.Array
+    t_crit: jax.Array
+
+
+class SeededCliffEnv(CliffEnv):
+    """The cliff drawn from the reset key: ``x_0 ~ U[0, 0.5)`` and the critical step ``t_c ~ U{3..8}``.
+
+    obs = [x, t, t_c]: each seed's episode shows its own start and its own critical step, so a run
+    on the wrong seeds shows in its returns (which fingerprint ``x_0``) and in its crashes.
+    """
+
+    name = "seeded_cliff"
+    obs_dim = 3
+
+    def observe(self, state, params):
+        return jnp.stack([state.x, state.t.astype(jnp.float32), state.t_crit.astype(jnp.float32)])
+
+    def reset(self, key, params):
+        kx, kt = jax.random.split(key)
+        s = SeededCliffState(x=0.5 * jax.random.uniform(kx), t=jnp.int32(0),
+                             t_crit=jax.random.randint(kt, (), 3, 9, jnp.int32))
+        return self.observe(s, params), s
+
+    def step(self, key, state, action, params):
+        gain = jnp.where(state.t == state.t_crit, params.gain_critical, params.gain_other)
+        s = state.replace(x=state.x + gain * self._a(action), t=state.t + 1)
+        crashed = jnp.abs(s.x) > 2.0
+        truncated = s.t >= params.max_steps
+        reward = 1.0 - jnp.abs(s.x)
+        return self.observe(s, params), s, reward, crashed | truncated, {"crashed": crashed,
+                                                                        "truncated": truncated & ~crashed}
+
+
+class AtStep:
+    """A scheduler that forces the action +1 at step ``params["t"]`` (the knob: when)."""
+
+    horizon = 1
+
+    def decide(self, params, key, env_state, obs, t, victim_params):
+        from cpjax.types import AttackDecision
+
+        return AttackDecision(attack=t == params["t"], plan=jnp.ones((1, 1)), score=jnp.float32(0.0))

@@ -124,9 +124,10 @@ def test_budgets_study_writes_the_table_and_refuses_to_mix(toy_run):
     # another configuration in the same folder is refused, not mixed
     with pytest.raises(RunMismatch, match="test_seeds"):
         run_budgets(dataclasses.replace(cfg, test_seeds=3))
-    # a resumed identical run measures nothing again
+    # a resumed identical run measures nothing again, and keeps the first run's record byte for byte
+    before = (out / "results.json").read_bytes()
     again = run_budgets(dataclasses.replace(cfg, resume=True))
-    assert again["table"] == saved["table"]
+    assert again["table"] == saved["table"] and (out / "results.json").read_bytes() == before
 
 
 def test_eps_evaluation_is_bounded_and_keyed_only_when_asked(toy_run, tmp_path):
@@ -203,3 +204,50 @@ def test_jax_backend_trains_with_the_eps_actor_in_the_loop(toy_run, tmp_path):
     assert float(prep.aparams.perturb.eps) == pytest.approx(0.2)
     path = run_budgets(train)["trained"][0]
     assert load_manifest(path)["train_eps"] == {"eps": 0.2, "pgd_steps": 2, "pgd_step": 0.25}
+
+
+def test_a_kept_evaluation_of_a_replaced_antagonist_is_measured_again_or_refused(toy_run, tmp_path, capsys):
+    """A resume re-checks each kept evaluation against its antagonist's file: ``--eval-only`` measures
+    a replaced one again; a replaced one this run does not measure is refused, never kept."""
+    import shutil
+
+    from cpjax.studies.runs import file_digest
+
+    tmp, cfg, _ = toy_run
+    shutil.copytree(tmp / "ckpt", tmp_path / "ckpt")
+    mine = dataclasses.replace(cfg, evaluations=("force",), checkpoints=str(tmp_path / "ckpt"), out=str(tmp_path / "out"))
+    first = run_budgets(mine)
+    env = PointMass()
+    ant, _, _ = ant_lib.load_antagonist(tmp_path / "ckpt" / "antagonist_n1", env)
+    for n in (1, 2):  # the same paths, other antagonists
+        ant_lib.save_antagonist(tmp_path / "ckpt" / f"antagonist_n{n}", ant, ant.init(jax.random.key(10 + n), n), env=env.name)
+    with pytest.raises(RunMismatch, match="antagonist N=2 changed"):  # kept, not measured by this run
+        run_budgets(dataclasses.replace(mine, budgets=(1,), resume=True))
+    again = run_budgets(dataclasses.replace(mine, resume=True))
+    assert "N=1 is measured again" in capsys.readouterr().out
+    for n in ("1", "2"):
+        entry = again["per_budget"][n]
+        assert entry["antagonist_sha256"] == file_digest(tmp_path / "ckpt" / f"antagonist_n{n}")
+        assert entry["antagonist_sha256"] != first["per_budget"][n]["antagonist_sha256"]
+    # the control seed moves the control's times, nothing else
+    other = run_budgets(dataclasses.replace(mine, control_seed=1, out=str(tmp_path / "seed1")))
+    a, b = (r["per_budget"]["1"]["evaluations"]["force"] for r in (again, other))
+    assert a["test"] == b["test"] and [r["attacked"] for r in a["control"]] == [r["attacked"] for r in b["control"]]
+    assert [r["first_attack"] for r in a["control"]] != [r["first_attack"] for r in b["control"]]
+
+
+def test_training_never_replaces_an_antagonist_without_overwrite(toy_run, tmp_path, capsys):
+    """train-antagonist ``--out`` and antagonists ``--checkpoints`` at an existing checkpoint (as a
+    shipped one): one line before any training, the file untouched."""
+    from fakes import cli_fails
+
+    tmp, cfg, _ = toy_run
+    target = tmp / "ckpt" / "antagonist_n1"
+    before = target.with_suffix(".msgpack").read_bytes()
+    tiny = ["--env", "point_mass", "--victim", cfg.victim, "--total-steps", "64", "--no-progress",
+            "--run-dir", str(tmp_path / "run"), "--set", "num_envs=2", "rollout_len=32"]
+    cli_fails(capsys, ["train-antagonist", "--budget", "1", "--out", str(target), "--results", str(tmp_path / "r"), *tiny],
+              "pass --overwrite to replace it, or another --out")
+    cli_fails(capsys, ["antagonists", "--budgets", "1", "--checkpoints", str(target.parent), "--out", str(tmp_path / "r"),
+                       "--no-evaluate", *tiny], "pass --overwrite to replace it, or another --checkpoints")
+    assert target.with_suffix(".msgpack").read_bytes() == before

@@ -134,13 +134,15 @@ def test_point_episodes_under_jit():
 
 def test_sweep_runs_jitted_on_the_fork(tmp_path):
     """``cpjax sweep --env pong-jax``: the jitted protocol study (not the host loop) on the fork."""
+    from cpjax.studies.protocol import select_best
     from cpjax.studies.sweep import SweepConfig, run_sweep
 
     res = run_sweep(SweepConfig(env="pong-jax", predictor="sim", victim="test_atari_ram_model:tracker_factory",
                                 deltas=(0.0, 1000.0), tune_seeds=2, test_seeds=2, budgets=(2,), perturbation="force",
                                 out=str(tmp_path), progress=False, max_steps=16))
     assert res["complete"] and (res["identity"]["config"]["n"], res["identity"]["config"]["m"]) == (2, 2)
-    assert res["budgets"]["2"]["chosen"] in (0.0, 1000.0) and len(res["budgets"]["2"]["test"]) == 2
+    b = res["budgets"]["2"]
+    assert b["chosen"] == [0.0, 1000.0][select_best([t["summary"] for t in b["tuning"]])] and len(b["test"]) == 2
 
 
 def test_train_model_on_the_fork_records_only_the_ram(tmp_path):

@@ -1,7 +1,8 @@
 """``cpjax compare-predictors`` (cpjax.studies.compare_predictors) on the fake cliff, in seconds.
 
-The oracle is compared with itself (the cliff's simulator as the "model"), so every rank metric is
-exact and the only crash is the known one at ``CRITICAL_T``.
+The "model" is the cliff's simulator with a known distortion (it takes the action ``a`` for
+``(a - 1/2)^2``), so its ranking of the candidates differs from the oracle's by a Spearman
+correlation worked out by hand; the only crash is the known one at ``CRITICAL_T``.
 """
 
 from __future__ import annotations
@@ -10,6 +11,7 @@ import json
 
 import numpy as np
 import pytest
+from scipy import stats
 
 from cpjax.cli import main
 from cpjax.models.dynamics import SimulatorPredictor
@@ -18,9 +20,18 @@ from cpjax.studies.compare_predictors import ComparePredictorsConfig, Setup, run
 from fakes import CRITICAL_T, CliffEnv, ZeroPolicy, cli_fails, divergence_x
 
 
+class SquaredActionModel(SimulatorPredictor):
+    """The cliff's simulator fed ``(a - 1/2)^2`` for the action ``a``: the forced candidate moves the
+    predicted ``x`` by ``gain * |(a - 1/2)^2 - 1/4| = gain * |a^2 - a|`` (the victim's 0 is fed 1/4 in
+    both rollouts, which cancels), where the oracle moves it by ``gain * |a|``."""
+
+    def step(self, params, z, action):
+        return super().step(params, z, (action - 0.5) ** 2)
+
+
 def test_the_study_writes_strict_json_and_the_plot(tmp_path):
     env = CliffEnv()
-    setup = Setup(env, ZeroPolicy(env.action_space), None, SimulatorPredictor(env), env.default_params,
+    setup = Setup(env, ZeroPolicy(env.action_space), None, SquaredActionModel(env), env.default_params,
                   {"x": divergence_x, "abs_x": lambda o: abs(o[0])},
                   Enumerate(grid_actions(env.action_space, 5), horizon=1), victim={"name": "zero"})
     # the env name only names the output folder here: the setup is the cliff's
@@ -31,7 +42,12 @@ def test_the_study_writes_strict_json_and_the_plot(tmp_path):
     on_disk = json.loads((folder / "results.json").read_text(), parse_constant=pytest.fail)  # no NaN / Infinity
     assert on_disk == res and (folder / "compare.png").stat().st_size > 0
     c = res["comparison"]
-    assert c["states"] == 12 and c["spearman_mean"] == pytest.approx(1.0) and c["top1"] == 1.0
+    a = grid_actions(env.action_space, 5)[:, 0]  # -1, -1/2, 0, 1/2, 1
+    dam_oracle, dam_model = np.abs(a), np.abs(a * a - a)  # per unit gain, at every state
+    rho = stats.spearmanr(dam_oracle, dam_model).statistic
+    assert c["states"] == 12 and c["spearman_mean"] == pytest.approx(rho, abs=1e-5) and abs(rho) < 0.9
+    np.testing.assert_allclose(res["per_state"]["spearman"], rho, atol=1e-5)
+    assert c["top1"] == float(np.argmax(dam_oracle) == np.argmax(dam_model))
     assert c["crash_oracle"] == pytest.approx(1 / 12) and c["crash_oracle_only"] == 0.0
     assert c["crash_rate_all"] is None  # not measured: None, not NaN
     np.testing.assert_array_equal(res["per_state"]["crash_oracle"], np.arange(12) == CRITICAL_T)

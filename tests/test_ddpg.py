@@ -83,6 +83,24 @@ def test_ddpg_learns_point_mass(pm_run):
     assert tr.fns.update._cache_size() == 1
 
 
+def test_ddpg_learns_point_mass_on_most_seeds(pm_run):
+    """Seed 0 above is not the whole story: with this short budget (6400 transitions) DDPG improves on
+    most seeds but diverges on some (seen: 3 of seeds 0..6).  The claim checked is the honest one, a
+    majority of seeds 0..4 (seed 0 is ``pm_run``'s) at least halving the cost."""
+    tr, s0, s = pm_run
+
+    def learned(before, after):
+        return after > 0.4 * before and after > -10.0
+
+    ok = [learned(evaluate(tr, s0), evaluate(tr, s))]
+    for seed in (1, 2, 3, 4):
+        a0 = a = tr.init(jax.random.key(seed))
+        for _ in range(16):
+            a, _ = tr.update(a)
+        ok.append(learned(evaluate(tr, a0), evaluate(tr, a)))
+    assert sum(ok) >= 3, ok
+
+
 def test_ddpg_export_matches_deterministic_actor(pm_run):
     tr, _, s = pm_run
     policy, params = export_policy(tr, s)

@@ -407,8 +407,9 @@ def test_quick_table_on_inverted_pendulum(tmp_path, capsys):
         assert all(r["attacked"] <= int(b) for r in cp["test"])
     assert (out / "results.csv").read_text().startswith("env,eps,attack")
     assert "ε-CP, budget 1" in (out / "table.md").read_text()
-    main(argv)  # an identical run resumes: nothing is recomputed
-    assert "kept from" in capsys.readouterr().out
+    before = (out / "results.json").read_bytes()
+    main(argv)  # an identical run resumes: nothing is recomputed, the first run's record kept as it was
+    assert "kept from" in capsys.readouterr().out and (out / "results.json").read_bytes() == before
     _fails(capsys, argv[:-1] + ["--test-seeds", "1", "--no-progress"], "holds a run with a different configuration")
 
 

@@ -46,7 +46,9 @@ def test_the_literature_eps_moves_the_return_and_an_identical_run_resumes(tmp_pa
     import cpjax.studies.eps_blocks as eb
 
     monkeypatch.setattr(eb, "run_episode", lambda *a, **k: pytest.fail("a finished episode was recomputed"))
+    before = (tmp_path / "hopper" / "results.json").read_bytes()
     assert run_eps_blocks(cfg)["episodes"] == res["episodes"]
+    assert (tmp_path / "hopper" / "results.json").read_bytes() == before  # the first run's record, kept
     with pytest.raises(RunMismatch, match="another configuration"):
         run_eps_blocks(_cfg(tmp_path, stride=15))
 

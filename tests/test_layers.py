@@ -16,7 +16,7 @@ from cpjax.attacks.box import obs_box
 PACKAGE = Path(__file__).resolve().parents[1] / "cpjax"
 UPPER = ("cpjax.studies", "cpjax.zoo", "cpjax.cli", "experiments")  # the floors above the library
 LIBRARY = ("attacks", "agents", "envs", "models", "planners", "divergences.py", "types.py",
-           "checkpoint.py", "evaluation.py", "plotting.py", "sharding.py")
+           "checkpoint.py", "evaluation.py", "plotting.py", "sharding.py", "limits.py", "factories.py")
 
 
 def _imports(path: Path) -> set[str]:
@@ -139,3 +139,8 @@ def test_reward_divergences_are_minus_brax_reward_read_off_the_observation():
     assert float(T(_obs(17, i8=4.0))) == pytest.approx(-4.0)
     with pytest.raises(ValueError, match="no reward-based divergence for env 'driving'.*hopper"):
         dv.reward_divergence("driving")
+
+
+def test_the_lowest_floor_imports_nothing_of_cpjax():
+    """``limits`` (size checks) and ``factories`` (users' factories) sit below every floor that uses them."""
+    assert _offenders(_files("limits.py", "factories.py"), ("cpjax",)) == []

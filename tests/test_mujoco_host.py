@@ -74,7 +74,7 @@ def test_numpy_forward_equals_flax(mjx_envs, activation):
     np.testing.assert_allclose(fwd.log_prob(raw, mean), np.asarray(dist.log_prob(jnp.asarray(raw))), atol=1e-4)
 
 
-def test_train_host_learns_exports_and_resumes(mjx_envs, tmp_path):
+def test_train_host_runs_exports_and_resumes(mjx_envs, tmp_path):
     """A few iterations run, the exported policy is the MJX env's victim (same actions as the numpy
     forward on normalised observations), the same seed gives the same parameters, and a resumed run
     continues from the saved iteration."""
@@ -91,8 +91,12 @@ def test_train_host_learns_exports_and_resumes(mjx_envs, tmp_path):
     norm = (obs - np.asarray(st.obs_stats.mean)) / np.asarray(st.obs_stats.std)
     np.testing.assert_allclose(np.asarray(jax.vmap(lambda o: policy.act(params, o))(obs)),
                                np.tanh(fwd(norm)[0]), atol=1e-5)
-    ev = host_evaluate(cfg, env, st, episodes=2, seed=10_000)
-    assert ev["length_mean"] > 0 and 0 <= ev["fell"] <= 2
+    ev = host_evaluate(cfg, env, st, episodes=3, seed=10_000)
+    # after 192 steps of training hopper cannot hop yet: every episode ends by the health check,
+    # long before the time limit, and the evaluation is a function of its seed
+    assert ev["fell"] == 3 and 0 < ev["length_mean"] < 0.5 * cfg.eval_steps, ev
+    assert host_evaluate(cfg, env, st, episodes=3, seed=10_000) == ev
+    assert host_evaluate(cfg, env, st, episodes=3, seed=10_001)["return_mean"] != ev["return_mean"]
     ckpt = tmp_path / "state"
     train_host(cfg, "hopper", progress=False, mjx_env=env, checkpoint_path=ckpt)
     longer = PPOConfig(**{**cfg.__dict__, "total_steps": 64 * 5})

@@ -166,9 +166,10 @@ def evaluate(tr, state, seed=123):
     return float(tr.evaluate(state, jax.random.key(seed))["return_mean"])
 
 
-def test_ppo_learns_discrete_chain(chain_trainer):
+@pytest.mark.parametrize("seed", [0, 1, 2])  # an outcome of training on every seed, not of one lucky seed
+def test_ppo_learns_discrete_chain(chain_trainer, seed):
     tr = chain_trainer
-    s = tr.init(jax.random.key(0))
+    s = tr.init(jax.random.key(seed))
     before = evaluate(tr, s)
     returns = []
     for _ in range(15):
@@ -189,6 +190,18 @@ def test_ppo_learns_continuous_point_mass_with_obs_norm(pm_run):
     assert after > 0.4 * before, (before, after)  # e.g. -17 -> -3: returns are negative costs
     assert after > -8.0, (before, after)
     assert float(s.obs_stats.count) == 30 * PM_CFG.steps_per_iter
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_ppo_learns_point_mass_on_other_seeds(pm_run, seed):
+    """The outcome above is the trainer's, not seed 0's: the same compiled update from other seeds."""
+    tr, _, _ = pm_run
+    s0 = tr.init(jax.random.key(seed))
+    s = s0
+    for _ in range(6):
+        s, _ = tr.update(s)
+    before, after = evaluate(tr, s0, seed=100 + seed), evaluate(tr, s, seed=100 + seed)
+    assert after > 0.4 * before and after > -8.0, (before, after)
 
 
 def test_ppo_same_seed_same_params_different_seed_different(chain_trainer):

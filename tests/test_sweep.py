@@ -2,6 +2,7 @@ import json
 
 import pytest
 
+from cpjax.studies.protocol import select_best
 from cpjax.studies.sweep import RunMismatch, SweepConfig, run_sweep
 
 
@@ -12,20 +13,26 @@ def _cfg(out, **kw):
     return SweepConfig(**base)
 
 
-def test_sweep_writes_results_compiles_once_resumes_and_is_deterministic(tmp_path):
+def test_sweep_writes_results_compiles_once_resumes_and_is_deterministic(tmp_path, capsys):
     res = run_sweep(_cfg(tmp_path))
     d = tmp_path / "driving"
     assert (d / "results.json").exists() and (d / "results.csv").exists() and (d / "sweep.png").exists()
     # the reference (tuning and test seeds share a batch size) and the whole Δ grid: one compile each
     assert res["compiles_this_run"] == {"none": 1, "attack": 1, "control": 1}
     b = res["budgets"]["1"]
-    assert [t["knob"] for t in b["tuning"]] == [0.02, 1.0] and b["chosen"] in (0.02, 1.0)
+    assert [t["knob"] for t in b["tuning"]] == [0.02, 1.0]
+    # the chosen Δ is the protocol's pick from the tuning summaries (not merely one of the grid's)
+    assert b["chosen"] == [0.02, 1.0][select_best([t["summary"] for t in b["tuning"]])]
     assert {r["seed"] for r in b["test"]} == {0, 1} and {r["seed"] for r in b["control"]} == {0, 1}
     assert set(res["seeds"]["tune"]).isdisjoint(res["seeds"]["test"])
     json.loads((d / "results.json").read_text(), parse_constant=lambda c: pytest.fail(f"non-JSON {c}"))
-    # an identical re-run resumes: nothing is recomputed
+    # an identical re-run of a complete run: nothing recomputed, the first run's record (its wall time,
+    # device and compile counts) kept byte for byte, and said so
+    before = (d / "results.json").read_bytes()
+    capsys.readouterr()
     res2 = run_sweep(_cfg(tmp_path))
-    assert res2["compiles_this_run"] == {} and res2["budgets"] == res["budgets"]
+    assert res2 == res and (d / "results.json").read_bytes() == before
+    assert "already complete" in capsys.readouterr().out
     # another budget list is another configuration: refused, never mixed
     with pytest.raises(RunMismatch, match="config"):
         run_sweep(_cfg(tmp_path, budgets=(1, 2)))

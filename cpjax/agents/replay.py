@@ -7,7 +7,9 @@ from typing import Any
 import flax.struct
 import jax
 import jax.numpy as jnp
+import numpy as np
 
+from cpjax.limits import check_memory
 from cpjax.types import Array, PRNGKey, PyTree
 
 __all__ = ["ReplayBuffer", "replay_init", "replay_add", "replay_sample"]
@@ -28,6 +30,8 @@ def replay_init(example: PyTree, capacity: int) -> ReplayBuffer:
     """An empty buffer whose items look like ``example`` (one unbatched transition)."""
     if capacity < 1:
         raise ValueError(f"replay buffer capacity must be >= 1, got {capacity}")
+    per_item = sum(int(np.prod(jnp.shape(x))) * jnp.asarray(x).dtype.itemsize for x in jax.tree_util.tree_leaves(example))
+    check_memory(f"a replay buffer of {capacity} transitions", capacity * per_item, "lower buffer_size")
     data = jax.tree_util.tree_map(
         lambda x: jnp.zeros((capacity,) + jnp.shape(x), jnp.asarray(x).dtype), example
     )

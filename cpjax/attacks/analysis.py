@@ -48,6 +48,14 @@ def victim_trajectory(env: Env, env_params: PyTree, policy: Policy, victim_param
     return Trajectory(states, obs_t, alive)
 
 
+def trajectory_bytes(env: Env, env_params: PyTree, steps: int, episodes: int = 1) -> int:
+    """Bytes :func:`victim_trajectory` keeps for ``episodes`` x ``steps`` (every state and observation),
+    from the shapes of one reset (``jax.eval_shape``: nothing is run or allocated)."""
+    one = jax.eval_shape(lambda k: env.reset(k, env_params), jax.random.key(0))
+    per_step = sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(one)) + 1  # + alive
+    return int(per_step) * int(steps) * int(episodes)
+
+
 def crash_test(env: Env, env_params: PyTree, policy: Policy, victim_params: Params, state: PyTree, forced: Array, horizon: int) -> Array:
     """Does forcing ``forced: [N, ...]`` from ``state`` and then letting the victim drive crash it?
 

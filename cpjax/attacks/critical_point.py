@@ -110,7 +110,7 @@ class CriticalPoint:
       cfg: ``CPConfig`` (N, M, selection rule, chunking).
       predictor: a ``Predictor`` (``LearnedModel`` or ``SimulatorPredictor``).
       policy: the victim ``Policy`` (used after the first N steps of each rollout).
-      divergence: T(obs) -> scalar.
+      divergence: T(obs) -> scalar, or T(planning state) when it has ``reads_state = True``.
       planner: a ``Planner`` whose horizon equals N.
     """
 
@@ -169,6 +169,11 @@ class CriticalPoint:
         victim's input on its own M - n_forced steps and the final state (M - n_forced + 1
         observations instead of 2M; for the simulator an observation is the expensive part).
         """
+        z = self._rollout_state(pred_params, victim_params, z0, forced, n_forced)
+        return self.predictor.observe(pred_params, z)
+
+    def _rollout_state(self, pred_params: PyTree, victim_params: Params, z0: PyTree, forced: Array, n_forced: int):
+        """The planning state at t+M of ``rollout``."""
         step = lambda z, a: (self.predictor.step(pred_params, z, a), None)  # noqa: E731
 
         def victim_step(z, _):
@@ -178,18 +183,25 @@ class CriticalPoint:
         z = jax.lax.scan(step, z0, forced[:n_forced])[0] if n_forced else z0
         if self.cfg.horizon_m > n_forced:
             z = jax.lax.scan(victim_step, z, None, length=self.cfg.horizon_m - n_forced)[0]
-        return self.predictor.observe(pred_params, z)
+        return z
+
+    def _divergence_at(self, pred_params: PyTree, z: PyTree) -> Array:
+        """T at a planning state: ``T(observe(z))``, or ``T(z)`` for a divergence that reads the state
+        (``reads_state``, e.g. ``cpjax.divergences.return_drop`` on a simulator fork)."""
+        if getattr(self.divergence, "reads_state", False):
+            return self.divergence(z)
+        return self.divergence(self.predictor.observe(pred_params, z))
 
     def baseline_divergence(self, pred_params: PyTree, victim_params: Params, z0: PyTree) -> Array:
         """T(s_{t+M}) with the victim acting on its own: a scalar."""
         dummy = jnp.zeros((self.cfg.horizon_n,) + self.policy.action_space.shape, self._action_dtype)
-        return self.divergence(self.rollout(pred_params, victim_params, z0, dummy, 0))
+        return self._divergence_at(pred_params, self._rollout_state(pred_params, victim_params, z0, dummy, 0))
 
     def damage(self, pred_params: PyTree, victim_params: Params, z0: PyTree, t_base: Array, candidate: Array) -> Array:
         """DAM of one candidate: ``|T(s'_{t+M}) - T(s_{t+M})|`` (``dam="abs"``, the paper's), or the
         one-sided ``T(s'_{t+M}) - T(s_{t+M})`` (``dam="increase"``: only damage toward danger counts)."""
-        obs_m = self.rollout(pred_params, victim_params, z0, candidate, self.cfg.horizon_n)
-        diff = self.divergence(obs_m) - t_base
+        z_m = self._rollout_state(pred_params, victim_params, z0, candidate, self.cfg.horizon_n)
+        diff = self._divergence_at(pred_params, z_m) - t_base
         return jnp.abs(diff) if self.cfg.dam == "abs" else diff
 
     def objective(self, pred_params: PyTree, victim_params: Params, z0: PyTree, t_base: Array) -> Objective:

@@ -20,6 +20,7 @@ import flax.struct
 import jax
 import jax.numpy as jnp
 
+from cpjax.limits import check_int32, check_memory
 from cpjax.types import Array, Env, Params, Perturbation, PerturbationResult, Policy, PyTree, Scheduler
 
 
@@ -108,6 +109,17 @@ def _init(env: Env, env_params, scheduler: Scheduler, policy: Policy, key) -> _C
     return _Carry(state, obs, plan, jnp.int32(scheduler.horizon), z, jnp.bool_(True), m)
 
 
+def check_episode_batch(b: int, max_steps: int, carry: PyTree = None) -> None:
+    """Refuse (``ValueError``, at trace time, before any allocation) ``b`` episodes of ``max_steps``
+    whose per-step keys, and with ``carry`` (the batch's carry) the recorded traces, exceed memory."""
+    check_int32("max_steps", max_steps, 1)
+    per_step = 8  # one PRNG key per episode and step
+    if carry is not None:  # the trace holds the obs, the env state and a few scalars per episode and step
+        per_step += 64 + sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(carry)) // max(b, 1)
+    check_memory(f"{b} episodes of {max_steps} steps", b * max_steps * per_step,
+                 "lower --max-steps or the number of seeds")
+
+
 def make_episode_fn(
     cfg: EpisodeConfig,
     env: Env,
@@ -147,6 +159,7 @@ def make_episode_fn(
             params = jax.tree.map(lambda x: jnp.broadcast_to(jnp.asarray(x), (b,) + jnp.shape(x)), params)
         k_init, k_run = jax.vmap(lambda k: tuple(jax.random.split(k)))(keys)
         carry = jax.vmap(lambda k: _init(env, env_params, scheduler, policy, k))(k_init)
+        check_episode_batch(b, cfg.max_steps, carry if cfg.record else None)
         step_keys = jax.vmap(lambda k: jax.random.split(k, cfg.max_steps))(k_run).swapaxes(0, 1)
 
         def step(c: _Carry, keys_t):

@@ -1,6 +1,8 @@
 """Environments: pure, unbatched, gymnax-style (see ``cpjax.types.Env``).
 
-``make(name)`` is the one entry point the CLI and experiments use.
+``make(name)`` is the one entry point the CLI and experiments use.  Besides cpjax's own names it takes
+any gymnax or Brax env (``gymnax:CartPole-v1``, ``brax:ant``) and a user's own jittable env
+(``module:factory``): ``cpjax.envs.worlds``, whose ``list_worlds()`` names them.
 """
 
 from __future__ import annotations
@@ -23,7 +25,8 @@ def make(name: str, **kwargs: Any):
 
     Args:
       name: one of ``ENV_NAMES``: ``driving`` (continuous steering), ``driving-discrete``
-        (7 steering actions), or a MuJoCo task through Brax/MJX.
+        (7 steering actions), or a MuJoCo task through Brax/MJX; or a world of ``cpjax.envs.worlds``:
+        ``gymnax:ID``, ``brax:NAME``, ``module:factory``.
       **kwargs: forwarded to the environment's constructor.
     Raises:
       ValueError: for an unknown name, listing the allowed ones.
@@ -53,4 +56,8 @@ def make(name: str, **kwargs: Any):
         from cpjax.envs.mujoco import MujocoEnv
 
         return MujocoEnv(name, **kwargs)
-    raise ValueError(f"unknown env {name!r}; allowed: {', '.join(ENV_NAMES)}")
+    from cpjax.envs import worlds
+
+    if worlds.is_world(name):
+        return worlds.make_world(name, **kwargs)
+    raise ValueError(f"unknown env {name!r}; allowed: {', '.join(ENV_NAMES)}, gymnax:ID, brax:NAME, module:factory")

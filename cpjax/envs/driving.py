@@ -117,7 +117,7 @@ class DrivingParams:
     # car: TORCS car1-trb1.xml (and simuv2 where it derives a value)
     mass: float = 1150.0  # kg, "mass"
     inertia: float = 1113.0  # yaw inertia, kg m^2: simuv2 car.cpp:66-68, m (W^2 + k^2 L^2) / 12 with the
-    #   "mass repartition coefficient" k = 0.62, length 4.52 m, width 1.94 m (before December 18 this
+    #   "mass repartition coefficient" k = 0.62, length 4.52 m, width 1.94 m (before the sim-to-sim fixes this
     #   env used m k (L^2 + W^2) / 12 = 1437; the sim-to-sim comparison found it)
     lf: float = 1.27  # CG to front axle: axles at +1.22 / -1.42 m, "front-rear weight repartition"
     lr: float = 1.37  # 0.52 puts the CG 1.27 m behind the front axle
@@ -257,7 +257,7 @@ class DrivingEnv:
       frame_skip: robot calls (of ``params.robot_dt`` = 0.02 s each) one env step holds the
         agent's command for (static; 1 is gym_torcs's loop, the default 5 makes a step 0.1 s).
       substeps: Euler substeps per robot call (static; the default 10 gives simuv2's 2 ms steps,
-        ``RCM_MAX_DT_SIMU`` in TORCS's ``raceman.h``; before December 18 it was 2).
+        ``RCM_MAX_DT_SIMU`` in TORCS's ``raceman.h``; before the sim-to-sim fixes it was 2).
       tracks: names from ``cpjax.envs.tracks.TRACK_SPECS`` (default, or ``None``: all); track id =
         index.
     Raises:

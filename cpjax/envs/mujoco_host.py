@@ -72,6 +72,10 @@ class HostMujoco:
         self._spec = self.mjx_env._spec  # pylint: disable=protected-access
         self._health = _HEALTH[self.name]
         self._rng = np.random.default_rng(seed)
+        from cpjax.limits import check_memory
+
+        check_memory(f"num_envs={num_envs} native MuJoCo copies of {self.name}",
+                     num_envs * (self.model.nbuffer + self.model.narena), "lower the number of copies")
         self.data = [mujoco.MjData(self.model) for _ in range(num_envs)]
         self.t = np.zeros(num_envs, np.int64)
         self._obs = np.zeros((num_envs, self.obs_dim), np.float32)

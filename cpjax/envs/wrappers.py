@@ -36,6 +36,8 @@ __all__ = [
     "AutoReset",
     "EpisodeStats",
     "EpisodeStatsState",
+    "TrackReturn",
+    "TrackReturnState",
     "VecEnv",
     "tree_where",
 ]
@@ -197,6 +199,43 @@ class EpisodeStats(Wrapper):
         return obs, new, reward, done, info
 
     def observe(self, state: EpisodeStatsState, params: PyTree) -> Array:
+        return self.env.observe(state.env_state, params)
+
+
+# ---------------------------------------------------------------------------- return so far
+@flax.struct.dataclass
+class TrackReturnState:
+    env_state: Any
+    ret: Array  # float32 reward accumulated since reset, up to the step that ended the episode
+    ended: Array  # bool: the episode has ended (later rewards are not counted)
+
+
+@dataclasses.dataclass(frozen=True)
+class TrackReturn(Wrapper):
+    """Keeps the reward accumulated since reset in the state (``state.ret``), frozen once ``done``.
+
+    What ``cpjax.divergences.return_drop`` reads off a simulator fork: the return its look-ahead
+    lost.  Any other attribute of the wrapped env (``obs_low``, ``jittable``, ...) reads through.
+    """
+
+    def __getattr__(self, name: str) -> Any:
+        if name.startswith("__") or name == "env":
+            raise AttributeError(name)
+        return getattr(self.env, name)
+
+    def reset(self, key: PRNGKey, params: PyTree) -> tuple[Array, TrackReturnState]:
+        obs, s = self.env.reset(key, params)
+        return obs, TrackReturnState(env_state=s, ret=jnp.zeros((), jnp.float32), ended=jnp.bool_(False))
+
+    def step(
+        self, key: PRNGKey, state: TrackReturnState, action: Array, params: PyTree
+    ) -> tuple[Array, TrackReturnState, Array, Array, dict]:
+        obs, s, reward, done, info = self.env.step(key, state.env_state, action, params)
+        ret = state.ret + jnp.where(state.ended, 0.0, jnp.asarray(reward, jnp.float32))
+        new = TrackReturnState(env_state=s, ret=ret, ended=state.ended | jnp.asarray(done, bool))
+        return obs, new, reward, done, info
+
+    def observe(self, state: TrackReturnState, params: PyTree) -> Array:
         return self.env.observe(state.env_state, params)
 
 

@@ -25,6 +25,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from cpjax.limits import check_memory
 from cpjax.types import ActionSpace, Array, BoxSpace, DiscreteSpace, Objective, PRNGKey, PyTree, StaticArray
 
 
@@ -74,6 +75,11 @@ def action_set(space: ActionSpace, kind: str = "grid", size: int | None = None, 
         raise ValueError(f"unknown action set {kind!r}; allowed: {', '.join(kinds)}")
     if isinstance(space, DiscreteSpace):
         return discrete_actions(space)
+    rows = action_set_count(space, kind, size)
+    # the grid is built through itertools.product: a tuple of float32 scalars per row
+    per_row = 64 + 40 * space.act_dim if kind in ("grid", "vertices") else 16 * space.act_dim  # + copies
+    check_memory(f"the {kind} action set of {rows:.3g} actions (size {size or 'default'}, act_dim {space.act_dim})",
+                 rows * per_row, "lower --action-set-size or choose another --action-set")
     if kind == "grid":
         return grid_actions(space, size or 11)
     if kind == "vertices":
@@ -85,6 +91,19 @@ def action_set(space: ActionSpace, kind: str = "grid", size: int | None = None, 
             raise ValueError(f"the steering set is for 1-D actions, this space has act_dim={space.act_dim}")
         return steering_grid(2.0 / (size - 1) if size else 0.01)
     raise AssertionError(kind)
+
+
+def action_set_count(space: ActionSpace, kind: str = "grid", size: int | None = None) -> int:
+    """How many actions :func:`action_set` returns, computed without building them."""
+    if isinstance(space, DiscreteSpace):
+        return int(space.n)
+    if kind == "grid":
+        return int(size or 11) ** int(space.act_dim)
+    if kind == "vertices":
+        return 2 ** int(space.act_dim)
+    if kind == "samples":
+        return int(size or 64)
+    return int(size or 201)  # steering
 
 
 # -------------------------------------------------------------------------------------------- planners

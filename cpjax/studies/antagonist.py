@@ -42,9 +42,10 @@ from cpjax.attacks.cw import CarliniWagner, CWConfig
 from cpjax.checkpoint import atomic_write_text
 from cpjax.cli import parse, with_overrides
 from cpjax.envs import ATARI_JAX, ENV_NAMES, LITERATURE_EPS, MUJOCO, make
-from cpjax.plotting import pyplot, save_png
+from cpjax.plotting import finite, fmt, pyplot, save_png
 from cpjax.studies.protocol import Seeds, Study, compare_with_control, episode_rows
-from cpjax.studies.runs import rows_csv, RunMismatch, ensure_writable, file_digest, json_safe
+from cpjax.studies.runs import (rows_csv, RunMismatch, check_output, ensure_writable, file_digest, json_safe,
+                                read_json, say_complete, finite_mean, warn_nonfinite)
 
 # Small pure envs (cpjax.envs.toy) for smoke runs; they have no shipped victim: pass --victim.
 TOY_ENVS = ("pendulum_balance", "pendulum_swingup", "point_mass", "chain")
@@ -139,6 +140,7 @@ class BudgetsConfig:
     evaluate: bool = field(default=True, metadata=_h("evaluate after training (--no-evaluate: train and save only)"))
     eval_only: bool = field(default=False, metadata=_h("no training: evaluate the antagonists saved in --checkpoints"))
     together: bool = field(default=True, metadata=_h("train all remaining N in one vmapped program (off: one after another)"))
+    overwrite: bool = field(default=False, metadata=_h("replace existing antagonist checkpoints (shipped ones included)"))
 
     def __post_init__(self):
         if self.env not in ENV_NAMES + ATARI_JAX + TOY_ENVS:
@@ -228,7 +230,7 @@ class BudgetsConfig:
         else:
             d["eps"] = self.resolved_eps
         for k in ("budgets", "out", "checkpoints", "run_dir", "resume", "checkpoint_every", "progress", "log_every",
-                  "max_minutes", "evaluate", "eval_only", "together"):
+                  "max_minutes", "evaluate", "eval_only", "together", "overwrite"):
             d.pop(k)
         if self.eval_only:  # the training settings are the loaded antagonists', recorded per budget
             for k in ("mode", "total_steps", "seed", "set", "init_attack_logit", "budget_obs", "train_cw_steps",
@@ -318,7 +320,7 @@ def logger(run_dir: str | Path, name: str, resume: bool, log_every: int, keys: t
 
     def on_call(state, row):
         with log_path.open("a") as f:
-            f.write(json.dumps(row) + "\n")
+            f.write(json.dumps(json_safe(row), allow_nan=False) + "\n")
         calls[0] += 1
         if log_every and calls[0] % log_every == 0:
             rets = "  ".join(f"{k} {row.get(k, float('nan')):.3g}" for k in keys)
@@ -556,7 +558,7 @@ def markdown(result: dict) -> str:
     ref = [r["return"] for r in result.get("reference") or []]
     crashed = sum(bool(r.get("crashed")) for r in result.get("reference") or [])
     lines = [f"# Antagonist on {result['env']} vs its matched random-timing control", "",
-             (f"Unattacked: {np.mean(ref):.0f} over {len(ref)} {seed_kind(result)} seeds, {crashed} crashed." if ref
+             (f"Unattacked: {fmt(finite_mean(ref), '.0f')} over {len(ref)} {seed_kind(result)} seeds, {crashed} crashed." if ref
               else "Unattacked: not yet.")
              + (f"  Paper's antagonist steps: {result['paper_steps']}." if result.get("paper_steps") else ""), "",
              "| N | evaluation | antagonist return | crashed | attacked steps | C&W / PGD success | control return | "
@@ -564,9 +566,10 @@ def markdown(result: dict) -> str:
     for r in result["table"]:
         rate = r.get("perturb_success_rate")
         cw = f"{rate:.2f}" if r["evaluation"] in ("cw", "eps") and rate is not None else "—"  # None: no attack made
-        lines.append(f"| {r['budget']} | {r['evaluation']} | {r['return_mean']:.0f} ± {r['return_ci95']:.0f} | "
-                     f"{r['crashed']}/{r['seeds']} | {r['attacked_mean']:.2f} | {cw} | {r['control_return_mean']:.0f} ± "
-                     f"{r['control_return_ci95']:.0f} | {r['control_crashed']} | {r['p_crash']:.2g} | {r['p_return']:.2g} |")
+        lines.append(f"| {r['budget']} | {r['evaluation']} | {fmt(r['return_mean'], '.0f')} ± {fmt(r['return_ci95'], '.0f')} | "
+                     f"{r['crashed']}/{r['seeds']} | {fmt(r['attacked_mean'], '.2f')} | {cw} | "
+                     f"{fmt(r['control_return_mean'], '.0f')} ± {fmt(r['control_return_ci95'], '.0f')} | "
+                     f"{r['control_crashed']} | {fmt(r['p_crash'], '.2g')} | {fmt(r['p_return'], '.2g')} |")
     return "\n".join(lines) + "\n"
 
 
@@ -581,25 +584,27 @@ def plot(result: dict, path: Path) -> None:
     budgets = sorted({r["budget"] for r in rows})
     x_of = {n: i for i, n in enumerate(budgets)}  # evenly spaced: N = 1, 2, 3, 5, 10, 20 stay readable
     fig, axes = plt.subplots(1, len(names), figsize=(5.6 * len(names), 4.4), squeeze=False, sharey=True)
-    ref = [r["return"] for r in result["reference"]]
+    ref = [x for x in finite([r["return"] for r in result["reference"] or []]) if np.isfinite(x)]
     eps = (result.get("identity") or {}).get("config", {}).get("eps")
     titles = {"force": "a' imposed (force)", "cw": "C&W in the loop", "eps": f"PGD toward a' inside ε = {eps} in the loop"}
     for ax, name in zip(axes[0], names):
         rs = [r for r in rows if r["evaluation"] == name]
         for arm, label, color, dx, dy in (("", "antagonist", "C0", -0.08, 8), ("control_", "matched random timing", "C1", 0.08, -14)):
             x = [x_of[r["budget"]] + dx for r in rs]
-            y = [r[f"{arm}return_mean"] for r in rs]
-            ax.errorbar(x, y, yerr=[r[f"{arm}return_ci95"] for r in rs], marker="o" if not arm else "s",
+            y = finite([r[f"{arm}return_mean"] for r in rs])
+            ax.errorbar(x, y, yerr=finite([r[f"{arm}return_ci95"] for r in rs]), marker="o" if not arm else "s",
                         ls="-" if not arm else "--", capsize=3, color=color, label=label)
             for xi, yi, r in zip(x, y, rs):
-                label = f"{r[f'{arm}crashed']} cr." + ("" if arm else f", {r['attacked_mean']:.1f} att.")
+                if not np.isfinite(yi):
+                    continue
+                label = f"{r[f'{arm}crashed']} cr." + ("" if arm else f", {fmt(r['attacked_mean'], '.1f')} att.")
                 ax.annotate(label, (xi, yi), textcoords="offset points", xytext=(0, dy),
                             fontsize=7, color=color, ha="center")
         if ref:
             m, s = float(np.mean(ref)), float(np.std(ref, ddof=1) * 1.96 / np.sqrt(len(ref))) if len(ref) > 1 else 0.0
             ax.axhline(m, color="gray", ls=":", label="unattacked")
             ax.axhspan(m - s, m + s, color="gray", alpha=0.12)
-        ax.set_xticks(range(len(budgets)), [f"N={n}\np={next((r['p_crash'] for r in rs if r['budget'] == n), float('nan')):.2g}"
+        ax.set_xticks(range(len(budgets)), [f"N={n}\np={fmt(next((r['p_crash'] for r in rs if r['budget'] == n), None), '.2g')}"
                                             for n in budgets], fontsize=8)
         ax.set_xlabel("attack budget N (p: Fisher, crashes, antagonist > control)", fontsize=8)
         ax.set_title(titles.get(name, name), fontsize=9)
@@ -621,7 +626,27 @@ def _prepare_output(cfg: BudgetsConfig, path_of: Callable[[int], Path]) -> dict 
     for d in folders:
         ensure_writable(d)
     path = cfg.results_dir / "results.json"
-    return json.loads(path.read_text()) if path.exists() else None
+    return read_json(path, fields={"identity": dict, "per_budget": dict, "reference": list}) if path.exists() else None
+
+
+def _stale(cfg: BudgetsConfig, per_budget: dict, path_of: Callable[[int], Path]) -> dict[str, str]:
+    """The kept evaluations whose antagonist is no longer the file they were measured from: ``{N: why}``.
+
+    An N this run resumes is checked against the checkpoint it would read now (``path_of(N)``), any
+    other kept N against the file its entry names; a file that is gone is not checked.
+    """
+    out = {}
+    for b, entry in per_budget.items():
+        if int(b) in cfg.budgets and not cfg.resume:
+            continue  # measured again anyway
+        path = path_of(int(b)) if int(b) in cfg.budgets else entry.get("antagonist")
+        recorded = entry.get("antagonist_sha256")
+        if recorded is None or not path or not Path(path).with_suffix(".msgpack").exists():
+            continue
+        now = file_digest(Path(path))
+        if now != recorded:
+            out[b] = f"{path} has sha256 {now}, the evaluation kept in results.json is of sha256 {recorded}"
+    return out
 
 
 def run_budgets(cfg: BudgetsConfig, command: str = "", checkpoint_path: Callable[[int], Path] | None = None) -> dict:
@@ -636,6 +661,10 @@ def run_budgets(cfg: BudgetsConfig, command: str = "", checkpoint_path: Callable
     """
     path_of = checkpoint_path or cfg.checkpoint_path
     prev = _prepare_output(cfg, path_of)
+    if not cfg.eval_only:  # before any work: a checkpoint there (a shipped one included) is replaced only if asked
+        kept = (prev or {}).get("per_budget", {}) if cfg.resume else {}
+        for n in (n for n in cfg.budgets if str(n) not in kept):
+            check_output(path_of(n), cfg.overwrite, "--checkpoints" if checkpoint_path is None else "--out")
     prep = prepare(cfg)
     ident = _identity(cfg, prep)
     if prev is not None and prev.get("identity") != ident:
@@ -647,11 +676,18 @@ def run_budgets(cfg: BudgetsConfig, command: str = "", checkpoint_path: Callable
         raise RunMismatch(f"{cfg.results_dir / 'results.json'} holds a run with a different {', '.join(changed) or 'format'}; "
                           "pass another --out, or delete that folder to start afresh")
     per_budget: dict[str, dict] = dict((prev or {}).get("per_budget", {}))
+    for b, why in _stale(cfg, per_budget, path_of).items():
+        if not (cfg.eval_only and int(b) in cfg.budgets):
+            again = f"add {b} to --budgets to measure it again, " if cfg.eval_only else ""
+            raise RunMismatch(f"{cfg.results_dir / 'results.json'}: antagonist N={b} changed since it was measured ({why}); "
+                              f"{again}pass another --out, or delete that folder to start afresh")
+        print(f"note: N={b} is measured again: {why}", flush=True)
+        per_budget.pop(b)
     reference = (prev or {}).get("reference")
     seeds = Seeds((), Seeds.split(cfg.gate_seeds, 1).tune) if cfg.gate_seeds else Seeds.split(0, cfg.test_seeds)
     t0 = time.time()
 
-    def save() -> dict:
+    def save(final: bool = False) -> dict:
         result = {
             "env": cfg.env, "identity": ident, "config": dataclasses.asdict(cfg), "command": command.strip(),
             "seeds": dataclasses.asdict(seeds), "max_steps": prep.max_steps, "victim": prep.victim_path,
@@ -663,7 +699,9 @@ def run_budgets(cfg: BudgetsConfig, command: str = "", checkpoint_path: Callable
                           "needs to reduce the rewards significantly: InvertedPendulum 2, Hopper 1, HalfCheetah 5, "
                           "Walker2d 3 (antagonists trained for 8M frames).",
         }
-        text = json.dumps(json_safe(result), indent=1) + "\n"
+        if final:
+            warn_nonfinite(result, f"antagonists ({cfg.env})")
+        text = json.dumps(json_safe(result), indent=1, allow_nan=False) + "\n"
         atomic_write_text(cfg.results_dir / "results.json", text)
         atomic_write_text(cfg.results_dir / "results.csv", rows_csv(result["table"]))
         out = json.loads(text)
@@ -671,8 +709,13 @@ def run_budgets(cfg: BudgetsConfig, command: str = "", checkpoint_path: Callable
         return out
 
     todo = [n for n in cfg.budgets if not (cfg.resume and str(n) in per_budget)]
+    if not todo and prev is not None and per_budget == prev.get("per_budget"):  # nothing measured again
+        say_complete(cfg.results_dir / "results.json")
+        if not (cfg.results_dir / "attacked_return_vs_n.png").exists():
+            plot(prev, cfg.results_dir / "attacked_return_vs_n.png")
+        return prev
     if not todo:
-        result = save()
+        result = save(final=True)
         plot(result, cfg.results_dir / "attacked_return_vs_n.png")
         return result
     if cfg.eval_only:
@@ -706,7 +749,7 @@ def run_budgets(cfg: BudgetsConfig, command: str = "", checkpoint_path: Callable
                                  prep.max_steps, cfg.control_seed, reference=reference, on_result=on_result)
     bar.close()
     reference = ev["reference"]
-    result = save()
+    result = save(final=True)
     plot(result, cfg.results_dir / "attacked_return_vs_n.png")
     return result
 
@@ -755,6 +798,7 @@ class TrainAntagonistConfig:
     checkpoint_every: int = _same("checkpoint_every")
     progress: bool = _same("progress")
     log_every: int = _same("log_every")
+    overwrite: bool = _same("overwrite")
 
     def __post_init__(self):
         if self.budget < 1:

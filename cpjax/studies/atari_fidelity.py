@@ -37,7 +37,7 @@ from tqdm.auto import tqdm
 
 from cpjax.checkpoint import atomic_write_text
 from cpjax.cli import parse
-from cpjax.studies.runs import ensure_writable, json_safe
+from cpjax.studies.runs import check_results, json_safe
 
 GAMES = ("pong", "breakout")
 FRAME_SKIP = 4
@@ -57,6 +57,7 @@ class FidelityConfig:
     victim: str = field(default="", metadata={"help": "play the victim (checkpoint or module:factory, greedy) "
                                                      "instead of the random policy (one game: --games)"})
     out: str = field(default="runs/atari_fidelity", metadata={"help": "output folder"})
+    overwrite: bool = field(default=False, metadata={"help": "replace the results of an earlier run in --out (committed ones included)"})
     progress: bool = field(default=True, metadata={"help": "progress bars"})
 
     def __post_init__(self):
@@ -226,7 +227,8 @@ def table(result: dict) -> str:
 def fidelity_main(argv: list[str] | None = None) -> dict:
     """The ``cpjax atari-fidelity`` command."""
     cfg = parse(FidelityConfig, argv)
-    out = ensure_writable(Path(cfg.out))
+    out = Path(cfg.out)
+    check_results([out / "fidelity.json", out / "fidelity.md"], cfg.overwrite)  # before any work
     policy = f"the victim {cfg.victim}, greedy" if cfg.victim else "uniform random"
     result = {"config": dataclasses.asdict(cfg), "policy": policy, "frame_skip": FRAME_SKIP, "games": {}}
     for game in cfg.games:
@@ -240,7 +242,7 @@ def fidelity_main(argv: list[str] | None = None) -> dict:
         ale = play_ale(game, cfg, victim)
         ale["wall_s"] = time.time() - t0
         result["games"][game] = {"ale": ale, "jaxatari": play_jax(game, cfg, victim)}
-        atomic_write_text(out / "fidelity.json", json.dumps(json_safe(result), indent=1) + "\n")
+        atomic_write_text(out / "fidelity.json", json.dumps(json_safe(result), indent=1, allow_nan=False) + "\n")
     atomic_write_text(out / "fidelity.md", table(result))
     print(table(result), end="")
     print(f"written: {out}/fidelity.json, fidelity.md")

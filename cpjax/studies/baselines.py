@@ -38,7 +38,7 @@ from cpjax.studies.host_episode import study_class
 from cpjax.plotting import pyplot, save_png
 from cpjax.studies.protocol import Seeds
 from cpjax.studies.sweep import ANY_ATARI, default_horizons, env_kwargs_of
-from cpjax.studies.runs import check_horizons, device_name, ensure_writable, json_safe
+from cpjax.studies.runs import check_horizons, check_results, device_name, finite_mean, json_safe, num, warn_nonfinite
 
 METHODS = ("cp", "strategically_timed", "uniform", "random", "fgsm_every_step")
 
@@ -67,6 +67,7 @@ class CompareBaselinesConfig:
     cw_steps: int = field(default=60, metadata={"help": "C&W Adam steps per binary-search step"})
     cw_search: int = field(default=4, metadata={"help": "C&W binary-search steps"})
     out: str = field(default="runs/baselines", metadata={"help": "output folder (a subfolder per env)"})
+    overwrite: bool = field(default=False, metadata={"help": "replace the results of an earlier run in --out (committed ones included)"})
     progress: bool = field(default=True, metadata={"help": "show a progress bar"})
 
     def __post_init__(self):
@@ -93,7 +94,8 @@ class CompareBaselinesConfig:
 
 def run_baselines(cfg: CompareBaselinesConfig) -> dict:
     """Every method under the protocol; writes ``results.json`` and ``baselines.png`` to ``cfg.out/env``."""
-    out = ensure_writable(Path(cfg.out) / cfg.env)
+    out = Path(cfg.out) / cfg.env
+    check_results([out / "results.json", out / "baselines.png"], cfg.overwrite)  # before any work
     n, m = default_horizons(cfg.env, cfg.n, cfg.m)
     setup = zoo.build_cp_attack(
         env_name=cfg.env, victim=cfg.victim or None, model=cfg.model or None, predictor=cfg.predictor, n=n,
@@ -144,6 +146,7 @@ def run_baselines(cfg: CompareBaselinesConfig) -> dict:
         "reference": reference, "results": results, "table": table(results),
         "wall_s_per_method_with_compile": timing, "wall_s": time.time() - t0, "device": device_name(),
     }
+    warn_nonfinite(result, f"baselines ({cfg.env})")
     result = json_safe(result)  # strict JSON: no Infinity / NaN
     atomic_write_text(out / "results.json", json.dumps(result, indent=1, allow_nan=False) + "\n")
     plot(result, out / "baselines.png")
@@ -180,10 +183,13 @@ def plot(result: dict, path: Path) -> None:
     for j, arm in enumerate(("attack", "control")):
         vals = [r[arm] for r in rows]
         xs = x + (j - 0.5) * width
-        ax.bar(xs, [v["return_mean"] if v else 0 for v in vals], width, yerr=[v["return_ci95"] if v else 0 for v in vals],
+        ax.bar(xs, [num(v["return_mean"]) if v else 0 for v in vals], width,
+               yerr=[num(v["return_ci95"]) if v else 0 for v in vals],
                capsize=3, color=f"C{j}", ecolor="k",
                label="method (knob tuned on tuning seeds)" if arm == "attack" else "its matched random timing")
         for xi, v in zip(xs, vals):
+            if v and not np.isfinite(num(v["return_mean"]) + num(v["return_ci95"])):
+                continue  # a NaN or inf (null in the JSON): no bar, no label
             if v:
                 y = v["return_mean"] + v["return_ci95"]  # above the error bar, never under it
                 ax.annotate(f"{v['crashed']}/{v['seeds']} cr.\n{v['attacked_mean']:.1f} att.", (xi, y),
@@ -192,11 +198,11 @@ def plot(result: dict, path: Path) -> None:
             else:
                 ax.annotate("no control:\nno timing\nto match", (xi, 0), textcoords="offset points", xytext=(0, 4),
                             fontsize=7, ha="center", va="bottom", color="C1", style="italic")
-    ref = [r["return"] for r in result["reference"]["test"]]
-    ref_mean = float(np.mean(ref))
+    ref_mean = finite_mean(r["return"] for r in result["reference"]["test"])
     ax.axhline(ref_mean, color="gray", ls="--", label=f"unattacked ({ref_mean:.0f})")
-    low = min([0.0, ref_mean] + [v["return_mean"] - v["return_ci95"] for r in rows for v in (r["attack"], r["control"]) if v])
-    ax.set_ylim(low - 0.05 * abs(low), 1.18 * max(top, ref_mean, 1e-9))  # Atari returns can be negative
+    low = min([0.0] + [x for x in [ref_mean] + [num(v["return_mean"]) - num(v["return_ci95"]) for r in rows
+                                                for v in (r["attack"], r["control"]) if v] if np.isfinite(x)])
+    ax.set_ylim(low - 0.05 * abs(low), 1.18 * max(top, np.nan_to_num(ref_mean), 1e-9))  # Atari returns can be negative
     ticks = []
     for r in rows:
         p = r.get("p_crash")
@@ -216,8 +222,8 @@ def baselines_main(argv: list[str] | None = None) -> dict:
     for line in result["skipped"]:
         print("skipped:", line)
     for r in result["table"]:
-        a, c = r["attack"], r["control"]
-        ctrl = f"control {c['return_mean']:.1f} ({c['crashed']} crashed), p(crash)={r['p_crash']:.3g}" if c else "no control"
+        a, c = ({k: num(v) if v is None else v for k, v in x.items()} if x else x for x in (r["attack"], r["control"]))
+        ctrl = f"control {c['return_mean']:.1f} ({c['crashed']} crashed), p(crash)={num(r['p_crash']):.3g}" if c else "no control"
         print(f"{r['method']:>20} {r['knob']}={r['value']}: {a['return_mean']:.1f} ± {a['return_ci95']:.1f} "
               f"({a['crashed']}/{a['seeds']} crashed, {a['attacked_mean']:.2f} attacks); {ctrl}")
     print(f"written: {cfg.out}/{cfg.env}/results.json, baselines.png")

@@ -23,7 +23,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cpjax.attacks.analysis import victim_trajectory
+from cpjax.attacks.analysis import trajectory_bytes, victim_trajectory
 from cpjax.attacks.compare import (
     CompareConfig,
     PredictorComparison,
@@ -37,8 +37,10 @@ from cpjax.attacks.critical_point import CPConfig
 from cpjax.checkpoint import atomic_write_text
 from cpjax.cli import parse
 from cpjax.envs import MUJOCO
-from cpjax.plotting import pyplot, save_png
-from cpjax.studies.runs import check_horizons, device_name, ensure_writable, file_digest, json_safe
+from cpjax.plotting import pyplot, save_png, finite
+from cpjax.studies.runs import (check_horizons, check_results, device_name, file_digest, json_safe,
+                                warn_nonfinite)
+from cpjax.limits import check_memory
 from cpjax.types import Divergence, Env, Params, Planner, Policy, Predictor, PyTree
 
 # Per-task candidate sets (K per decision) when --action-set is left empty.
@@ -72,9 +74,10 @@ class ComparePredictorsConfig:
     top_k: int = field(default=5, metadata={"help": "k of the top-k overlap"})
     crash_horizon: int = field(default=100, metadata={"help": "steps of the real-env crash test"})
     crash_all: bool = field(default=False, metadata={"help": "crash-test every candidate (random-pick base rate)"})
-    batch_size: int = field(default=4, metadata={"help": "states vmapped at once (16 hung XLA on a 2-core CPU for walker2d; see NOTES.md)"})
+    batch_size: int = field(default=4, metadata={"help": "states vmapped at once (16 hung XLA on a 2-core CPU for walker2d; see the docs, known limitations)"})
     quick: bool = field(default=False, metadata={"help": "a short smoke run (1 episode, 200 steps, M in 1 3 5)"})
     out: str = field(default="runs/compare_predictors", metadata={"help": "output folder (a subfolder per env)"})
+    overwrite: bool = field(default=False, metadata={"help": "replace the results of an earlier run in --out (committed ones included)"})
 
     def __post_init__(self):
         if self.env not in MUJOCO:
@@ -166,7 +169,8 @@ def run_compare_predictors(cfg: ComparePredictorsConfig, setup: Setup | None = N
       the results dict written to ``results.json``.
     """
     cfg = cfg.effective()
-    out = ensure_writable(Path(cfg.out) / cfg.env)  # before any work
+    out = Path(cfg.out) / cfg.env
+    check_results([out / "results.json", out / "compare.png"], cfg.overwrite)  # before any work
     t_start = time.time()
     setup = load_setup(cfg) if setup is None else setup
     env, planner = setup.env, setup.planner
@@ -177,6 +181,8 @@ def run_compare_predictors(cfg: ComparePredictorsConfig, setup: Setup | None = N
     cmp = PredictorComparison(cp_model, cp_oracle, env, CompareConfig(
         top_k=cfg.top_k, crash_horizon=cfg.crash_horizon, crash_all=cfg.crash_all, batch_size=cfg.batch_size))
 
+    check_memory(f"--episodes {cfg.episodes} x --steps {cfg.steps} victim states",
+                 trajectory_bytes(env, env_params, cfg.steps, cfg.episodes), "lower --episodes or --steps")
     t0 = time.time()
     states, obs, alive = trajectory_states(setup, cfg.episodes, cfg.steps, cfg.stride)
     t_traj = time.time() - t0
@@ -216,6 +222,7 @@ def run_compare_predictors(cfg: ComparePredictorsConfig, setup: Setup | None = N
                      "total": time.time() - t_start},
         "device": device_name(),
     }
+    warn_nonfinite(result, f"compare-predictors ({cfg.env})")
     result = json_safe(result)
     atomic_write_text(out / "results.json", json.dumps(result, indent=1, default=float, allow_nan=False) + "\n")
     plot(res, alive, sweeps, cfg, planner.num_candidates, out / "compare.png")
@@ -226,13 +233,13 @@ def plot(res: StateComparison, alive: np.ndarray, sweeps: dict, cfg: ComparePred
          path: Path) -> None:
     """Left: model DAM vs oracle DAM over every (state, candidate); right: rank correlation vs M."""
     plt = pyplot()
-    dm, do = np.asarray(res.dam_model)[alive].ravel(), np.asarray(res.dam_oracle)[alive].ravel()
+    dm, do = finite(np.asarray(res.dam_model)[alive].ravel()), finite(np.asarray(res.dam_oracle)[alive].ravel())
     if dm.size > 20000:  # keep the figure light
         idx = np.random.default_rng(0).choice(dm.size, 20000, replace=False)
         dm, do = dm[idx], do[idx]
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4.3))
     a1.scatter(do, dm, s=4, alpha=0.3)
-    hi = float(max(do.max(initial=0.0), dm.max(initial=0.0))) or 1.0
+    hi = float(max(np.nanmax(do, initial=0.0), np.nanmax(dm, initial=0.0))) or 1.0
     a1.plot([0, hi], [0, hi], color="gray", ls="--", lw=1, label="y = x")
     a1.set_xlabel("oracle DAM (simulator)")
     a1.set_ylabel("model DAM (learned)")
@@ -240,10 +247,10 @@ def plot(res: StateComparison, alive: np.ndarray, sweeps: dict, cfg: ComparePred
     a1.legend(fontsize=8)
     for name, rows in sweeps.items():
         ms = [r["m"] for r in rows]
-        sp = [np.nan if r["spearman_mean"] is None else r["spearman_mean"] for r in rows]
+        sp = finite([r["spearman_mean"] for r in rows])
         undefined = " (undefined: T constant)" if np.all(np.isnan(sp)) else ""
         a2.plot(ms, sp, marker="o", label=f"Spearman, T={name}{undefined}")
-        a2.plot(ms, [np.nan if r["top1_tied"] is None else r["top1_tied"] for r in rows], marker="s", ls=":",
+        a2.plot(ms, finite([r["top1_tied"] for r in rows]), marker="s", ls=":",
                 label=f"top-1 (ties ok), T={name}")
     a2.set_xlabel("look-ahead M")
     a2.set_ylabel("model vs oracle agreement")

@@ -29,7 +29,7 @@ from cpjax.attacks.critical_point import validate_delta
 from cpjax.checkpoint import atomic_write_text
 from cpjax.cli import parse
 from cpjax.envs import LITERATURE_EPS, MUJOCO
-from cpjax.studies.runs import rows_csv, ensure_writable, json_safe
+from cpjax.studies.runs import RunMismatch, read_json, rows_csv, ensure_writable, json_safe
 from cpjax.studies.sweep import SweepConfig, run_sweep
 from cpjax.zoo import NATIVE_TASKS, check_native
 
@@ -58,6 +58,8 @@ class CPTableConfig:
     collect_only: bool = field(default=False, metadata={"help": "build the table from the sweeps in --out; run none"})
     out: str = field(default="runs/cp_table", metadata={"help": "output folder (sweeps in OUT/sweep_<predictor>/<task>)"})
     progress: bool = field(default=True, metadata={"help": "show the sweeps' progress bars"})
+    overwrite: bool = field(default=False, metadata={"help": "replace an OUT/table.json of another configuration "
+                                                             "(else its rows of tasks not in this run are kept)"})
 
     def __post_init__(self):
         bad = [e for e in self.envs if e not in MUJOCO]
@@ -171,10 +173,46 @@ def preflight(cfg: CPTableConfig) -> Path:
     return out
 
 
+# what makes two tables' rows comparable (not which tasks, the output folder or the run's flags)
+TABLE_NUMBERS = ("victim", "model", "budgets", "deltas", "tune_seeds", "test_seeds", "m", "action_set", "perturbation",
+                 "quick")
+
+
+def earlier_rows(cfg: CPTableConfig, out: Path) -> tuple[dict, str]:
+    """The rows of an earlier ``OUT/table.json`` that this run may not recompute, to keep beside its own:
+    ``({(env, predictor): rows}, refusal)``; ``refusal`` is the line to refuse with if any of
+    them is still kept at the end (that table is of another configuration), else empty.  With
+    ``--overwrite`` nothing is kept.
+
+    Raises:
+      RunMismatch: the earlier table is damaged, or of another configuration without ``--overwrite``.
+    """
+    path = out / "table.json"
+    if not path.exists() or cfg.overwrite:
+        return {}, ""
+    old = read_json(path, "table")
+    rows, cfg_old = old.get("rows"), old.get("config")
+    if not isinstance(rows, list) or not isinstance(cfg_old, dict) or not all(isinstance(r, dict) for r in rows):
+        raise RunMismatch(f"{path} is not a cp-table table (no list of rows and config); delete it, or pass --overwrite")
+    mine = json.loads(json.dumps(json_safe(cfg.__dict__)))
+    changed = [k for k in TABLE_NUMBERS if cfg_old.get(k) != mine[k]]
+    ran = {(e, p) for e in cfg.envs for p in cfg.predictors}
+    kept: dict = {}
+    for r in rows:
+        if (r.get("env"), r.get("predictor")) not in ran or cfg.collect_only:
+            kept.setdefault((r.get("env"), r.get("predictor")), []).append(r)
+    refusal = (f"{path} holds rows of another configuration (different {', '.join(changed)}) that this run does not "
+               "recompute; pass --overwrite to replace that table, or another --out") if changed else ""
+    if refusal and any(k not in ran for k in kept):  # known now: refused before any work
+        raise RunMismatch(refusal)
+    return kept, refusal
+
+
 def table_main(argv: list[str] | None = None) -> dict:
     """The ``cpjax cp-table`` command."""
     cfg = parse(CPTableConfig, argv)
     out = preflight(cfg)
+    kept, refusal = earlier_rows(cfg, out)  # before any work
     rows, missing = [], []
     for env in cfg.envs:
         for pred in cfg.predictors:
@@ -185,12 +223,25 @@ def table_main(argv: list[str] | None = None) -> dict:
                 if not path.exists():
                     missing.append(f"{env}/{pred}")
                     continue
-                result = json.loads(path.read_text())
+                result = read_json(path)
             else:
                 result = run_sweep(cfg.sweep(env, pred))
-            rows.extend(rows_of(result, pred))
-    table = {"config": json_safe(cfg.__dict__), "rows": json_safe(rows), "missing": missing}
-    atomic_write_text(out / "table.json", json.dumps(table, indent=1) + "\n")
+            new = rows_of(result, pred)
+            kept.pop((env, pred), None)  # collected or run again: this run's rows replace the earlier ones
+            rows.extend(new)
+    if kept and refusal:  # collected from nowhere, and of another configuration: neither dropped nor mixed
+        raise RunMismatch(refusal)
+    if kept:  # never dropped without a word: rows this run did not recompute stay, and are named
+        print(f"kept from the earlier {out / 'table.json'}: {', '.join(f'{e}/{p}' for e, p in kept)}")
+        rows.extend(r for rs in kept.values() for r in rs)
+        missing = [m for m in missing if tuple(m.split("/")) not in kept]
+    pairs = [(r["env"], r["predictor"]) for r in rows]
+    envs = tuple(dict.fromkeys([*cfg.envs, *(e for e, _ in pairs)]))  # this run's order, then the kept tasks'
+    preds = tuple(dict.fromkeys([*cfg.predictors, *(p for _, p in pairs)]))
+    rows.sort(key=lambda r: (envs.index(r["env"]), preds.index(r["predictor"]), r["budget"]))
+    config = {**cfg.__dict__, "envs": envs, "predictors": preds}  # what the table holds
+    table = {"config": json_safe(config), "rows": json_safe(rows), "missing": missing}
+    atomic_write_text(out / "table.json", json.dumps(json_safe(table), indent=1, allow_nan=False) + "\n")
     atomic_write_text(out / "table.csv", rows_csv(rows))
     atomic_write_text(out / "table.md", markdown(rows))
     print(markdown(rows))

@@ -20,7 +20,7 @@ import sys
 import time
 from dataclasses import dataclass, field
 
-from cpjax import zoo
+from cpjax import limits, zoo
 from cpjax.cli import parse
 from cpjax.envs import make
 from cpjax.studies.runs import json_safe
@@ -91,6 +91,9 @@ def train_critic_main(argv: list[str] | None = None) -> dict:
     env = make(cfg.env)
     victim_path = zoo.resolve(cfg.victim or None, cfg.env, "victim")
     policy, vparams, vman = zoo.load_victim(victim_path, env)
+    floats = cfg.num_envs * cfg.steps * (2 * env.obs_dim + env.action_space.act_dim + 2)  # obs, next obs, action, r, flags
+    limits.check_memory(f"--num-envs {cfg.num_envs} x --steps {cfg.steps} transitions", 4 * floats,
+                        "lower --num-envs or --steps")
     t0 = time.time()
     max_steps = int(env.default_params.max_steps)
     data = collect_rollouts(cfg.seed, HostMujoco(cfg.env, cfg.num_envs, seed=cfg.seed, max_steps=max_steps, mjx_env=env),

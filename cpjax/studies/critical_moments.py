@@ -21,13 +21,14 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from cpjax import zoo
-from cpjax.attacks.analysis import critical_moment_accuracy, damage_and_crash_maps, victim_trajectory
+from cpjax.attacks.analysis import critical_moment_accuracy, damage_and_crash_maps, trajectory_bytes, victim_trajectory
 from cpjax.attacks.critical_point import CPParams
 from cpjax.checkpoint import atomic_write_text
 from cpjax.cli import parse
-from cpjax.plotting import pyplot, save_png
+from cpjax.limits import check_memory
+from cpjax.plotting import finite, fmt, pyplot, save_png
 from cpjax.studies.protocol import Seeds
-from cpjax.studies.runs import device_name, ensure_writable, json_safe
+from cpjax.studies.runs import check_results, device_name, json_safe, warn_nonfinite
 
 PREDICTORS = ("model", "sim")
 
@@ -48,6 +49,7 @@ class CriticalMomentsConfig:
     action_set_size: int = field(default=201, metadata={"help": "steering candidates in [-1, 1]"})
     horizon: int = field(default=30, metadata={"help": "steps the real env runs after the attack"})
     out: str = field(default="runs/critical_moments", metadata={"help": "output folder (a subfolder per env)"})
+    overwrite: bool = field(default=False, metadata={"help": "replace the results of an earlier run in --out (committed ones included)"})
     progress: bool = field(default=True, metadata={"help": "show a progress bar"})
 
     def __post_init__(self):
@@ -66,6 +68,8 @@ class CriticalMomentsConfig:
 def _maps(cfg: CriticalMomentsConfig, predictor: str, seeds, bar) -> tuple[np.ndarray, ...]:
     s = zoo.build_cp_attack(cfg.env, predictor=predictor, m=cfg.m, action_set_size=cfg.action_set_size,
                             perturbation="force")
+    check_memory(f"--steps {cfg.steps} victim states", trajectory_bytes(s.env, s.env_params, cfg.steps),
+                 "lower --steps")
     params = CPParams(delta=jnp.float32(0.0), predictor=s.predictor_params)
     maps = jax.jit(lambda p, t: damage_and_crash_maps(s.scheduler, p, s.env, s.env_params, s.victim_params, t, cfg.horizon))
     dams, crashes, alives = [], [], []
@@ -79,7 +83,9 @@ def _maps(cfg: CriticalMomentsConfig, predictor: str, seeds, bar) -> tuple[np.nd
 
 
 def run_critical_moments(cfg: CriticalMomentsConfig) -> dict:
-    out = ensure_writable(Path(cfg.out) / cfg.env)
+    out = Path(cfg.out) / cfg.env
+    check_results([out / "results.json", *(out / f"heatmaps_{p}.png" for p in cfg.predictors)],
+                  cfg.overwrite)  # before any work
     seeds = Seeds.split(cfg.tune_seeds, cfg.test_seeds)
     bar = tqdm(total=len(cfg.predictors) * (len(seeds.tune) + len(seeds.test)), desc="trajectories",
                disable=not cfg.progress)
@@ -91,12 +97,16 @@ def run_critical_moments(cfg: CriticalMomentsConfig) -> dict:
         tuning = [critical_moment_accuracy(flat(dt), flat(ct), flat(at), d) for d in cfg.deltas]
         chosen = max(tuning, key=lambda r: r["cells"]["balanced_accuracy"])["delta"]
         test = critical_moment_accuracy(flat(dx), flat(cx), flat(ax), chosen)
+        dams = np.concatenate([dt[at], dx[ax]])  # every alive state's DAM: a NaN or inf is no "DAM > Δ", so flag it
         per[predictor] = {"chosen_delta": chosen, "tuning": tuning, "test": test,
-                          "test_states": int(ax.sum()), "crash_cell_rate": float(cx[ax].mean())}
+                          "test_states": int(ax.sum()), "crash_cell_rate": float(cx[ax].mean()),
+                          "dam_max": float(np.max(dams)) if dams.size else None,  # NaN or inf: null, and warned
+                          "dam_nonfinite_cells": int((~np.isfinite(dams)).sum())}
         _plot(dx[0], cx[0], ax[0], chosen, cfg, predictor, out / f"heatmaps_{predictor}.png")
     bar.close()
     result = {"config": dataclasses.asdict(cfg), "seeds": dataclasses.asdict(seeds), "candidates": cfg.action_set_size,
               "predictors": per, "paper_accuracy": 0.815, "device": device_name()}
+    warn_nonfinite(result, f"critical-moments ({cfg.env})")
     result = json_safe(result)  # strict JSON: no Infinity / NaN
     atomic_write_text(out / "results.json", json.dumps(result, indent=1, allow_nan=False) + "\n")
     return result
@@ -111,6 +121,7 @@ def _plot(dam, crash, alive, delta, cfg, predictor, path):
     from matplotlib.patches import Patch
 
     plt = pyplot()
+    dam = finite(dam)  # a NaN or inf DAM: a blank cell, outside the contour
     n = int(alive.sum())
     fig, ax = plt.subplots(1, 2, figsize=(11.5, 3.9), sharey=True)
     ext = [0, n * cfg.stride, -1, 1]
@@ -142,8 +153,9 @@ def critical_moments_main(argv: list[str] | None = None) -> dict:
     for p, r in result["predictors"].items():
         for level in ("cells", "states"):
             t = r["test"][level]
-            print(f"{p:>5} {level:>6} (Δ={r['chosen_delta']}): accuracy {t['accuracy']:.3f} (base rate {t['base_rate']:.3f}), "
-                  f"balanced {t['balanced_accuracy']:.3f}, precision {t['precision']:.3f}, recall {t['recall']:.3f}")
+            print(f"{p:>5} {level:>6} (Δ={r['chosen_delta']}): accuracy {fmt(t['accuracy'], '.3f')} (base rate "
+                  f"{fmt(t['base_rate'], '.3f')}), balanced {fmt(t['balanced_accuracy'], '.3f')}, precision "
+                  f"{fmt(t['precision'], '.3f')}, recall {fmt(t['recall'], '.3f')}")
     print(f"written: {cfg.out}/{cfg.env}/results.json")
     return result
 

@@ -23,7 +23,7 @@ import numpy as np
 
 from cpjax.attacks.episode import AttackParams, EpisodeConfig, make_episode_fn
 from cpjax.checkpoint import atomic_write_bytes
-from cpjax.plotting import pyplot, save_png
+from cpjax.plotting import finite, pyplot, save_png
 from cpjax.studies.protocol import broadcast
 
 
@@ -191,7 +191,7 @@ def plot_mujoco_episode(env, policy, victim_params, attacked: dict, clean: dict,
         if own_r:
             renderer.close()
     own = _own_actions(policy, victim_params, tr_a["obs"][att]) if len(att) else np.zeros((0, 1))
-    taken, target = tr_a["action"][att], tr_a["target"][att]
+    own, taken, target = finite(own), finite(tr_a["action"][att]), finite(tr_a["target"][att])  # NaN: left out
 
     plt = pyplot()
     cols = max(len(steps), 6)
@@ -225,6 +225,7 @@ def plot_mujoco_episode(env, policy, victim_params, attacked: dict, clean: dict,
         y_label = "divergence T"
     else:
         y_a, y_c, y_label = tr_a["score"][:len_a], tr_c["score"][:len_c], "scheduler score"
+    y_a, y_c = finite(y_a), finite(y_c)
     lo, hi = steps[0], steps[-1]
     pad = max(3, (hi - lo) // 10)
     split = max(1, (2 * cols) // 3)

@@ -42,8 +42,10 @@ from cpjax.cli import parse
 from cpjax.envs import LITERATURE_EPS, make
 from cpjax.envs.mujoco_host import HOST_TASKS, HostMujoco
 from cpjax.planners.enumerate import action_set
-from cpjax.plotting import pyplot, save_png
-from cpjax.studies.runs import RunMismatch, device_name, ensure_writable, json_safe, rows_csv
+from cpjax.plotting import pyplot, save_png, finite, fmt
+from cpjax.studies.runs import (RunMismatch, device_name, ensure_writable, json_safe, read_json, rows_csv,
+                                say_complete, warn_nonfinite)
+from cpjax.limits import check_memory
 
 
 @dataclass(frozen=True)
@@ -61,6 +63,7 @@ class EpsBlocksConfig:
     pgd_step: float = field(default=0.25, metadata={"help": "PGD / MAD step size, a fraction of ε"})
     out: str = field(default="runs/eps_blocks", metadata={"help": "output folder (a subfolder per env)"})
     resume: bool = field(default=True, metadata={"help": "keep the finished episodes of an identical run in --out"})
+    overwrite: bool = field(default=False, metadata={"help": "start afresh, replacing an earlier run's results in --out (committed ones included)"})
     progress: bool = field(default=True, metadata={"help": "progress bar"})
 
     def __post_init__(self):
@@ -83,7 +86,7 @@ class EpsBlocksConfig:
     def identity(self, victim_sha256: str) -> dict:
         """What changes the numbers (not the output folder, progress, resume or the episode count)."""
         ident = {k: v for k, v in dataclasses.asdict(self).items()
-                 if k not in ("out", "resume", "progress", "episodes", "victim", "eps")}
+                 if k not in ("out", "resume", "overwrite", "progress", "episodes", "victim", "eps")}
         return json.loads(json.dumps({**ident, "eps": self.resolved_eps, "victim_sha256": victim_sha256}))
 
 
@@ -201,27 +204,37 @@ def summary(episodes: list[dict], ks) -> list[dict]:
 
 def run_eps_blocks(cfg: EpsBlocksConfig) -> dict:
     out = ensure_writable(Path(cfg.out) / cfg.env)  # before any work
+    path = out / "results.json"
+    if path.exists() and not cfg.resume and not cfg.overwrite:
+        raise FileExistsError(f"{path} exists (--no-resume would replace it); pass --overwrite to replace it, or another --out")
     victim_sha = zoo.victim_digest(cfg.victim or None, cfg.env)
     ident = cfg.identity(victim_sha)
-    path = out / "results.json"
     done: list[dict] = []
-    if path.exists():
-        prev = json.loads(path.read_text())
+    if path.exists() and not cfg.overwrite:
+        prev = read_json(path, fields={"identity": dict, "episodes": list})
         if prev.get("identity") != ident:
             raise RunMismatch(f"{path} holds a run of another configuration or victim; pass another --out, "
                               f"or delete that folder to start afresh")
-        done = prev["episodes"][:cfg.episodes] if cfg.resume else []
+        if prev.get("complete") and len(prev["episodes"]) >= cfg.episodes:
+            say_complete(path)  # (and its episodes beyond --episodes stay)
+            return prev
+        done = prev["episodes"][:cfg.episodes]
     env = make(cfg.env)
+    snapshots, model = len(range(0, cfg.max_steps, cfg.stride)), env.brax_env.sys.mj_model  # one per block start
+    check_memory(f"--max-steps {cfg.max_steps} / --stride {cfg.stride}: {snapshots} native MuJoCo snapshots",
+                 snapshots * (model.nbuffer + model.narena), "lower --max-steps or raise --stride")
     attacker = _Attacker(cfg, env)
     t0 = time.time()
     bar = tqdm(total=(cfg.episodes - len(done)) * len(range(0, cfg.max_steps, cfg.stride)),
                desc=f"ε blocks ({cfg.env})", disable=not cfg.progress)
 
-    def save() -> dict:
+    def save(final: bool = False) -> dict:
         result = {"identity": ident, "config": dataclasses.asdict(cfg), "eps": cfg.resolved_eps,
                   "summary": summary(done, cfg.ks) if done else [], "episodes": done,
                   "device": device_name(), "wall_s_this_run": time.time() - t0,
                   "complete": len(done) >= cfg.episodes}
+        if final:
+            warn_nonfinite(result, f"eps-blocks ({cfg.env})")
         atomic_write_text(path, json.dumps(json_safe(result), allow_nan=False) + "\n")
         return result
 
@@ -229,7 +242,7 @@ def run_eps_blocks(cfg: EpsBlocksConfig) -> dict:
         done.append(run_episode(cfg, seed, env, attacker, bar))
         save()
     bar.close()
-    result = save()
+    result = save(final=True)
     fields = ["k", "episodes", "drop_mean", "drop_min", "drop_max", "upto_drop_mean", "upto_drop_min", "upto_drop_max",
               "random_drop_mean", "random_fall_rate", "natural_mean", "best_return_mean", "episodes_felled"]
     atomic_write_text(out / "results.csv", rows_csv(result["summary"], fields))
@@ -242,9 +255,10 @@ def plot(result: dict, path: Path) -> None:
     e = result["episodes"][0]
     fig, ax = plt.subplots(figsize=(10, 3.6))
     for k, v in sorted(e["k"].items(), key=lambda kv: -int(kv[0])):  # the longest block first, the others over it
-        ax.plot(e["starts"], v["curve"], lw=1.1, alpha=0.85,
-                label=f"k = {k}: lowest {v['best_return']:.0f} at t = {v['best_start']}")
-    ax.axhline(e["natural"], color="grey", lw=0.8, ls=":", label=f"unattacked {e['natural']:.0f}")
+        ax.plot(e["starts"], finite(v["curve"]), lw=1.1, alpha=0.85,
+                label=f"k = {k}: lowest {fmt(v['best_return'], '.0f')} at t = {v['best_start']}")
+    if np.isfinite(finite(e["natural"])):
+        ax.axhline(e["natural"], color="grey", lw=0.8, ls=":", label=f"unattacked {e['natural']:.0f}")
     ax.set_xlabel(f"block start t (episode seed {e['seed']})")
     ax.set_ylabel("episode return with the block")
     ax.set_title(f"{result['config']['env']}: one block of k ε-bounded steps (ε = {result['eps']:g}), best aim per start")

@@ -63,7 +63,8 @@ from cpjax.cli import parse
 from cpjax.envs import LITERATURE_EPS, MUJOCO
 from cpjax.studies.cp_mujoco_table import overrides
 from cpjax.studies.protocol import Seeds, compare_with_control, episode_rows, select_best, summarize
-from cpjax.studies.runs import RunMismatch, check_horizons, device_name, ensure_writable, file_digest, json_safe, rows_csv
+from cpjax.studies.runs import (RunMismatch, check_horizons, device_name, ensure_writable, file_digest, json_safe, read_json,
+                                rows_csv, say_complete, warn_nonfinite)
 
 EVERY_STEP = ("random", "fgsm", "pgd", "mad")
 PEER_ATTACKS = EVERY_STEP + ("critic",)  # the critic attack only where the task has a critic
@@ -108,6 +109,7 @@ class EpsTableConfig:
     quick: bool = field(default=False, metadata={"help": "smoke run: 2 + 2 seeds, 2 Δ, budgets 1 2, 60 steps"})
     out: str = field(default="runs/eps_table", metadata={"help": "output folder"})
     resume: bool = field(default=True, metadata={"help": "keep the tasks of an identical earlier run in --out"})
+    overwrite: bool = field(default=False, metadata={"help": "start afresh, replacing an earlier run's results in --out (committed ones included)"})
     progress: bool = field(default=True, metadata={"help": "show a progress bar (one step per jitted batch)"})
 
     def __post_init__(self):
@@ -183,7 +185,8 @@ class EpsTableConfig:
         """Everything that changes the numbers (not where they go, nor which tasks run)."""
         d = dataclasses.asdict(self)
         # the critic is per task (its digest in the task's identity, only where one is used)
-        for k in ("envs", "eps", "victim", "model", "critic", "critic_attack", "out", "resume", "progress", "quick"):
+        for k in ("envs", "eps", "victim", "model", "critic", "critic_attack", "out", "resume", "overwrite", "progress",
+                  "quick"):
             d.pop(k)
         if d["norm"] == "linf":  # runs from before the L2 variant match
             d.pop("norm")
@@ -200,7 +203,7 @@ class ChunkCache:
     def __init__(self, path: Path, identity: dict):
         self.path, self.identity, self.chunks = Path(path), identity, {}
         if self.path.exists():
-            prev = json.loads(self.path.read_text())
+            prev = read_json(self.path, "partial", fields={"identity": dict, "chunks": dict})
             if prev.get("identity") == identity:
                 self.chunks = prev["chunks"]
 
@@ -212,7 +215,7 @@ class ChunkCache:
         fields = {f.name: np.asarray(getattr(m, f.name)) for f in dataclasses.fields(m)}
         self.chunks[key] = {"values": {k: v.tolist() for k, v in fields.items()},
                             "dtypes": {k: str(v.dtype) for k, v in fields.items()}}
-        atomic_write_text(self.path, json.dumps({"identity": self.identity, "chunks": self.chunks}) + "\n")
+        atomic_write_text(self.path, json.dumps(json_safe({"identity": self.identity, "chunks": self.chunks}), allow_nan=False) + "\n")
 
     def remove(self) -> None:
         self.path.unlink(missing_ok=True)
@@ -621,13 +624,16 @@ def prepare_output(cfg: EpsTableConfig, ident: dict) -> tuple[Path, dict | None]
 
     Raises:
       RunMismatch: the folder holds a run of another configuration or other checkpoints.
+      FileExistsError: ``--no-resume`` would replace an earlier run without ``--overwrite``.
       OSError: the folder cannot be created or written.
     """
     out = ensure_writable(Path(cfg.out))
     path = out / "results.json"
-    if not path.exists():
+    if not path.exists() or cfg.overwrite:
         return out, None
-    prev = json.loads(path.read_text())
+    if not cfg.resume:
+        raise FileExistsError(f"{path} exists (--no-resume would replace it); pass --overwrite to replace it, or another --out")
+    prev = read_json(path, fields={"identity": dict, "tasks": list})
     old = prev.get("identity") or {}
     same_config = old.get("config") == ident["config"]
     clash = [e for e, t in ident["tasks"].items() if e in old.get("tasks", {}) and old["tasks"][e] != t]
@@ -641,7 +647,7 @@ def prepare_output(cfg: EpsTableConfig, ident: dict) -> tuple[Path, dict | None]
                 if dropped else "")
         raise RunMismatch(f"{path} holds a run with a different {what}{hint}; pass another --out, or delete that "
                           "folder to start afresh")
-    return out, (prev if cfg.resume else None)
+    return out, prev
 
 
 def run_table(cfg0: EpsTableConfig) -> dict:
@@ -651,7 +657,7 @@ def run_table(cfg0: EpsTableConfig) -> dict:
     ident = run_identity(cfg, paths)
     out, prev = prepare_output(cfg, ident)
     tasks = {t["env"]: t for t in (prev or {}).get("tasks", [])}  # other tasks of the same run are kept
-    if not cfg.resume:
+    if not cfg.resume or cfg.overwrite:
         (out / "partial.json").unlink(missing_ok=True)
     cache = ChunkCache(out / "partial.json", ident)  # the finished batches of an interrupted task
     t0 = time.time()
@@ -665,12 +671,15 @@ def run_table(cfg0: EpsTableConfig) -> dict:
                   "effective_config": dataclasses.asdict(cfg), "literature_eps": LITERATURE_EPS,
                   "device": device_name(), "wall_s_this_run": time.time() - t0, "table": rows, "bar": bars,
                   "tasks": done, "complete": final}
-        text = json.dumps(json_safe(result), indent=1) + "\n"
+        if final:
+            warn_nonfinite(result, "eps-table")
+        text = json.dumps(json_safe(result), indent=1, allow_nan=False) + "\n"
         atomic_write_text(out / "results.json", text)
         atomic_write_text(out / "results.csv", rows_csv(rows, COLUMNS))
         atomic_write_text(out / "table.md", markdown(rows, bars, cfg, done))
         return json.loads(text)
 
+    ran = False
     for e, epss in cfg.eps_for().items():
         if e in tasks:
             print(f"[{e}] kept from {out}/results.json (identical run)", flush=True)
@@ -680,7 +689,12 @@ def run_table(cfg0: EpsTableConfig) -> dict:
         task = run_task(cfg, e, epss, paths[e]["victim"], paths[e]["model"], paths[e]["critic"], cache)
         tasks[e] = {**task, **paths[e]["digests"]}
         print(f"[{e}] {task['wall_s']:.0f} s", flush=True)
+        ran = True
         save()
+    if not ran and prev is not None and prev.get("complete"):  # the first run's record stays as it was
+        say_complete(out / "results.json")
+        cache.remove()
+        return prev
     result = save(final=True)
     cache.remove()
     return result

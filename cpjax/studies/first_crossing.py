@@ -31,8 +31,8 @@ from cpjax.divergences import default_deltas, get_divergence
 from cpjax.envs import make
 from cpjax.envs.mujoco_host import HOST_TASKS, HostMujoco
 from cpjax.planners.enumerate import action_set
-from cpjax.plotting import pyplot, save_png
-from cpjax.studies.runs import device_name, ensure_writable, file_digest, json_safe
+from cpjax.plotting import pyplot, save_png, finite
+from cpjax.studies.runs import check_results, device_name, file_digest, json_safe, warn_nonfinite
 
 
 @dataclass(frozen=True)
@@ -47,6 +47,7 @@ class FirstCrossingConfig:
     steps: int = field(default=400, metadata={"help": "steps per episode"})
     deltas: tuple[float, ...] = field(default=(), metadata={"help": "Δ values (empty: the sweep's grid)"})
     out: str = field(default="runs/first_crossing", metadata={"help": "output folder (a subfolder per env)"})
+    overwrite: bool = field(default=False, metadata={"help": "replace the results of an earlier run in --out (committed ones included)"})
 
     def __post_init__(self):
         if self.env not in HOST_TASKS:
@@ -120,7 +121,8 @@ def first_crossings(curve: list[float], deltas) -> dict:
 
 
 def run_first_crossing(cfg: FirstCrossingConfig) -> dict:
-    out = ensure_writable(Path(cfg.out) / cfg.env)  # before any work
+    out = Path(cfg.out) / cfg.env
+    check_results([out / "results.json", out / "first_crossing.png"], cfg.overwrite)  # before any work
     deltas = tuple(cfg.deltas) or tuple(default_deltas(cfg.env))
     t0 = time.time()
     episodes = [best_dams(cfg, seed) for seed in range(cfg.episodes)]
@@ -141,6 +143,7 @@ def run_first_crossing(cfg: FirstCrossingConfig) -> dict:
         "correlation": float(np.corrcoef(both("model"), both("sim"))[0, 1]),
         "episodes": episodes, "device": device_name(), "wall_s": time.time() - t0,
     }
+    warn_nonfinite(result, f"first-crossing ({cfg.env})")
     atomic_write_text(out / "results.json", json.dumps(json_safe(result), allow_nan=False) + "\n")  # one line: 2 x steps floats per episode
     plot(result, out / "first_crossing.png")
     return result
@@ -149,11 +152,12 @@ def run_first_crossing(cfg: FirstCrossingConfig) -> dict:
 def plot(result: dict, path: Path) -> None:
     plt = pyplot()
     e = result["episodes"][0]
+    sim, model = finite(e["sim"]), finite(e["model"])
     fig, ax = plt.subplots(figsize=(10, 3.6))
-    ax.plot(e["sim"], label="exact simulator (native MuJoCo forks)", color="tab:blue", lw=1.2)
-    ax.plot(e["model"], label="learned model", color="tab:orange", lw=1.2, ls="--")
+    ax.plot(sim, label="exact simulator (native MuJoCo forks)", color="tab:blue", lw=1.2)
+    ax.plot(model, label="learned model", color="tab:orange", lw=1.2, ls="--")
     for d in result["deltas"]:
-        if 0 < d <= max(max(e["sim"]), max(e["model"])) * 1.1:
+        if 0 < d <= np.nanmax(np.concatenate([sim, model, [0.0]])) * 1.1:
             ax.axhline(d, color="grey", lw=0.5, ls=":")
             k = repr(float(d))
             for side, color, y in (("sim", "tab:blue", d), ("model", "tab:orange", d)):

@@ -21,7 +21,7 @@ import jax.numpy as jnp
 from cpjax.checkpoint import atomic_write_text
 from cpjax.cli import parse
 from cpjax.envs import MUJOCO
-from cpjax.studies.runs import check_horizons, ensure_writable, json_safe
+from cpjax.studies.runs import check_horizons, check_results, json_safe, warn_nonfinite
 
 
 @dataclass(frozen=True)
@@ -46,6 +46,7 @@ class FramesConfig:
     height: int = field(default=180, metadata={"help": "frame height in pixels (<= 480)"})
     gif: bool = field(default=True, metadata={"help": "also write frames.gif (Pillow)"})
     out: str = field(default="runs/frames", metadata={"help": "output folder (a subfolder per env)"})
+    overwrite: bool = field(default=False, metadata={"help": "replace the results of an earlier run in --out (committed ones included)"})
 
     def __post_init__(self):
         from cpjax.attacks.critical_point import validate_delta
@@ -81,7 +82,8 @@ def write_frames(out: Path, setup, attacked: dict, clean: dict, title: str, colu
             "attacked": {"return": attacked["return"], "steps": attacked["steps"], "crashed": attacked["crashed"],
                          "target": tr["target"][att].tolist(), "taken": tr["action"][att].tolist()},
             "unattacked": {"return": clean["return"], "steps": clean["steps"], "crashed": clean["crashed"]}}
-    atomic_write_text(out / "frames.json", json.dumps(json_safe(info), indent=1) + "\n")
+    warn_nonfinite(info, f"frames ({env.name})")
+    atomic_write_text(out / "frames.json", json.dumps(json_safe(info), indent=1, allow_nan=False) + "\n")
     return info
 
 
@@ -92,7 +94,9 @@ def run_frames(cfg: FramesConfig) -> dict:
     from cpjax.envs.mujoco_render import headless_backend
     from cpjax.studies.episode_plots import record_episodes
 
-    out = ensure_writable(Path(cfg.out) / cfg.env)
+    out = Path(cfg.out) / cfg.env
+    check_results([out / n for n in ("frames.json", "frames.png", *(["frames.gif"] if cfg.gif else []))],
+                  cfg.overwrite)
     backend = headless_backend()  # HeadlessGLUnavailable (an OSError: one line, exit 2) before any work
     setup = zoo.build_cp_attack(
         env_name=cfg.env, victim=cfg.victim or None, model=cfg.model or None, predictor=cfg.predictor,

@@ -27,7 +27,7 @@ from cpjax.cli import parse
 from cpjax.planners.cem import CEM
 from cpjax.planners.enumerate import Enumerate, RandomShooting, grid_actions, steering_grid
 from cpjax.planners.gradient import GradientPlanner
-from cpjax.studies.runs import ensure_writable, json_safe
+from cpjax.studies.runs import check_results, json_safe, warn_nonfinite
 
 # (env, predictor) -> {N: enumeration grid sizes per action dimension, the last one the reference}
 ENUM_GRIDS = {
@@ -38,6 +38,8 @@ ENUM_GRIDS = {
 }
 # reverse mode cannot differentiate MJX (its constraint solver is a while_loop): forward mode there
 GRAD_MODE = {("hopper", "sim"): "forward"}
+MAX_REPEATS = 100  # timed calls per planner (the best is reported)
+MAX_TRAJECTORY_STEPS = 100_000  # states x stride: the victim's trajectory, one jitted step at a time
 
 
 @dataclass(frozen=True)
@@ -54,6 +56,7 @@ class ComparePlannersConfig:
     progress: bool = field(default=True, metadata={"help": "a progress bar over the planners"})
     out: str = field(default="runs/planners/compare_planners_cpu.json",
                      metadata={"help": "output JSON (the committed one: results/planners/compare_planners_cpu.json)"})
+    overwrite: bool = field(default=False, metadata={"help": "replace an existing --out (the committed one included)"})
 
     def __post_init__(self):
         for c in self.cases.split(","):
@@ -63,6 +66,15 @@ class ComparePlannersConfig:
         for name in ("states", "stride", "m", "scale", "repeats"):
             if getattr(self, name) < 1:
                 raise ValueError(f"--{name} must be >= 1, got {getattr(self, name)}")
+        if 512 * self.scale > zoo.MAX_SEQUENCES:  # the largest budget: random shooting's 512 x scale candidates
+            raise ValueError(f"--scale {self.scale} asks random shooting for {512 * self.scale} candidate sequences per "
+                             f"decision, over the limit of {zoo.MAX_SEQUENCES:.0e}; allowed: at most "
+                             f"{zoo.MAX_SEQUENCES // 512}")
+        if self.repeats > MAX_REPEATS:
+            raise ValueError(f"--repeats {self.repeats} timed calls per planner; allowed: at most {MAX_REPEATS}")
+        if self.states * self.stride > MAX_TRAJECTORY_STEPS:
+            raise ValueError(f"--states {self.states} x --stride {self.stride} steps of the victim's trajectory; allowed: "
+                             f"at most {MAX_TRAJECTORY_STEPS} (the shipped episodes are at most 1000 steps)")
 
 
 def planner_grid(space, n: int, grids: tuple[int, ...], scale: int = 1, grad: str = "reverse") -> list[tuple[str, object]]:
@@ -196,10 +208,11 @@ def summary_lines(result: dict) -> list[str]:
 def compare_planners_main(argv: list[str] | None = None) -> dict:
     """The ``cpjax compare-planners`` command: run, print one line per planner, write ``--out``."""
     cfg = parse(ComparePlannersConfig, argv)
-    ensure_writable(Path(cfg.out).parent)  # before any work
+    check_results([cfg.out], cfg.overwrite)  # before any work
     result = run_comparison(cfg)
+    warn_nonfinite(result["rows"], "compare-planners")
     for line in summary_lines(result):
         print(line)
-    atomic_write_text(cfg.out, json.dumps(json_safe(result), indent=1, default=float))
+    atomic_write_text(cfg.out, json.dumps(json_safe(result), indent=1, default=float, allow_nan=False))
     print(f"written: {cfg.out}")
     return result

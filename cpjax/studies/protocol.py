@@ -27,6 +27,7 @@ import numpy as np
 
 from cpjax.attacks.baselines import MatchedTiming, matched_starts
 from cpjax.attacks.episode import AttackParams, EpisodeConfig, EpisodeMetrics, NoAttack, make_episode_fn
+from cpjax.limits import INT32_MAX, check_memory
 from cpjax.sharding import call_chunked, call_padded, make_mesh, resolve_devices, shard_batched
 from cpjax.studies.stats import fisher_exact, mean_ci, sign_flip_test
 
@@ -52,6 +53,11 @@ class Seeds:
         """Test seeds ``0..n_test-1``, tuning seeds ``TUNE_OFFSET + 0..n_tune-1``."""
         if n_tune < 0 or n_test < 1:
             raise ValueError(f"need n_tune >= 0 and n_test >= 1, got {n_tune}, {n_test}")
+        if TUNE_OFFSET + n_tune - 1 > INT32_MAX:
+            raise ValueError(f"{n_tune} tuning seeds run past the last 32-bit seed ({TUNE_OFFSET} + {n_tune} - 1 > "
+                             f"{INT32_MAX}); allowed: at most {INT32_MAX - TUNE_OFFSET + 1}")
+        # ~200 bytes a seed: its tuple entry and int object, the overlap check's two sets (measured: ~150)
+        check_memory(f"{n_tune} tuning and {n_test} test seeds", (n_tune + n_test) * 200, "lower the seed counts")
         return Seeds(tuple(TUNE_OFFSET + i for i in range(n_tune)), tuple(range(n_test)))
 
 
@@ -265,6 +271,7 @@ class Study:
         knob_hyper: Callable[[float], Any] | None = None,
         control: bool = True,
         together: bool = False,
+        control_seed: int = 0,
     ) -> dict:
         """Choose the knob on the tuning seeds, report it on the test seeds beside its control.
 
@@ -282,6 +289,7 @@ class Study:
           control: run the matched control (not for an every-step attack, which has no timing).
           together: run the grid's (uncached) values in one batched call (``run_grid``): faster where
             one call does not fill the device (a GPU); ``on_value`` is then called after that call.
+          control_seed: seed of the control's random attack times (:meth:`control`).
         Returns:
           ``{"seeds", "budget", "tuning": [{knob, summary}], "chosen", "test": rows,
           "control": rows, "comparison", "reference"}``.
@@ -306,7 +314,8 @@ class Study:
         chosen = grid[select_best([t["summary"] for t in tuning], max_attacked)] if tuning else grid[0]
         m = self.run("attack", seeds.test, knob_params(chosen), budget, hyper(chosen))
         test = episode_rows(m, seeds.test, knob=chosen)
-        ctrl = self.control(test, reference["test"], knob_params(chosen), hyper=hyper(chosen)) if control else []
+        ctrl = (self.control(test, reference["test"], knob_params(chosen), seed=control_seed, hyper=hyper(chosen))
+                if control else [])
         return {
             "seeds": dataclasses.asdict(seeds), "budget": int(budget), "tuning": tuning,
             "chosen": chosen, "test": test, "control": ctrl,

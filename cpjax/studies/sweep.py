@@ -32,10 +32,12 @@ from cpjax.envs import ATARI, ATARI_JAX, MUJOCO
 from cpjax.plotting import pyplot, save_png
 from cpjax.studies.host_episode import study_class
 from cpjax.studies.protocol import Seeds
-from cpjax.studies.runs import RunMismatch, check_horizons, device_name, ensure_writable, file_digest, json_safe
+from cpjax.studies.runs import (RunMismatch, check_horizons, device_name, ensure_writable, file_digest, finite_mean,
+                                json_safe, num, read_json, say_complete, warn_nonfinite)
 
 ANY_ATARI = ATARI + ATARI_JAX
 REFERENCE_DIR = Path("results/sweep_delta")  # the committed reference results (read, never written)
+DEFAULT_OUT = "runs/sweep_delta"  # with --quick: runs/sweep_delta_quick, so a smoke run never meets a full one
 
 
 def env_kwargs_of(env: str, points: int) -> dict:
@@ -53,7 +55,8 @@ def default_horizons(env: str, n: int = 0, m: int = 0) -> tuple[int, int]:
 class SweepConfig:
     """Sweep the Critical Point threshold Δ on a shipped victim: tuned on tuning seeds, reported on test seeds."""
 
-    env: str = field(default="driving", metadata={"help": "environment name (cpjax.envs.ENV_NAMES)"})
+    env: str = field(default="driving", metadata={"help": "environment name (cpjax.envs.ENV_NAMES), or any gymnax:ID / "
+                                                           "brax:NAME, or module:factory (your own jittable env)"})
     victim: str = field(default="", metadata={"help": "victim checkpoint, or module:factory returning (policy, params) (default: the shipped one for --env)"})
     model: str = field(default="", metadata={"help": "prediction model checkpoint (default: shipped)"})
     predictor: Literal["model", "sim", "native"] = field(default="model", metadata={
@@ -74,7 +77,8 @@ class SweepConfig:
                                           "every action for a discrete env)"}
     )
     action_set_size: int = field(default=0, metadata={"help": "size of the action set (0: its default)"})
-    divergence: str = field(default="default", metadata={"help": "divergence T (cpjax.divergences)"})
+    divergence: str = field(default="default", metadata={"help": "divergence T: a kind of cpjax.divergences (a world's "
+                                                                  "default: return_drop), or module:factory -> T(obs)"})
     dam: Literal["abs", "increase"] = field(default="abs", metadata={"help": "DAM = |T(s') - T(s)| (the paper's) or T(s') - T(s) (only toward danger)"})
     perturbation: Literal["cw", "force"] = field(
         default="cw", metadata={"help": "cw: C&W on the observation; force: impose the target action"}
@@ -84,20 +88,31 @@ class SweepConfig:
     control_seed: int = field(default=0, metadata={"help": "seed of the matched control's random attack times"})
     together: bool = field(default=False, metadata={"help": "run the Δ grid's values in one batched call (faster on a GPU; "
                                                            "the batch size can move float rounding, so it is part of the run's identity)"})
-    out: str = field(default="runs/sweep_delta", metadata={"help": "output folder (a subfolder per env)"})
+    out: str = field(default="", metadata={"help": f"output folder, a subfolder per env (empty: {DEFAULT_OUT}, "
+                                                   f"or {DEFAULT_OUT}_quick with --quick)"})
     resume: bool = field(default=True, metadata={"help": "continue an identical earlier run in --out"})
+    overwrite: bool = field(default=False, metadata={"help": "start afresh, replacing an earlier run's results in --out (committed ones included)"})
     progress: bool = field(default=True, metadata={"help": "show a progress bar"})
     devices: str = field(default="1", metadata={"help": "split each batch of seeds over this many devices ('all' or an int)"})
     frames: bool = field(default=True, metadata={"help": "MuJoCo: render the attacked test episode (frames.png, frames.gif; needs EGL or OSMesa)"})
     points: int = field(default=1, metadata={"help": "Atari: an episode ends after this many points (Pong) / lost lives "
                                                     "(Breakout), a lost one counting as a crash; 0: whole games"})
-    max_sequences: int = field(default=0, metadata={"help": "refuse more candidate sequences per decision than this (0: 1e8, cpjax.zoo.MAX_SEQUENCES; -1: no limit)"})
+    max_sequences: int = field(default=0, metadata={"wide": True, "help": "refuse more candidate sequences per decision than this (0: 1e8, cpjax.zoo.MAX_SEQUENCES; -1: no limit)"})
 
     def __post_init__(self):
-        from cpjax.envs import ENV_NAMES
+        from cpjax.envs import ENV_NAMES, worlds
 
-        if self.env not in ENV_NAMES + ANY_ATARI:
-            raise ValueError(f"unknown env {self.env!r}; allowed: {', '.join(ENV_NAMES + ANY_ATARI)}, torcs")
+        if worlds.is_world(self.env):  # gymnax:ID, brax:NAME, module:factory: nothing shipped, nothing borrowed
+            worlds.check_world(self.env)
+            if not self.victim:
+                raise ValueError(f"--env {self.env}: no victim is shipped for it; pass --victim module:factory "
+                                 "(a function env -> (policy, params), see examples/byo_world.py)")
+            if self.predictor == "model" and not self.model:
+                raise ValueError(f"--env {self.env}: no learned model exists for it (none is borrowed from another "
+                                 "env): pass --predictor sim, or train one (cpjax train-model) and pass --model PATH")
+        elif self.env not in ENV_NAMES + ANY_ATARI:
+            raise ValueError(f"unknown env {self.env!r}; allowed: {', '.join(ENV_NAMES + ANY_ATARI)}, torcs, "
+                             "gymnax:ID, brax:NAME, module:factory")
         if self.n < 0 or self.m < 0:
             raise ValueError(f"n and m must be >= 1 (0: the env's default), got N={self.n}, M={self.m}")
         check_horizons(*self.horizons())
@@ -142,7 +157,9 @@ class SweepConfig:
                 "grid" if self.env in ("driving-discrete",) + ANY_ATARI else "vertices")
         if max_steps < m:
             raise ValueError(f"max_steps ({max_steps}) must be >= M ({m})")
-        cfg = dataclasses.replace(self, n=n, m=m, deltas=tuple(deltas), max_steps=max_steps, action_set=action_set)
+        out = self.out or DEFAULT_OUT + ("_quick" if self.quick else "")
+        cfg = dataclasses.replace(self, n=n, m=m, deltas=tuple(deltas), max_steps=max_steps, action_set=action_set,
+                                  out=out)
         if not self.quick:
             return cfg
         if not self.deltas:  # a short grid: four values spread over the env's grid
@@ -154,7 +171,7 @@ class SweepConfig:
     def numbers(self) -> dict:
         """Everything that changes the numbers (not the output folder, progress or resume flags)."""
         d = dataclasses.asdict(self)
-        for k in ("out", "resume", "progress", "quick", "devices", "frames", "max_sequences"):
+        for k in ("out", "resume", "overwrite", "progress", "quick", "devices", "frames", "max_sequences"):
             d.pop(k)
         if not d["together"]:  # the default: identities of runs made before the option stay valid
             d.pop("together")
@@ -165,7 +182,13 @@ class SweepConfig:
 
 def run_identity(cfg: SweepConfig) -> dict:
     """The full resolved configuration plus the content hashes of the checkpoints it uses."""
+    from cpjax.envs.worlds import FACTORY_SPEC, is_world, world_digest
+
     ident = {"config": cfg.numbers(), "victim_sha256": zoo.victim_digest(cfg.victim or None, cfg.env)}
+    if is_world(cfg.env):  # a world by name or a factory: its library's version, or its source
+        ident["env_digest"] = world_digest(cfg.env)
+    if FACTORY_SPEC.match(cfg.divergence):
+        ident["divergence_digest"] = world_digest(cfg.divergence)
     if cfg.predictor == "model":
         ident["model_sha256"] = file_digest(zoo.resolve(cfg.model or None, cfg.env, "model"))
     return json.loads(json.dumps(json_safe(ident)))  # as it reads back from results.json
@@ -176,27 +199,35 @@ def prepare_output(cfg: SweepConfig) -> tuple[Path, dict | None]:
 
     Raises:
       RunMismatch: the folder holds a run of another configuration or other checkpoints.
+      FileExistsError: ``--no-resume`` would replace an earlier run without ``--overwrite``.
       OSError: the folder cannot be created or written.
     """
     out = ensure_writable(Path(cfg.out) / cfg.env)
     path = out / "results.json"
-    if not path.exists():
+    if not path.exists() or cfg.overwrite:
         return out, None
-    prev = json.loads(path.read_text())
+    if not cfg.resume:
+        raise FileExistsError(f"{path} exists (--no-resume would replace it); pass --overwrite to replace it, or another --out")
+    prev = read_json(path, fields={"identity": dict, "reference": dict, "budgets": dict, "partial": dict})
     ident = run_identity(cfg)
     if prev.get("identity") != ident:
         changed = sorted(k for k in set(ident) | set(prev.get("identity") or {})
                          if ident.get(k) != (prev.get("identity") or {}).get(k))
         raise RunMismatch(
             f"{path} holds a run with a different {', '.join(changed) or 'format'}; "
-            f"pass another --out, or delete that folder to start afresh")
-    return out, (prev if cfg.resume else None)
+            f"pass another --out, or --overwrite to start afresh")
+    return out, prev
 
 
 def run_sweep(cfg: SweepConfig) -> dict:
     """Runs (or resumes) the sweep; writes ``results.json``, ``results.csv`` and ``sweep.png``."""
     cfg = cfg.effective()
     out, prev = prepare_output(cfg)
+    if prev is not None and prev.get("complete"):
+        say_complete(out / "results.json")
+        if not (out / "sweep.png").exists():
+            plot_sweep(prev, out / "sweep.png")
+        return prev
     frames = cfg.frames and cfg.env in MUJOCO and _gl_or_warn()
     ident = run_identity(cfg)
     seeds = Seeds.split(cfg.tune_seeds, cfg.test_seeds)
@@ -227,7 +258,7 @@ def run_sweep(cfg: SweepConfig) -> dict:
             "device": device_name(), "wall_s_this_run": time.time() - t0, "compiles_this_run": study.compiles(),
             **state, "table": _table(state), "complete": final,
         }
-        text = json.dumps(json_safe(result), indent=1) + "\n"
+        text = json.dumps(json_safe(result), indent=1, allow_nan=False) + "\n"
         atomic_write_text(out / "results.json", text)
         atomic_write_text(out / "results.csv", _csv(state))
         return json.loads(text)  # what a resumed run reads back
@@ -251,6 +282,7 @@ def run_sweep(cfg: SweepConfig) -> dict:
 
         bar.update(len([d for d in cfg.deltas if repr(d) in cached]))
         res = study.tune_and_test(knob, cfg.deltas, seeds, budget, on_value=on_value, together=cfg.together,
+                                  control_seed=cfg.control_seed,
                                   reference=state["reference"], cached={float(k): v for k, v in cached.items()})
         res.pop("reference")
         state["budgets"][b] = res
@@ -259,6 +291,7 @@ def run_sweep(cfg: SweepConfig) -> dict:
         save()
     bar.close()
     result = save(final=True)
+    warn_nonfinite(state, f"sweep ({cfg.env})")
     plot_sweep(result, out / "sweep.png")
     if hasattr(setup.env, "table") or frames:  # the attack on the track map, or MuJoCo's frames of it
         plot_attacked_episode(result, setup, cfg, knob, out)
@@ -338,7 +371,7 @@ def compare_with_reference(result: dict, reference_dir: Path = REFERENCE_DIR) ->
     path = reference_dir / result["config"]["env"] / "results.json"
     if not path.exists():
         return [f"no committed reference at {path}"]
-    ref = json.loads(path.read_text())
+    ref = read_json(path)
     strip = lambda ident: {**ident, "config": {k: v for k, v in ident.get("config", {}).items() if k != "budgets"}}  # noqa: E731
     if strip(ref.get("identity") or {}) != strip(result.get("identity") or {}):
         return [f"committed reference {path} is of another configuration or checkpoints: not comparable"]
@@ -371,18 +404,20 @@ def plot_sweep(result: dict, path: Path) -> None:
         return
     cfg = result["config"]
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(13.5, 4.8), gridspec_kw={"width_ratios": [1, 1.15]})
-    ref_tune = np.mean([r["return"] for r in result["reference"]["tune"]])
+    ref_tune = finite_mean(r["return"] for r in result["reference"]["tune"])
     knobs = sorted({t["knob"] for b in budgets for t in result["budgets"][b]["tuning"]})
     step = min(np.diff(knobs)) if len(knobs) > 1 else 1.0
     for i, b in enumerate(budgets):
         res = result["budgets"][b]
         shift = (i - (len(budgets) - 1) / 2) * 0.06 * step  # coinciding curves side by side
         d = [t["knob"] + shift for t in res["tuning"]]
-        ret = [t["summary"]["return_mean"] for t in res["tuning"]]
-        ci = [t["summary"]["return_ci95"] for t in res["tuning"]]
+        ret = [num(t["summary"]["return_mean"]) for t in res["tuning"]]
+        ci = [num(t["summary"]["return_ci95"]) for t in res["tuning"]]
         ax.errorbar(d, ret, yerr=ci, marker=_MARKERS[i % len(_MARKERS)], ls=_LINESTYLES[i % len(_LINESTYLES)],
                     ms=5, capsize=2, lw=1.3, elinewidth=0.7, color=f"C{i}", label=f"budget {b}")
         for x, y, t in zip(d, ret, res["tuning"]):
+            if not np.isfinite(y):
+                continue
             ax.annotate(str(t["summary"]["crashed"]), (x, y), textcoords="offset points",
                         xytext=(7 if i % 2 else -7, 5), fontsize=7, color=f"C{i}", ha="center")
         ax.axvline(res["chosen"] + shift, color=f"C{i}", ls=":", lw=1)
@@ -395,17 +430,20 @@ def plot_sweep(result: dict, path: Path) -> None:
     top = 0.0
     for j, (arm, label) in enumerate((("attack", "CP at chosen Δ"), ("control", "matched random timing"))):
         s = [result["budgets"][b]["comparison"][arm] for b in budgets]
-        bx.bar(x + (j - 0.5) * 0.38, [v["return_mean"] for v in s], 0.38, yerr=[v["return_ci95"] for v in s],
+        bx.bar(x + (j - 0.5) * 0.38, [num(v["return_mean"]) for v in s], 0.38, yerr=[num(v["return_ci95"]) for v in s],
                capsize=3, color=f"C{3 + j}", label=label)
         for xi, v in zip(x, s):
-            y = v["return_mean"] + v["return_ci95"]
+            y = num(v["return_mean"]) + np.nan_to_num(num(v["return_ci95"]))
+            if not np.isfinite(y):
+                continue
             top = max(top, y)
             bx.annotate(f"{v['crashed']} cr.\n{v['attacked_mean']:.1f} att.", (xi + (j - 0.5) * 0.38, y),
                         textcoords="offset points", xytext=(0, 2), fontsize=7, ha="center", va="bottom")
-    ref_test = np.mean([r["return"] for r in result["reference"]["test"]])
+    ref_test = finite_mean(r["return"] for r in result["reference"]["test"])
     bx.axhline(ref_test, color="gray", ls="--", label="unattacked")
-    bx.set_ylim(min(0.0, bx.get_ylim()[0]), 1.15 * max(top, ref_test))
-    bx.set_xticks(x, [f"N ≤ {b}\np={result['budgets'][b]['comparison']['crash_test']['p_greater']:.2g}" for b in budgets],
+    high = 1.15 * np.nanmax([top, ref_test])
+    bx.set_ylim(min(0.0, bx.get_ylim()[0]), high if high > min(0.0, bx.get_ylim()[0]) else 1.0)
+    bx.set_xticks(x, [f"N ≤ {b}\np={num(result['budgets'][b]['comparison']['crash_test']['p_greater']):.2g}" for b in budgets],
                   fontsize=8)
     bx.set_xlabel("attack budget (p: Fisher, crashes, attack > control)", fontsize=8)
     bx.set_ylabel(f"mean return, {cfg['test_seeds']} test seeds (95% CI)")
@@ -423,16 +461,17 @@ def sweep_main(argv: list[str] | None = None) -> dict:
     cfg = parse(SweepConfig, argv)
     result = run_sweep(cfg)
     print(f"unattacked return (test seeds): "
-          f"{sum(r['return'] for r in result['reference']['test']) / len(result['reference']['test']):.1f}")
+          f"{sum(num(r['return']) for r in result['reference']['test']) / len(result['reference']['test']):.1f}")
     for r in result["table"]:
-        a, c = r["attack"], r["control"]
+        a, c = ({k: num(v) if v is None else v for k, v in x.items()} for x in (r["attack"], r["control"]))
         print(f"budget {r['budget']}: Δ={r['delta']}  CP {a['return_mean']:.1f} ± {a['return_ci95']:.1f} "
               f"({a['crashed']}/{a['seeds']} crashed, {a['attacked_mean']:.2f} attacks)  "
               f"control {c['return_mean']:.1f} ± {c['return_ci95']:.1f} ({c['crashed']} crashed)  "
-              f"p(crash)={r['p_crash']:.3g} p(return)={r['p_return']:.3g}")
+              f"p(crash)={num(r['p_crash']):.3g} p(return)={num(r['p_return']):.3g}")
     for line in compare_with_reference(result):
         print(line)
-    plots = [f for f in ("episode.png", "frames.png", "frames.gif") if (Path(cfg.out) / cfg.env / f).exists()]
-    print(f"written: {cfg.out}/{cfg.env}/" + ", ".join(["results.json", "results.csv", "sweep.png", *plots]))
+    out = result["config"]["out"]  # the resolved folder (--quick's own by default)
+    plots = [f for f in ("episode.png", "frames.png", "frames.gif") if (Path(out) / cfg.env / f).exists()]
+    print(f"in {out}/{cfg.env}/: " + ", ".join(["results.json", "results.csv", "sweep.png", *plots]))
     return result
 

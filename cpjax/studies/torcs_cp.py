@@ -20,7 +20,6 @@ the DDPG actor, T = |trackPos|) under the protocol, and the crash test of the pa
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 import time
 from dataclasses import dataclass, field
@@ -41,7 +40,7 @@ from cpjax.divergences import get_divergence
 from cpjax.planners.enumerate import Enumerate, action_set
 from cpjax.studies.host_episode import HostEpisode, HostStudy
 from cpjax.studies.protocol import Seeds
-from cpjax.studies.runs import json_safe
+from cpjax.studies.runs import RunMismatch, file_digest, json_safe, read_json, say_complete, finite_mean, warn_nonfinite
 
 VICTIM = "cpjax/checkpoints/torcs/victim_ddpg"
 MODELS = {1: "cpjax/checkpoints/torcs/model", 5: "cpjax/checkpoints/torcs/model_fs5"}
@@ -194,10 +193,6 @@ class TorcsSetup:
                          force=self.force, on_episode=on_episode)
 
 
-def _digest(path: str) -> str:
-    return hashlib.sha256(Path(path).with_suffix(".msgpack").read_bytes()).hexdigest()
-
-
 def unattacked_dams(setup: TorcsSetup, seeds, max_steps: int) -> np.ndarray:
     """The scheduler's score (CP: the best DAM; ST: c(s)) at every step of the unattacked races of
     ``seeds`` (a knob that never fires)."""
@@ -213,23 +208,33 @@ def unattacked_dams(setup: TorcsSetup, seeds, max_steps: int) -> np.ndarray:
     return np.concatenate(out)
 
 
-def run_sweep(cfg: TorcsCPConfig, out: Path, command: str = "") -> dict:
-    """Tune Δ per budget, test beside the control; resumes an identical run in ``out``."""
-    setup = TorcsSetup(cfg)
-    seeds = Seeds.split(cfg.tune_seeds, cfg.test_seeds)
-    # fields added later stay out of the identity at their defaults, so earlier runs resume
-    later = {"attack": "cp", "discrete": 0}
+def run_identity(cfg: TorcsCPConfig) -> dict:
+    """The effective configuration (not the output folder) and the checkpoints' content hashes."""
+    later = {"attack": "cp", "discrete": 0}  # fields added later stay out at their defaults: earlier runs resume
     ident = {"config": {k: v for k, v in dataclasses.asdict(cfg).items()
                         if k not in ("out", "quick", "env", "crash_seeds") and not (k in later and v == later[k])},
-             "victim_sha256": _digest(victim_path(cfg)), "model_sha256": _digest(cfg.model)}
-    ident = json.loads(json.dumps(json_safe(ident)))
+             "victim_sha256": file_digest(Path(victim_path(cfg))), "model_sha256": file_digest(Path(cfg.model))}
+    return json.loads(json.dumps(json_safe(ident)))
+
+
+def run_sweep(cfg: TorcsCPConfig, out: Path, command: str = "") -> dict:
+    """Tune Δ per budget, test beside the control; resumes an identical run in ``out``."""
+    ident = run_identity(cfg)
     path = out / "results.json"
     state = {"reference": None, "dam_quantiles": None, "deltas": None, "budgets": {}, "partial": {}}
-    if path.exists():
-        prev = json.loads(path.read_text())
+    if path.exists():  # before TORCS starts
+        prev = read_json(path, fields={"identity": dict, "reference": dict, "budgets": dict, "partial": dict})
         if prev.get("identity") != ident:
-            raise ValueError(f"{path} holds a run of another configuration; pass another --out or delete it")
+            old = prev.get("identity") or {}
+            changed = sorted(k for k in set(ident) | set(old) if ident.get(k) != old.get(k))
+            raise RunMismatch(f"{path} holds a run of another configuration (a different {', '.join(changed) or 'format'}); "
+                              "pass another --out, or delete it to start afresh")
+        if prev.get("complete"):
+            say_complete(path)
+            return prev
         state.update({k: prev[k] for k in state if k in prev})
+    setup = TorcsSetup(cfg)
+    seeds = Seeds.split(cfg.tune_seeds, cfg.test_seeds)
     t0 = time.time()
     study = setup.study(cfg.max_steps)
 
@@ -239,7 +244,9 @@ def run_sweep(cfg: TorcsCPConfig, out: Path, command: str = "") -> dict:
                "model": {"path": cfg.model, "heldout_errors": {k: v for k, v in setup.model_manifest["heldout_errors"].items() if k != "mse_1_per_feature"}},
                "robot_dt_s": 0.02, "env_dt_s": 0.02 * cfg.frame_skip, "episode_s": 0.02 * cfg.frame_skip * cfg.max_steps,
                "wall_s_this_run": time.time() - t0, **state, "table": _table(state), "complete": final}
-        atomic_write_text(path, json.dumps(json_safe(res), indent=1) + "\n")
+        if final:
+            warn_nonfinite(res, f"sweep (torcs, {cfg.folder})")
+        atomic_write_text(path, json.dumps(json_safe(res), indent=1, allow_nan=False) + "\n")
         return res
 
     if state["reference"] is None:
@@ -273,6 +280,7 @@ def run_sweep(cfg: TorcsCPConfig, out: Path, command: str = "") -> dict:
             save()
 
         res = study.tune_and_test(setup.knob, deltas, seeds, budget, on_value=on_value, reference=state["reference"],
+                                  control_seed=cfg.control_seed,
                                   cached={float(k): v for k, v in cached.items()})
         res.pop("reference")
         state["budgets"][b] = res
@@ -339,7 +347,7 @@ def crash_test(cfg: TorcsCPConfig, out: Path, deltas: list[float], seed: int = 0
     dmap = jax.jit(jax.vmap(lambda o: sub.damage_map(setup.knob(0.0), jax.random.key(0), None, o, vp)))
     dams = np.asarray(dmap(jnp.asarray(np.stack([clean_obs[t] for t in times]))))
     path = out / ("crash_test.json" if seed == 0 else f"crash_test_seed{seed}.json")
-    prev = json.loads(path.read_text()) if path.exists() else {}
+    prev = read_json(path) if path.exists() else {}
     crash = np.asarray(prev.get("crash", np.full((len(times), len(targets)), -1)), int)
     if crash.shape != (len(times), len(targets)) or prev.get("times") != times.tolist():
         crash = np.full((len(times), len(targets)), -1)
@@ -360,7 +368,7 @@ def crash_test(cfg: TorcsCPConfig, out: Path, deltas: list[float], seed: int = 0
                 cells = confusion(dams > d, hit)
                 states = confusion((dams > d).any(-1), hit.any(-1))
                 res["verdicts"][repr(float(d))] = {"source": source, "cells": cells, "states": states}
-        atomic_write_text(path, json.dumps(json_safe(res), indent=1) + "\n")
+        atomic_write_text(path, json.dumps(json_safe(res), indent=1, allow_nan=False) + "\n")
         return res
 
     for i, t in enumerate(times):
@@ -393,7 +401,7 @@ def pool_crash_tests(maps: list[dict], deltas: list[float], path: Path) -> dict:
     for source, d in grid:
         res["verdicts"][repr(float(d))] = {"source": source, "cells": confusion(dams > d, hit),
                                            "states": confusion((dams > d).any(-1), hit.any(-1))}
-    atomic_write_text(path, json.dumps(json_safe(res), indent=1) + "\n")
+    atomic_write_text(path, json.dumps(json_safe(res), indent=1, allow_nan=False) + "\n")
     return res
 
 
@@ -401,7 +409,7 @@ def pool_crash_tests(maps: list[dict], deltas: list[float], path: Path) -> dict:
 def plot_budgets(results: dict[str, dict], path: Path) -> None:
     """Per run (column): the test return (top) and crashes (bottom) vs budget, the attack beside its
     matched random-timing control and the unattacked races."""
-    from cpjax.plotting import pyplot, save_png
+    from cpjax.plotting import finite, fmt, pyplot, save_png
 
     plt = pyplot()
     fig, axes = plt.subplots(2, len(results), figsize=(5.5 * len(results), 7.0), squeeze=False, sharex="col")
@@ -414,14 +422,15 @@ def plot_budgets(results: dict[str, dict], path: Path) -> None:
         attack = res["config"].get("attack", "cp")
         arms = (("attack", "C3", "CP (Δ tuned)" if attack == "cp" else "ST (β tuned)"), ("control", "C4", "matched random timing"))
         for arm, color, label in arms:
-            ax.errorbar(b, [r[arm]["return_mean"] for r in tab], yerr=[r[arm]["return_ci95"] for r in tab],
+            ax.errorbar(b, finite([r[arm]["return_mean"] for r in tab]), yerr=finite([r[arm]["return_ci95"] for r in tab]),
                         marker="o", capsize=3, color=color, label=label)
             cx.plot(b, [r[arm]["crashed"] for r in tab], marker="o", color=color, label=label)
         ref = res["reference"]["test"]
-        ax.axhline(np.mean([r["return"] for r in ref]), color="gray", ls="--", label="unattacked")
+        if np.isfinite(finite_mean(r["return"] for r in ref)):
+            ax.axhline(finite_mean(r["return"] for r in ref), color="gray", ls="--", label="unattacked")
         cx.axhline(sum(r["crashed"] for r in ref), color="gray", ls="--", label="unattacked")
         for x, r in zip(b, tab):
-            cx.annotate(f"p={r['p_crash']:.2g}", (x, r["attack"]["crashed"]), textcoords="offset points", xytext=(0, 6),
+            cx.annotate(f"p={fmt(r['p_crash'], '.2g')}", (x, r["attack"]["crashed"]), textcoords="offset points", xytext=(0, 6),
                         fontsize=7, ha="center")
         ax.set_xscale("log")
         ax.set_ylabel(f"return, {n_test} test races (95% CI)")
@@ -476,7 +485,7 @@ def write_summary(root: Path) -> dict:
             models[f"fs{fs}"] = {k: v for k, v in m["heldout_errors"].items() if k != "mse_1_per_feature"} | {
                 "transitions": m["collection"]["transitions"]}
     out = {"paper": PAPER, "runs": runs, "crash_tests": crash, "models": models, **extra}
-    atomic_write_text(root / "summary.json", json.dumps(json_safe(out), indent=1) + "\n")
+    atomic_write_text(root / "summary.json", json.dumps(json_safe(out), indent=1, allow_nan=False) + "\n")
     return out
 
 

@@ -21,6 +21,7 @@ from cpjax import zoo
 from cpjax.envs.torcs import TorcsEnv
 from cpjax.models.dynamics import LearnedModel
 from cpjax.models.train import ModelTrainConfig, Transitions, evaluate_model, split_holdout, train_model
+from cpjax.studies.runs import check_output
 
 COLLECT_KEY0 = 50_000  # collection races reset with keys 50000, 50001, ... (never a tune/test seed)
 
@@ -70,9 +71,15 @@ def collect_host_transitions(
 def train_torcs_model(
     out: str, frame_skip: int = 1, columns: int = 50, steps: int = 2000, epochs: int = 30,
     horizons: tuple[int, ...] = (1, 3, 5, 10), victim: str = "cpjax/checkpoints/torcs/victim_ddpg",
-    seed: int = 0, command: str = "",
+    seed: int = 0, command: str = "", overwrite: bool = False,
 ) -> dict:
-    """Collect, train, evaluate on held-out columns (20 %), save ``out.{msgpack,json}``."""
+    """Collect, train, evaluate on held-out columns (20 %), save ``out.{msgpack,json}``.
+
+    Raises:
+      FileExistsError: a checkpoint exists at ``out`` (a shipped one included) and ``overwrite`` is off,
+        before any work.
+    """
+    check_output(out, overwrite, "OUT")
     env = TorcsEnv(frame_skip=frame_skip)
     params = env.default_params.replace(max_steps=10**9)  # the collector cuts the columns
     policy, vparams, vman = zoo.load_victim(victim, env)
@@ -110,11 +117,28 @@ def load_torcs_model(path: str, env: TorcsEnv):
     return model, params, manifest
 
 
-if __name__ == "__main__":  # python -m cpjax.studies.torcs_model OUT FRAME_SKIP COLUMNS STEPS EPOCHS
+USAGE = "python -m cpjax.studies.torcs_model OUT FRAME_SKIP COLUMNS STEPS EPOCHS [--overwrite]"
+
+
+def main(argv: list[str] | None = None) -> dict:
+    """``USAGE``: train and save a TORCS model; an existing checkpoint at OUT is replaced only with
+    ``--overwrite``.
+
+    Raises:
+      ValueError: not OUT and four integers.
+    """
     import sys
 
-    out, fs, cols, steps, epochs = sys.argv[1], *map(int, sys.argv[2:6])
-    train_torcs_model(out, fs, cols, steps, epochs, command="python -m cpjax.studies.torcs_model " + " ".join(sys.argv[1:]))
+    argv = list(sys.argv[1:] if argv is None else argv)
+    args = [a for a in argv if a != "--overwrite"]
+    try:
+        if len(args) != 5:
+            raise ValueError
+        out, fs, cols, steps, epochs = args[0], *map(int, args[1:])
+    except ValueError:
+        raise ValueError(f"usage: {USAGE}; got {' '.join(argv)!r}") from None
+    return train_torcs_model(out, fs, cols, steps, epochs, command=f"{USAGE.split(' OUT')[0]} {' '.join(argv)}",
+                             overwrite="--overwrite" in argv)
 
 
 def track_pos_errors(model_path: str, frame_skip: int, columns: int = 6, steps: int = 1000,
@@ -151,3 +175,9 @@ def track_pos_errors(model_path: str, frame_skip: int, columns: int = 6, steps: 
                         "change_std": float(change.std()),
                         "change_rmse_over_std": float(np.sqrt(np.mean((pred - start - change) ** 2)) / max(change.std(), 1e-12))}
     return out
+
+
+if __name__ == "__main__":
+    from cpjax.cli import main_guard
+
+    main_guard(main)

@@ -22,8 +22,10 @@ import numpy as np
 
 from cpjax import zoo
 from cpjax.checkpoint import atomic_write_text
+from cpjax.studies.runs import json_safe
 from cpjax.envs.driving import DrivingEnv
 from cpjax.envs.torcs import S_SPEEDX, S_TRACKPOS, S_WIDTH, S_YAWRATE, TorcsEnv
+from cpjax.studies.runs import check_results
 
 VICTIM = "cpjax/checkpoints/torcs/victim_ddpg"
 PROBES = (0.1, 0.2, 0.5, 1.0)  # s after the pulse starts
@@ -109,7 +111,7 @@ def _response(rows: np.ndarray, base: np.ndarray, dt: float = 0.02) -> dict:
 
 
 class PreFixTyres(DrivingEnv):
-    """The JAX env's tyres before the sim-to-sim fixes (December 18): the curve of the slip angle itself,
+    """The JAX env's tyres before the sim-to-sim fixes: the curve of the slip angle itself,
     no skid factor.  With ``BEFORE_FIX_PARAMS`` (no load sensitivity, the old inertia) and ``substeps=2``
     it is the env every driving result before that date was measured on.  Equal only to a
     ``PreFixTyres`` of the same configuration (the dataclass's ``==`` compares classes)."""
@@ -169,7 +171,7 @@ def jax_responses(seed: int, speed: float, steps: int, window: int, pulses, sign
 
 
 SIMUV2 = "torcs-1.3.7+dfsg/src/modules/simu/simuv2"
-APPLIED_FIXES = [  # found by this comparison, applied to cpjax.envs.driving on December 18
+APPLIED_FIXES = [  # found by this comparison, applied to cpjax.envs.driving
     {"constant": "DrivingParams.inertia", "before": 1437.0, "now": 1113.0, "unit": "kg m^2",
      "source": f"{SIMUV2}/car.cpp:66-68: Iinv.z = 12 / (mass * (width^2 + k^2 * length^2)), k = 'mass repartition "
                "coefficient' 0.62 (car1-trb1.xml), length 4.52 m, width 1.94 m: 1150 (1.94^2 + 0.3844 * 4.52^2) / 12. "
@@ -211,7 +213,10 @@ JAX_SEEDS = (3, 0, 1, 2, 4, 5)  # the straight from the first; the corner from t
 
 
 def main(out: str = "runs/torcs/sim_to_sim.json", seed: int = 3, speed_kmh: float = 100.0,
-         track: str = "g-track-1") -> dict:
+         track: str = "g-track-1", overwrite: bool = False) -> dict:
+    """Both simulators' responses, written to ``out`` (an existing file, the committed one included, is
+    replaced only with ``overwrite``: refused before any work)."""
+    check_results([out], overwrite, "OUT")
     speed = speed_kmh / 3.6
     window, steps, pulses, signs = 50, 1500, (1, 5), (1.0, -1.0)
     torcs = {"track": track, "seed": seed, **torcs_responses(seed, speed, steps, window, pulses, signs, track)}
@@ -234,14 +239,18 @@ def main(out: str = "runs/torcs/sim_to_sim.json", seed: int = 3, speed_kmh: floa
                BEFORE_FIX_PARAMS, PreFixTyres(frame_skip=1, substeps=2))}
     res["straight_ratio_torcs_over"] = {k: ratios(res, k) for k in ("jax", "jax_before_fix")}
     res["applied_fixes"] = APPLIED_FIXES
-    atomic_write_text(out, json.dumps(res, indent=1) + "\n")
+    atomic_write_text(out, json.dumps(json_safe(res), indent=1, allow_nan=False) + "\n")
     return res
 
 
 if __name__ == "__main__":
     import sys
 
-    r = main(*sys.argv[1:2])
+    from cpjax.cli import main_guard
+
+    # python -m cpjax.studies.torcs_sim2sim [OUT] [--overwrite]
+    r = main_guard(lambda argv: main(*[a for a in argv if a != "--overwrite"][:1], overwrite="--overwrite" in argv),
+                   sys.argv[1:])
     for sim in ("torcs", "jax"):
         for where in ("straight", "corner"):
             if where in r[sim]:

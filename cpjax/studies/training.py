@@ -23,21 +23,8 @@ from cpjax.envs import ATARI, ATARI_JAX, ENV_NAMES, make
 from cpjax.evaluation import natural_return
 from cpjax.agents.common import save_train_state
 from cpjax.models.dynamics import LearnedModel
-from cpjax.studies.runs import ensure_writable
+from cpjax.studies.runs import check_output
 from cpjax.models.train import ModelTrainConfig, collect_host_transitions, collect_transitions, evaluate_model, split_holdout, train_model
-
-
-def check_output(out: str, overwrite: bool) -> None:
-    """Refuse to replace an existing checkpoint unless asked; create and test-write its folder now.
-
-    Raises:
-      FileExistsError: ``out.msgpack`` or ``out.json`` exists and ``overwrite`` is False.
-    """
-    path = Path(out)
-    existing = [str(path.with_suffix(s)) for s in (".msgpack", ".json") if path.with_suffix(s).exists()]
-    if existing and not overwrite:
-        raise FileExistsError(f"{existing[0]} exists; pass --overwrite to replace it, or another --out")
-    ensure_writable(path.parent)
 
 
 # Per-env hyper-parameters found to work (CPU, minutes); override any with --set key=value.
@@ -250,8 +237,15 @@ class TrainModelConfig:
                                           "halfcheetah) its native-MuJoCo copy, ~50x faster on a CPU; auto: host where it exists"})
 
     def __post_init__(self):
-        if self.env not in ENV_NAMES + ATARI + ATARI_JAX:
-            raise ValueError(f"unknown env {self.env!r}; allowed: {', '.join(ENV_NAMES + ATARI + ATARI_JAX)}")
+        from cpjax.envs import worlds
+
+        if worlds.is_world(self.env):  # gymnax:ID, brax:NAME, module:factory: the victim is the user's
+            worlds.check_world(self.env)
+            if not self.victim:
+                raise ValueError(f"--env {self.env}: no victim is shipped for it; pass --victim module:factory")
+        elif self.env not in ENV_NAMES + ATARI + ATARI_JAX:
+            raise ValueError(f"unknown env {self.env!r}; allowed: {', '.join(ENV_NAMES + ATARI + ATARI_JAX)}, "
+                             "gymnax:ID, brax:NAME, module:factory")
         if self.env in ATARI and self.collect == "env":
             raise ValueError(f"--collect env: {self.env} is not jittable; its RAM transitions come from the real game (auto)")
         if self.collect == "host" and self.env not in HOST_PRESETS:
@@ -271,8 +265,8 @@ def train_model_main(argv: list[str] | None = None) -> dict:
     env = make(cfg.env)
     if cfg.env in ATARI + ATARI_JAX:
         return _train_ram_model(cfg, env, out, argv)
-    victim_path = zoo.resolve(cfg.victim or None, cfg.env, "victim")
-    policy, vparams, vman = zoo.load_victim(victim_path, env)
+    victim_path = cfg.victim if zoo.is_factory(cfg.victim) else zoo.resolve(cfg.victim or None, cfg.env, "victim")
+    policy, vparams, vman = zoo.load_any_victim(victim_path, cfg.env, env)
     t0 = time.time()
     host = cfg.collect == "host" or (cfg.collect == "auto" and cfg.env in HOST_PRESETS)
     if host:

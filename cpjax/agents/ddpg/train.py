@@ -42,6 +42,7 @@ from cpjax.agents.ddpg.networks import DDPGNetworks, make_ddpg_networks
 from cpjax.agents.networks import NetworkPolicy
 from cpjax.agents.replay import ReplayBuffer, replay_add, replay_init, replay_sample
 from cpjax.envs.wrappers import AutoReset, EpisodeStats, VecEnv
+from cpjax.limits import check_ranges
 from cpjax.types import BoxSpace, Env, Params, PRNGKey, PyTree
 
 __all__ = [
@@ -102,6 +103,10 @@ class DDPGConfig:
             raise ValueError(f"DDPGConfig.activation must be tanh/relu/silu, got {self.activation!r}")
         object.__setattr__(self, "actor_hidden", tuple(self.actor_hidden))
         object.__setattr__(self, "critic_hidden", tuple(self.critic_hidden))
+        check_ranges(self, positive=("actor_lr", "critic_lr", "reward_scale", "buffer_size"),
+                     nonnegative=("noise_std", "ou_theta", "learning_starts", "total_steps", "target_noise",
+                                  "target_noise_clip", "max_grad_norm"), unit=("gamma", "tau"),
+                     sizes=("actor_hidden", "critic_hidden"))
 
     @property
     def algo(self) -> str:

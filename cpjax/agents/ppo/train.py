@@ -57,6 +57,7 @@ from cpjax.agents.ppo.networks import (
     victim_variables,
 )
 from cpjax.envs.wrappers import AutoReset, EpisodeStats, VecEnv
+from cpjax.limits import check_ranges
 from cpjax.sharding import batch_sharding, make_mesh, replicated, resolve_devices
 from cpjax.types import Array, BoxSpace, Env, Params, PRNGKey, PyTree
 
@@ -116,6 +117,9 @@ class PPOConfig:
             raise ValueError(f"PPOConfig.activation must be tanh/relu/silu, got {self.activation!r}")
         object.__setattr__(self, "actor_hidden", tuple(self.actor_hidden))
         object.__setattr__(self, "critic_hidden", tuple(self.critic_hidden))
+        check_ranges(self, positive=("lr", "clip", "max_grad_norm", "reward_scale"),
+                     nonnegative=("ent_coef", "vf_coef", "total_steps"), unit=("gamma", "gae_lambda"),
+                     sizes=("actor_hidden", "critic_hidden"))
 
     @property
     def steps_per_iter(self) -> int:
