@@ -5,6 +5,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -143,9 +144,9 @@ def ensure_writable(folder: Path) -> Path:
     """
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    probe = folder / ".write-test"
-    probe.write_text("ok")
-    probe.unlink()
+    # a name of its own: runs writing to the same folder at once must not remove each other's probe
+    with tempfile.NamedTemporaryFile(dir=folder, prefix=".write-test-"):
+        pass
     return folder
 
 
