@@ -24,7 +24,14 @@ class CheckpointError(ValueError):
 
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
-    """Write ``data`` to ``path`` atomically (temp file in the same folder, then rename)."""
+    """Write ``data`` to ``path`` atomically (temp file in the same folder, then rename).
+
+    In a run over several processes (``cpjax.distributed``) only process 0 writes; the others return.
+    """
+    from cpjax.distributed import is_writer
+
+    if not is_writer():
+        return
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
@@ -61,7 +68,12 @@ def save(path: str | os.PathLike, tree: Any, manifest: dict) -> None:
       manifest: JSON-serialisable metadata.
     """
     blob, meta = _paths(path)
-    atomic_write_bytes(blob, flax.serialization.msgpack_serialize(_to_state(jax.device_get(tree))))
+    from cpjax.distributed import gather, is_writer
+
+    tree = jax.device_get(gather(tree))  # over several processes: a collective, then only process 0 writes
+    if not is_writer():
+        return
+    atomic_write_bytes(blob, flax.serialization.msgpack_serialize(_to_state(tree)))
     atomic_write_text(meta, json.dumps(_jsonable(manifest), indent=2, sort_keys=True, allow_nan=False) + "\n")
 
 

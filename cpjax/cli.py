@@ -263,6 +263,54 @@ VERBS: dict[str, tuple[str, str, str]] = {
 }
 
 
+# verbs that run over several processes (``--processes N`` / ``--coordinator``; cpjax.distributed):
+# verb -> the name of its config dataclass in its module (checked once before any process starts)
+DISTRIBUTED: dict[str, str] = {
+    "sweep": "SweepConfig",
+    "cp-table": "CPTableConfig",
+    "baselines": "CompareBaselinesConfig",
+    "train-victim": "TrainVictimConfig",
+}
+
+
+def _distributed(verb: str, module: str, argv: list[str]) -> list[str]:
+    """The verb's own flags, after the distributed ones took effect: without them, ``argv``; in a
+    supervisor (the ``--processes`` launcher, or a ``--coordinator`` process's), the run's exit code
+    as ``SystemExit``; in the process that runs the verb, this process joined the run and, if the
+    verb splits its batches over devices and no ``--devices`` was given, ``--devices all`` (the
+    global mesh).
+
+    Raises:
+      ValueError: a bad distributed flag, or (before any process starts) a bad flag of the verb.
+    """
+    import dataclasses
+    import importlib
+    import os
+
+    from cpjax import distributed
+
+    dcfg, rest = distributed.split_argv(argv)
+    if not dcfg.active or "-h" in rest or "--help" in rest:
+        return rest
+    cls = getattr(importlib.import_module(module), DISTRIBUTED[verb])
+    if os.environ.get(distributed.CHILD_ENV) != "1":
+        parse(cls, rest)  # bad input: one line and exit 2 here, before any process starts
+        raise SystemExit(distributed.supervise(verb, rest, dcfg))
+    distributed.initialize(dcfg)
+    given = any(a == "--devices" or a.startswith("--devices=") for a in rest)
+    if "devices" in {f.name for f in dataclasses.fields(cls)} and not given:
+        rest = [*rest, "--devices", "all"]
+    return rest
+
+
+def _in_child() -> bool:
+    import os
+
+    from cpjax import distributed
+
+    return os.environ.get(distributed.CHILD_ENV) == "1"
+
+
 def _leave_now(code: int) -> typing.NoReturn:
     """End the process at once, without the interpreter's teardown.
 
@@ -336,13 +384,32 @@ def main(argv: list[str] | None = None) -> None:
         raise SystemExit(2)
     module, function, _ = VERBS[verb]
     sys.argv[0] = f"cpjax {verb}"
+    if verb in DISTRIBUTED:
+        rest = main_guard(lambda args: _distributed(verb, module, args), rest)
     if process:
         _watch_ctrl_c()
+
+    def run(args):
+        try:
+            return getattr(importlib.import_module(module), function)(args)
+        except Exception as e:  # a collective that failed: a peer left (one line, exit 1)
+            from cpjax import distributed
+
+            if distributed.process_count() > 1 and distributed.is_collective_failure(e):
+                distributed.peer_left(e)
+            raise
+
     try:  # the verb's import too: a Ctrl-C during it is an interruption like any other
-        main_guard(lambda args: getattr(importlib.import_module(module), function)(args), rest)
+        main_guard(run, rest)
     except SystemExit as e:
         if process and e.code == 130:
             _leave_now(130)
+        if verb in DISTRIBUTED and e.code == 0 and ("-h" in rest or "--help" in rest):
+            from cpjax import distributed
+
+            print(distributed.help_text())
+        if e.code and _in_child():  # skip JAX's shutdown barrier: the peers may be gone
+            _leave_now(e.code if isinstance(e.code, int) else 1)
         raise
     except KeyboardInterrupt:  # a second Ctrl-C while the first one was being reported
         if process:

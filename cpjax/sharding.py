@@ -42,6 +42,10 @@ def resolve_devices(devices: int | str | None) -> int:
         n = int(devices)
     except (TypeError, ValueError):
         raise ValueError(f"devices must be 'all' or an int >= 1, got {devices!r}") from None
+    if jax.process_count() > 1 and n not in (1, n_avail):
+        raise ValueError(f"devices={devices!r}: over {jax.process_count()} processes a batch is split over every "
+                         f"device of the global mesh; allowed: 'all' ({n_avail}), or 1 (every process runs the "
+                         "whole batch)")
     if not 1 <= n <= n_avail:
         raise ValueError(
             f"devices={devices!r}: need 1 <= devices <= {n_avail} (jax.device_count() on "
@@ -192,8 +196,10 @@ def shard_batched(fn: Callable, mesh: Mesh, in_axes: Sequence[int | None], out_a
 def call_padded(fn: Callable, mesh: Mesh, args: tuple, in_axes: Sequence[int | None], out_axis: Any = 0) -> Any:
     """Calls a :func:`shard_batched` ``fn`` on a batch of any size: pads the batched arguments to a
     multiple of the device count, and drops the padding from the outputs (along ``out_axis``)."""
+    from cpjax.distributed import gather
+
     padded, b = _pad_args(args, in_axes, mesh.devices.size)
-    out = fn(*padded)
+    out = gather(fn(*padded))  # over several processes: every process gets the whole batch's outputs
     if b is None:
         return out
     return jax.tree.map(lambda ax, o: o if ax is None else unpad(o, b, ax), out_axis, out, is_leaf=lambda a: a is None)

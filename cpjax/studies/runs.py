@@ -5,6 +5,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import os
 from pathlib import Path
 
 import numpy as np
@@ -143,7 +144,7 @@ def ensure_writable(folder: Path) -> Path:
     """
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    probe = folder / ".write-test"
+    probe = folder / f".write-test-{os.getpid()}"  # one per process: several may test one folder at once
     probe.write_text("ok")
     probe.unlink()
     return folder
