@@ -38,6 +38,7 @@ from dataclasses import dataclass, field
 from typing import Any, Sequence
 
 CHILD_ENV = "CPJAX_DISTRIBUTED_CHILD"  # set in the process that runs the verb (under a supervisor)
+GRACE_S = 5.0  # once a process failed, how long the supervisor lets the others end on their own
 FAULT = 1  # the exit code of a fault (a peer lost, never joined); bad input stays 2
 
 _STATE = {"process_id": 0, "num_processes": 1}
@@ -159,6 +160,7 @@ def initialize(cfg: DistributedConfig) -> None:
     import jax
 
     jax.config.update("jax_cpu_collectives_implementation", "gloo")
+    _STATE.update(process_id=cfg.process_id, num_processes=cfg.num_processes)
     done = threading.Event()
 
     def deadline() -> None:
@@ -174,7 +176,6 @@ def initialize(cfg: DistributedConfig) -> None:
         heartbeat_timeout_seconds=max(int(cfg.peer_timeout), 2),
     )
     done.set()
-    _STATE.update(process_id=cfg.process_id, num_processes=cfg.num_processes)
 
 
 def fault(message: str) -> None:
@@ -264,15 +265,19 @@ class _Child:
         self.log: list[str] = []
         self.errors: list[str] = []  # its "error: ..." lines, held for the supervisor to choose from
         self.dying = False  # a runtime error line was seen: what follows is its log
-        self.proc = subprocess.Popen(argv, env=env, stdout=subprocess.DEVNULL if quiet_stdout else None,
+        self.stopped = False  # ended by the supervisor (after another's fault): never the cause
+        self.proc = subprocess.Popen(argv, env=env, stdout=subprocess.DEVNULL if quiet_stdout else subprocess.PIPE,
                                      stderr=subprocess.PIPE)
-        self.reader = threading.Thread(target=self._read, daemon=True)
-        self.reader.start()
+        self.readers = [threading.Thread(target=self._read, args=(self.proc.stderr, True), daemon=True)]
+        if not quiet_stdout:  # its table; gloo's connection notes left out
+            self.readers.append(threading.Thread(target=self._read, args=(self.proc.stdout, False), daemon=True))
+        for r in self.readers:
+            r.start()
 
-    def _read(self) -> None:
+    def _read(self, pipe, is_err: bool) -> None:
         debug = bool(os.environ.get("CPJAX_DEBUG"))
         buf = b""
-        fd = self.proc.stderr.fileno()
+        fd = pipe.fileno()
         while True:
             chunk = os.read(fd, 65536)
             if not chunk:
@@ -283,23 +288,24 @@ class _Child:
                 if cut < 0:
                     break
                 seg, buf = buf[:cut + 1], buf[cut + 1:]
-                self._segment(seg.decode("utf-8", "replace"), debug)
+                self._segment(seg.decode("utf-8", "replace"), is_err, debug)
         if buf:
-            self._segment(buf.decode("utf-8", "replace"), debug)
+            self._segment(buf.decode("utf-8", "replace"), is_err, debug)
 
-    def _segment(self, seg: str, debug: bool) -> None:
+    def _segment(self, seg: str, is_err: bool, debug: bool) -> None:
+        to = sys.stderr if is_err else sys.stdout
         line = seg.rstrip("\r\n")
         if _LOG_LINE.match(line):
             self.dying = self.dying or line[0] in "EF"
             self.log.append(line)
         elif _NOISE.match(line) or (self.dying and not line.startswith("error:")):
             self.log.append(line)
-        elif line.startswith("error:"):
+        elif line.startswith("error:") and is_err:
             self.errors.append(line)
             return
         elif self.show:
-            sys.stderr.write(seg)
-            sys.stderr.flush()
+            to.write(seg)
+            to.flush()
             return
         if debug:
             sys.stderr.write(seg)
@@ -329,7 +335,8 @@ def supervise(verb: str, rest: list[str], cfg: DistributedConfig) -> int:
 
     ``--processes N``: N children on this host (process 0 passes its progress on, the others are
     quiet); ``--coordinator``: one child, this process's.  When a child fails, the others get
-    ``cfg.peer_timeout`` s (plus a margin) to stop on their own, then are ended.  Prints one line
+    :data:`GRACE_S` to stop on their own (a survivor's collective fails at once, or the runtime ends
+    it), then are ended.  Prints one line
     for a failed run: the child's own error (a cause, not the consequence ``a peer left`` in the
     others), or how a child ended and why (:func:`_reason`).
     """
@@ -361,12 +368,14 @@ def supervise(verb: str, rest: list[str], cfg: DistributedConfig) -> int:
             time.sleep(0.05)
             if failed_at is None and any(c.ended() not in (None, 0) for c in children):
                 failed_at = time.time()
-            if failed_at is not None and time.time() - failed_at > cfg.peer_timeout + 15:
-                for c in children:  # the others did not stop on their own
+            if failed_at is not None and time.time() - failed_at > GRACE_S:
+                for c in children:  # the others did not stop on their own (a hung one never does)
                     if c.ended() is None:
+                        c.stopped = True
                         c.proc.kill()
         for c in children:
-            c.reader.join(timeout=5)
+            for r in c.readers:
+                r.join(timeout=5)
     finally:
         for s, h in old.items():
             signal.signal(s, h)
@@ -381,7 +390,7 @@ def supervise(verb: str, rest: list[str], cfg: DistributedConfig) -> int:
 def _verdict(children: list[_Child], cfg: DistributedConfig, n: int) -> tuple[str, int]:
     """The one line and exit code of a failed run: the cause among its children's ends."""
     consequence = re.compile(r"a peer process left mid-run|sent no heartbeat|lost the coordinator")
-    failed = [c for c in children if c.ended() != 0]
+    failed = [c for c in children if c.ended() != 0 and not c.stopped] or [c for c in children if c.ended() != 0]
     for c in failed:  # a child's own error that is not a consequence of another's fault
         for e in c.errors:
             if not consequence.search(e):

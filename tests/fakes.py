@@ -146,3 +146,13 @@ class AtStep:
         from cpjax.types import AttackDecision
 
         return AttackDecision(attack=t == params["t"], plan=jnp.ones((1, 1)), score=jnp.float32(0.0))
+
+
+def make_seeded_cliff():
+    """``--env tests.fakes:make_seeded_cliff``: the seeded cliff as a world for the CLI's verbs."""
+    return SeededCliffEnv()
+
+
+def make_zero_victim(env):
+    """``--victim tests.fakes:make_zero_victim``: the do-nothing policy, no parameters."""
+    return ZeroPolicy(env.action_space), {"unused": jnp.zeros(())}
