@@ -19,6 +19,7 @@ nav:
       - The evaluation protocol: concepts/protocol.md
   - Bring your own: bring-your-own.md
   - Retraining: retraining.md
+  - Many processes and hosts: distributed.md
   - Results:
       - Overview: results/index.md
       - Driving (JAX env): results/driving.md

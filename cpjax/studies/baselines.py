@@ -69,6 +69,7 @@ class CompareBaselinesConfig:
     out: str = field(default="runs/baselines", metadata={"help": "output folder (a subfolder per env)"})
     overwrite: bool = field(default=False, metadata={"help": "replace the results of an earlier run in --out (committed ones included)"})
     progress: bool = field(default=True, metadata={"help": "show a progress bar"})
+    devices: str = field(default="1", metadata={"help": "split each batch of seeds over this many devices ('all' or an int)"})
 
     def __post_init__(self):
         if self.env not in ENV_NAMES + ANY_ATARI:
@@ -131,7 +132,8 @@ def run_baselines(cfg: CompareBaselinesConfig) -> dict:
     results, reference, timing = {}, None, {}
     for method in tqdm(methods, desc=f"baselines ({cfg.env})", disable=not cfg.progress):
         sched, pert, hyper, knob, grid, sp, kh, budget = plans[method]
-        study = study_cls(env, env_params, policy, setup.victim_params, sched, pert, hyper, max_steps)
+        study = study_cls(env, env_params, policy, setup.victim_params, sched, pert, hyper, max_steps,
+                          devices=cfg.devices)
         if reference is None:
             reference = {"tune": study.reference(seeds.tune), "test": study.reference(seeds.test)}
         t = time.time()

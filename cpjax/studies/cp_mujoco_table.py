@@ -58,6 +58,7 @@ class CPTableConfig:
     collect_only: bool = field(default=False, metadata={"help": "build the table from the sweeps in --out; run none"})
     out: str = field(default="runs/cp_table", metadata={"help": "output folder (sweeps in OUT/sweep_<predictor>/<task>)"})
     progress: bool = field(default=True, metadata={"help": "show the sweeps' progress bars"})
+    devices: str = field(default="1", metadata={"help": "split each sweep's batches of seeds over this many devices ('all' or an int)"})
     overwrite: bool = field(default=False, metadata={"help": "replace an OUT/table.json of another configuration "
                                                              "(else its rows of tasks not in this run are kept)"})
 
@@ -89,7 +90,8 @@ class CPTableConfig:
                            model=models.get(env, "") if predictor == "model" else "", n=1, m=self.m,
                            deltas=self.deltas, tune_seeds=self.tune_seeds, test_seeds=self.test_seeds,
                            budgets=self.budgets, action_set=self.action_set, perturbation=self.perturbation,
-                           quick=self.quick, out=str(self.sweep_dir(predictor)), progress=self.progress)
+                           quick=self.quick, out=str(self.sweep_dir(predictor)), progress=self.progress,
+                           devices=self.devices)
 
 
 def overrides(entries: tuple[str, ...], envs: tuple[str, ...], what: str) -> dict[str, str]:

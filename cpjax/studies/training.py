@@ -89,6 +89,8 @@ class TrainVictimConfig:
     log_every: int = field(default=0, metadata={"help": "print a progress line every N calls (0: never)"})
     select_every: int = field(default=0, metadata={"help": "ppo-host: every N iterations evaluate on tuning seeds "
                                                            "and keep the best policy (0: keep the last)"})
+    devices: str = field(default="1", metadata={"help": "ppo: data-parallel over this many devices ('all' or an int; "
+                                                    "over several processes, the global mesh)"})
 
     def __post_init__(self):
         if self.env not in ENV_NAMES:
@@ -103,6 +105,8 @@ class TrainVictimConfig:
             raise ValueError(f"--algo ppo-host needs --env one of {', '.join(HOST_PRESETS)}, got {self.env!r}")
         if self.select_every < 0:
             raise ValueError(f"--select-every must be >= 0, got {self.select_every}")
+        if self.devices not in ("1", "all") and self.algo != "ppo":
+            raise ValueError(f"--devices {self.devices}: data-parallel training is --algo ppo's; got --algo {self.algo}")
 
 
 def train_victim_main(argv: list[str] | None = None) -> dict:
@@ -136,7 +140,8 @@ def train_victim_main(argv: list[str] | None = None) -> dict:
         return bool(cfg.max_minutes) and time.time() - t0 > 60 * cfg.max_minutes
 
     trainer, state, history = train(tcfg, env, checkpoint_path=ckpt, checkpoint_every=10, resume=cfg.resume,
-                                    progress=cfg.progress, on_call=on_call)
+                                    progress=cfg.progress, on_call=on_call,
+                                    **({"devices": cfg.devices} if cfg.algo == "ppo" else {}))
     wall = time.time() - t0
     policy, params = export_policy(trainer, state)
     ev = natural_return(env, env.default_params, policy, params, cfg.eval_seeds)
