@@ -87,6 +87,7 @@ def _one_line_fault(proc: subprocess.Popen, since: float, bound: float) -> str:
     return lines[0]
 
 
+@pytest.mark.slow
 @two
 def test_two_processes_equal_one_survive_faults_and_resume(tmp_path):
     one = run_sweep(SweepConfig(**WORLD, out=str(tmp_path / "one"), devices="all", progress=False))
