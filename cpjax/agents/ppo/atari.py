@@ -266,10 +266,13 @@ def train_atari(
     shared = dataclasses.replace(cfg, seed=0, total_steps=cfg.total_steps if cfg.anneal_lr else 1)
     init, act, learn = _cached_functions(shared, GAMES[game].num_actions)
     host: dict = {"env": None, "frames": None, "ret": np.zeros(cfg.num_envs), "len": np.zeros(cfg.num_envs),
-                  "episodes": [], "evals": [], "throughput": []}
+                  "episodes": [], "evals": [], "throughput": [], "devices": []}
 
     def update(state: AtariTrainState):
         if host["env"] is None:  # seeded by the iteration: a resumed run does not replay its start
+            kind = jax.devices()[0].device_kind  # which machine trained from which step on
+            if not host["devices"] or host["devices"][-1][1] != kind:
+                host["devices"].append([int(state.iteration) * cfg.steps_per_iter, kind])
             host["env"] = AtariVectorEnv(game, cfg.num_envs, seed=cfg.seed + int(state.iteration),
                                          num_threads=num_threads, max_steps=cfg.eval_steps)
             host["frames"] = host["env"].reset()
@@ -325,12 +328,13 @@ def train_atari(
         save_train_state(checkpoint_path, s, algo=algo, env_name=env_name, config=cfg,
                          extra={"iteration": it, "env_steps": it * cfg.steps_per_iter, "network": "a3c",
                                 "agent_steps_per_s": _rounded(steps_per_s(s)), "throughput": host["throughput"],
-                                "evals": host["evals"], "episodes": host["episodes"]})
+                                "evals": host["evals"], "episodes": host["episodes"],
+                                "devices": host["devices"]})
 
     def load():
         s, manifest = load_train_state(checkpoint_path, lambda: init(jax.random.key(0)), algo=algo,
                                        env_name=env_name, config=cfg)
-        for k in ("episodes", "evals", "throughput"):
+        for k in ("episodes", "evals", "throughput", "devices"):
             host[k] = list(manifest.get(k, []))
         return s
 
