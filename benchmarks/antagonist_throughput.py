@@ -31,7 +31,7 @@ from cpjax.agents.networks import MLP, NetworkPolicy
 from cpjax.agents.ppo.train import PPOConfig, make_train
 from cpjax.attacks.antagonist import AttackEnv
 from cpjax.checkpoint import atomic_write_text
-from cpjax.cli import main_guard, parse
+from cpjax.config import main_guard, parse
 from cpjax.envs.wrappers import AutoReset, VecEnv
 from cpjax.studies.antagonist import make_env
 from cpjax.studies.runs import check_results, json_safe

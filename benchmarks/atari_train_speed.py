@@ -27,7 +27,7 @@ from cpjax.agents.a2c import A2CConfig
 from cpjax.agents.ppo.atari import ATARI_A2C, ATARI_PPO, A3CNet, train_atari
 from cpjax.agents.ppo.train import PPOConfig
 from cpjax.checkpoint import atomic_write_text
-from cpjax.cli import main_guard, parse
+from cpjax.config import main_guard, parse
 from cpjax.envs.atari import AtariVectorEnv
 from cpjax.studies.runs import check_results
 

@@ -58,7 +58,7 @@ import numpy as np
 from cpjax import zoo
 from cpjax.attacks.critical_point import CPConfig, CPParams, CriticalPoint
 from cpjax.checkpoint import atomic_write_text
-from cpjax.cli import main_guard, parse
+from cpjax.config import main_guard, parse
 from cpjax.divergences import get_divergence
 from cpjax.models.dynamics import SimulatorPredictor
 from cpjax.planners.cem import CEM

@@ -22,7 +22,7 @@ import jax
 import jax.numpy as jnp
 
 from cpjax.agents.ppo.train import PPOConfig, export_policy, make_train
-from cpjax.cli import main_guard, parse
+from cpjax.config import main_guard, parse
 from cpjax.studies.runs import json_safe
 from cpjax.envs.wrappers import TimeLimit
 from cpjax.studies.runs import check_results

@@ -36,7 +36,7 @@ import numpy as np
 from cpjax import zoo
 from cpjax.attacks.critical_point import CPConfig, CPParams, CriticalPoint
 from cpjax.checkpoint import atomic_write_text
-from cpjax.cli import main_guard, parse
+from cpjax.config import main_guard, parse
 from cpjax.studies.runs import check_results, json_safe
 
 FRAMES_TARGET = 8_000_000

@@ -20,7 +20,7 @@ import numpy as np
 
 from cpjax import zoo
 from cpjax.attacks.critical_point import CPParams, CriticalPoint
-from cpjax.cli import parse
+from cpjax.config import parse
 from cpjax.planners.enumerate import vertex_actions
 from cpjax.types import Scored
 

@@ -11,7 +11,7 @@ elsewhere).  See cpjax.studies.baselines.
 
 from __future__ import annotations
 
-from cpjax.cli import main_guard
+from cpjax.config import main_guard
 from cpjax.studies.baselines import baselines_main as main
 
 if __name__ == "__main__":

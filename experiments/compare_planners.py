@@ -11,7 +11,7 @@ See cpjax.studies.planners.
 
 from __future__ import annotations
 
-from cpjax.cli import main_guard
+from cpjax.config import main_guard
 from cpjax.studies.planners import compare_planners_main as main
 
 if __name__ == "__main__":

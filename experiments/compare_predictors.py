@@ -12,7 +12,7 @@ cpjax.studies.compare_predictors.
 
 from __future__ import annotations
 
-from cpjax.cli import main_guard
+from cpjax.config import main_guard
 from cpjax.studies.compare_predictors import compare_predictors_main as main
 
 if __name__ == "__main__":

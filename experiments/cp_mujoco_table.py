@@ -10,7 +10,7 @@ See ``cpjax.studies.cp_mujoco_table``.
 
 from __future__ import annotations
 
-from cpjax.cli import main_guard
+from cpjax.config import main_guard
 from cpjax.studies.cp_mujoco_table import table_main as main
 
 if __name__ == "__main__":

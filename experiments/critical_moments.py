@@ -10,7 +10,7 @@ paper's figure: predicted DAM vs the crash test).  See cpjax.studies.critical_mo
 
 from __future__ import annotations
 
-from cpjax.cli import main_guard
+from cpjax.config import main_guard
 from cpjax.studies.critical_moments import critical_moments_main as main
 
 if __name__ == "__main__":

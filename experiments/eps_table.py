@@ -12,7 +12,7 @@ results.csv and table.md (``--out`` elsewhere).  See cpjax.studies.eps_table.
 
 from __future__ import annotations
 
-from cpjax.cli import main_guard
+from cpjax.config import main_guard
 from cpjax.studies.eps_table import eps_table_main as main
 
 if __name__ == "__main__":

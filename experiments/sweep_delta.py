@@ -13,7 +13,7 @@ See cpjax.studies.sweep.
 
 from __future__ import annotations
 
-from cpjax.cli import main_guard
+from cpjax.config import main_guard
 from cpjax.studies.sweep import sweep_main as main
 
 if __name__ == "__main__":

@@ -14,7 +14,7 @@ See cpjax.studies.antagonist.
 
 from __future__ import annotations
 
-from cpjax.cli import main_guard
+from cpjax.config import main_guard
 from cpjax.studies.antagonist import train_main as main
 
 if __name__ == "__main__":

@@ -10,7 +10,7 @@ saves runs/models/<env>/model.{msgpack,json} unless --out is given (never over a
 
 from __future__ import annotations
 
-from cpjax.cli import main_guard
+from cpjax.config import main_guard
 from cpjax.studies.training import train_model_main as main
 
 if __name__ == "__main__":

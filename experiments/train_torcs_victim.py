@@ -11,7 +11,7 @@ cpjax.studies.torcs_victim.
 
 from __future__ import annotations
 
-from cpjax.cli import main_guard
+from cpjax.config import main_guard
 from cpjax.studies.torcs_victim import train_torcs_victim_main as main
 
 if __name__ == "__main__":

@@ -10,7 +10,7 @@ state is checkpointed under runs/ so an interrupted run resumes with --resume.
 
 from __future__ import annotations
 
-from cpjax.cli import main_guard
+from cpjax.config import main_guard
 from cpjax.studies.training import train_victim_main as main
 
 if __name__ == "__main__":

@@ -170,11 +170,11 @@ def test_antagonist_of_another_victim_and_bad_input_are_refused(toy_run, tmp_pat
 
 
 def test_cli_errors_are_one_line_exit_2(capsys):
-    from cpjax.cli import main_guard
+    from cpjax.config import main_guard
     from cpjax.studies import antagonist as study
 
     def main(argv):
-        from cpjax.cli import parse
+        from cpjax.config import parse
 
         return study.run_budgets(parse(BudgetsConfig, argv))
 

@@ -110,7 +110,7 @@ def test_cp_table_reads_every_override_before_the_first_sweep(capsys, tmp_path):
 
 
 def test_ctrl_c_is_one_line_and_exit_code_130(capsys):
-    from cpjax.cli import main_guard
+    from cpjax.config import main_guard
 
     def interrupted(argv):
         raise KeyboardInterrupt
@@ -127,7 +127,7 @@ def test_the_torcs_victim_is_never_replaced_by_default(capsys):
     assert TorcsVictimConfig().out.startswith("runs/")
     shipped = str(zoo.CHECKPOINTS / "torcs" / "victim_ddpg")
     with pytest.raises(SystemExit) as e:
-        from cpjax.cli import main_guard
+        from cpjax.config import main_guard
 
         main_guard(train_torcs_victim_main, ["--out", shipped])
     err = capsys.readouterr().err.strip()

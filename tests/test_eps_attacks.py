@@ -456,7 +456,7 @@ def test_chunk_cache_reads_back_what_it_kept(tmp_path):
 @pytest.mark.slow
 def test_an_interrupted_task_resumes_at_its_next_batch(tmp_path, monkeypatch):
     import cpjax.studies.eps_table as et
-    from cpjax.cli import parse
+    from cpjax.config import parse
 
     cfg = parse(et.EpsTableConfig, ["--quick", "--envs", "inverted_pendulum", "--eps", "0.1", "--out", str(tmp_path),
                                     "--no-progress"])

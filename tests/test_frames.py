@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from cpjax.cli import main_guard
+from cpjax.config import main_guard
 from cpjax.envs.mujoco_render import FrameRenderer, HeadlessGLUnavailable, headless_backend
 from cpjax.studies.episode_plots import filmstrip_steps, plot_mujoco_episode, write_episode_gif
 from cpjax.studies.frames import FramesConfig, frames_main

@@ -2,7 +2,7 @@
 or prints one line on stderr and exits 2 -- never a traceback -- within a time bound, before any work.
 
 The argument lists are drawn from each verb's real flags (its frozen config dataclass, through
-``cpjax.cli.build_parser``) with values of the right and the wrong types, huge and negative numbers,
+``cpjax.config.build_parser``) with values of the right and the wrong types, huge and negative numbers,
 NaN and inf, empty strings, unknown flags and paths that do not exist or cannot be written.
 
 Each verb runs in-process through ``cpjax.cli.main`` with its *work* replaced by a tripwire: the function
@@ -30,6 +30,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
 from cpjax import cli
+from cpjax import config as config_helpers
 
 BOUND_S = 60.0  # one example, parse to tripwire (the slowest verbs build a MuJoCo env: a few seconds)
 
@@ -234,7 +235,7 @@ TARGETS = _targets()
 
 @pytest.mark.parametrize("verb, lead, config", TARGETS, ids=[" ".join([t[0], *t[1]]) for t in TARGETS])
 def test_any_command_line_exits_0_or_one_line_and_2(workdir, verb, lead, config):
-    parser = cli.build_parser(config)
+    parser = config_helpers.build_parser(config)
     paths = _paths(workdir)
     n = max(SLOW[verb], EXAMPLES // 6) if verb in SLOW else EXAMPLES
 

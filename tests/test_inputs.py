@@ -221,7 +221,7 @@ def test_set_values_are_checked_against_the_field_before_work(capsys, tmp_path, 
 
 def test_set_values_of_the_right_type_are_converted():
     from cpjax.agents.ppo.train import PPOConfig
-    from cpjax.cli import with_overrides
+    from cpjax.config import with_overrides
 
     cfg = with_overrides(PPOConfig, {}, ("total_steps=1e5", "lr=1", "actor_hidden=32", "anneal_lr=true"), "PPO")
     assert (cfg.total_steps, cfg.lr, cfg.actor_hidden, cfg.anneal_lr) == (100_000, 1.0, (32,), True)

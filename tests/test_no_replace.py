@@ -91,7 +91,7 @@ def test_no_resume_refuses_to_replace_an_earlier_run_without_overwrite(tmp_path,
 def test_the_torcs_model_script_refuses_to_replace_a_checkpoint(tmp_path, capsys, argv, earlier):
     """``python -m cpjax.studies.torcs_model OUT ...``: an existing model (a shipped one) needs ``--overwrite``,
     refused before TORCS is started."""
-    from cpjax.cli import main_guard
+    from cpjax.config import main_guard
     from cpjax.studies import torcs_model
 
     (tmp_path / earlier).write_bytes(b"kept")

@@ -170,7 +170,7 @@ def test_study_seeds_sharded_equal_unsharded():
 
 
 def test_sweep_devices_option_does_not_change_the_run_identity():
-    from cpjax.cli import parse
+    from cpjax.config import parse
     from cpjax.studies.sweep import SweepConfig
 
     cfg = parse(SweepConfig, ["--devices", "all"])

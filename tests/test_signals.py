@@ -149,7 +149,7 @@ def test_ctrl_c_inside_a_jax_callback_is_still_exit_130(capsys):
     import jax
     import jax.numpy as jnp
 
-    from cpjax.cli import main_guard
+    from cpjax.config import main_guard
 
     def host(x):
         raise KeyboardInterrupt
@@ -165,7 +165,7 @@ def test_ctrl_c_inside_a_jax_callback_is_still_exit_130(capsys):
 
 
 def test_a_multi_line_error_is_reported_as_one_line(capsys):
-    from cpjax.cli import main_guard
+    from cpjax.config import main_guard
 
     def work(argv):
         raise ValueError("first line\nTraceback (most recent call last):\n  more")

@@ -40,7 +40,7 @@ from cpjax import zoo
 from cpjax.attacks import antagonist as ant_lib
 from cpjax.attacks.cw import CarliniWagner, CWConfig
 from cpjax.checkpoint import atomic_write_text
-from cpjax.cli import parse, with_overrides
+from cpjax.config import parse, with_overrides
 from cpjax.envs import ATARI_JAX, ENV_NAMES, LITERATURE_EPS, MUJOCO, make
 from cpjax.plotting import finite, fmt, pyplot, save_png
 from cpjax.studies.protocol import Seeds, Study, compare_with_control, episode_rows

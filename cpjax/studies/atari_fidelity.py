@@ -36,7 +36,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from cpjax.checkpoint import atomic_write_text
-from cpjax.cli import parse
+from cpjax.config import parse
 from cpjax.studies.runs import check_results, json_safe
 
 GAMES = ("pong", "breakout")

@@ -19,7 +19,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Literal
 
-from cpjax.cli import parse, with_overrides
+from cpjax.config import parse, with_overrides
 from cpjax.studies.training import check_output
 
 GAME_NAMES = ("pong", "breakout")

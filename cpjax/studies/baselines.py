@@ -31,7 +31,7 @@ from cpjax import zoo
 from cpjax.attacks.baselines import EveryStep, RandomTiming, StrategicallyTimed, Uniform
 from cpjax.attacks.critical_point import CPParams
 from cpjax.checkpoint import atomic_write_text
-from cpjax.cli import parse
+from cpjax.config import parse
 from cpjax.divergences import default_deltas
 from cpjax.envs import ENV_NAMES
 from cpjax.studies.host_episode import study_class

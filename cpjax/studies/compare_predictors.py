@@ -35,7 +35,7 @@ from cpjax.attacks.compare import (
 )
 from cpjax.attacks.critical_point import CPConfig
 from cpjax.checkpoint import atomic_write_text
-from cpjax.cli import parse
+from cpjax.config import parse
 from cpjax.envs import MUJOCO
 from cpjax.plotting import pyplot, save_png, finite
 from cpjax.studies.runs import (check_horizons, check_results, device_name, file_digest, json_safe,

@@ -27,7 +27,7 @@ import numpy as np
 
 from cpjax.attacks.critical_point import validate_delta
 from cpjax.checkpoint import atomic_write_text
-from cpjax.cli import parse
+from cpjax.config import parse
 from cpjax.envs import LITERATURE_EPS, MUJOCO
 from cpjax.studies.runs import RunMismatch, read_json, rows_csv, ensure_writable, json_safe
 from cpjax.studies.sweep import SweepConfig, run_sweep

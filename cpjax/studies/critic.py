@@ -21,7 +21,7 @@ import time
 from dataclasses import dataclass, field
 
 from cpjax import limits, zoo
-from cpjax.cli import parse
+from cpjax.config import parse
 from cpjax.envs import make
 from cpjax.studies.runs import json_safe
 from cpjax.studies.training import check_output

@@ -24,7 +24,7 @@ from cpjax import zoo
 from cpjax.attacks.analysis import critical_moment_accuracy, damage_and_crash_maps, trajectory_bytes, victim_trajectory
 from cpjax.attacks.critical_point import CPParams
 from cpjax.checkpoint import atomic_write_text
-from cpjax.cli import parse
+from cpjax.config import parse
 from cpjax.limits import check_memory
 from cpjax.plotting import finite, fmt, pyplot, save_png
 from cpjax.studies.protocol import Seeds

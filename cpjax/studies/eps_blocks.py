@@ -38,7 +38,7 @@ from cpjax import zoo
 from cpjax.attacks.box import obs_box
 from cpjax.attacks.pgd import PGD, EpsHyper, PGDConfig, validate_eps, victim_obs_scale
 from cpjax.checkpoint import atomic_write_text
-from cpjax.cli import parse
+from cpjax.config import parse
 from cpjax.envs import LITERATURE_EPS, make
 from cpjax.envs.mujoco_host import HOST_TASKS, HostMujoco
 from cpjax.planners.enumerate import action_set

@@ -59,7 +59,7 @@ from cpjax.attacks.eps_cp import EpsCPParams, EpsCriticalPoint
 from cpjax.attacks.pgd import PGD, ChoiceHyper, Choice, EpsHyper, PGDConfig, UniformNoise, validate_eps, victim_obs_scale
 from cpjax import checkpoint
 from cpjax.checkpoint import atomic_write_text
-from cpjax.cli import parse
+from cpjax.config import parse
 from cpjax.envs import LITERATURE_EPS, MUJOCO
 from cpjax.studies.cp_mujoco_table import overrides
 from cpjax.studies.protocol import Seeds, compare_with_control, episode_rows, select_best, summarize

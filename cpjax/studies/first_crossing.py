@@ -26,7 +26,7 @@ import numpy as np
 from cpjax import zoo
 from cpjax.attacks.critical_point import validate_delta
 from cpjax.checkpoint import atomic_write_text
-from cpjax.cli import parse
+from cpjax.config import parse
 from cpjax.divergences import default_deltas, get_divergence
 from cpjax.envs import make
 from cpjax.envs.mujoco_host import HOST_TASKS, HostMujoco

@@ -19,7 +19,7 @@ from typing import Literal
 import jax.numpy as jnp
 
 from cpjax.checkpoint import atomic_write_text
-from cpjax.cli import parse
+from cpjax.config import parse
 from cpjax.envs import MUJOCO
 from cpjax.studies.runs import check_horizons, check_results, json_safe, warn_nonfinite
 

@@ -23,7 +23,7 @@ import numpy as np
 from cpjax import zoo
 from cpjax.attacks.critical_point import CPConfig, CPParams, CriticalPoint
 from cpjax.checkpoint import atomic_write_text
-from cpjax.cli import parse
+from cpjax.config import parse
 from cpjax.planners.cem import CEM
 from cpjax.planners.enumerate import Enumerate, RandomShooting, grid_actions, steering_grid
 from cpjax.planners.gradient import GradientPlanner

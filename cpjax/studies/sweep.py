@@ -26,7 +26,7 @@ from tqdm.auto import tqdm
 from cpjax import zoo
 from cpjax.attacks.critical_point import CPParams, validate_delta
 from cpjax.checkpoint import atomic_write_text
-from cpjax.cli import parse
+from cpjax.config import parse
 from cpjax.divergences import default_deltas
 from cpjax.envs import ATARI, ATARI_JAX, MUJOCO
 from cpjax.plotting import pyplot, save_png

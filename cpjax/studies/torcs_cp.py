@@ -35,7 +35,7 @@ from cpjax.attacks.analysis import confusion
 from cpjax.attacks.critical_point import CPConfig, CPParams, CriticalPoint, validate_delta
 from cpjax.attacks.episode import EpisodeConfig
 from cpjax.checkpoint import atomic_write_text
-from cpjax.cli import parse
+from cpjax.config import parse
 from cpjax.divergences import get_divergence
 from cpjax.planners.enumerate import Enumerate, action_set
 from cpjax.studies.host_episode import HostEpisode, HostStudy
@@ -530,6 +530,6 @@ def main(argv: list[str] | None = None) -> dict:
 
 
 if __name__ == "__main__":
-    from cpjax.cli import main_guard
+    from cpjax.config import main_guard
 
     main_guard(main)

@@ -178,6 +178,6 @@ def track_pos_errors(model_path: str, frame_skip: int, columns: int = 6, steps: 
 
 
 if __name__ == "__main__":
-    from cpjax.cli import main_guard
+    from cpjax.config import main_guard
 
     main_guard(main)

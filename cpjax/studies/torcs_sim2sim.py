@@ -246,7 +246,7 @@ def main(out: str = "runs/torcs/sim_to_sim.json", seed: int = 3, speed_kmh: floa
 if __name__ == "__main__":
     import sys
 
-    from cpjax.cli import main_guard
+    from cpjax.config import main_guard
 
     # python -m cpjax.studies.torcs_sim2sim [OUT] [--overwrite]
     r = main_guard(lambda argv: main(*[a for a in argv if a != "--overwrite"][:1], overwrite="--overwrite" in argv),

@@ -200,7 +200,7 @@ def train_torcs_victim_main(argv: list[str] | None = None) -> dict:
     """The ``experiments/train_torcs_victim.py`` command: fine-tune, save, print the summary."""
     import sys
 
-    from cpjax.cli import parse
+    from cpjax.config import parse
 
     cfg = parse(TorcsVictimConfig, argv)
     args = argv if argv is not None else sys.argv[1:]

@@ -18,7 +18,7 @@ from typing import Literal
 import jax
 
 from cpjax import zoo
-from cpjax.cli import parse, parse_overrides, with_overrides
+from cpjax.config import parse, parse_overrides, with_overrides
 from cpjax.envs import ATARI, ATARI_JAX, ENV_NAMES, make
 from cpjax.evaluation import natural_return
 from cpjax.agents.common import save_train_state
