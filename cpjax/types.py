@@ -15,7 +15,8 @@ Conventions used throughout the package:
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Callable, NamedTuple, Protocol, runtime_checkable
+import inspect
+from typing import Any, Callable, ClassVar, NamedTuple, Protocol, runtime_checkable
 
 import flax.struct
 import jax
@@ -218,14 +219,48 @@ class Planner(Protocol):
 
     Lazy planners may ignore ``objective`` (and ``z``); ``objective`` defaults to ``None`` so that
     analysis code can ask for the candidates alone.
+
+    ``protocol_version`` names the version of this protocol a planner was written for
+    (:data:`PLANNER_PROTOCOL`; version 1's ``prepare(key, z)`` had no objective).  A planner may leave
+    it out (its ``prepare``'s signature is then all that is checked); :func:`check_planner`, called by
+    the attack's constructor, refuses another version and a ``prepare`` that cannot take
+    ``(key, z, objective)``.
     """
 
+    protocol_version: ClassVar[int]
     num_candidates: int
     horizon: int
 
     def prepare(self, key: PRNGKey, z: PyTree, objective: Objective | None = None) -> PyTree | Scored: ...
 
     def candidate(self, prepared: PyTree, i: Array) -> Array: ...
+
+
+PLANNER_PROTOCOL = 2  # prepare(key, z, objective=None): the planner receives the attack's objective
+
+
+def check_planner(planner: Any) -> None:
+    """Refuse, in one line, a planner written for another version of :class:`Planner`.
+
+    Raises:
+      ValueError: its ``protocol_version`` is not :data:`PLANNER_PROTOCOL`, or its ``prepare`` cannot be
+        called as ``prepare(key, z, objective)`` (version 1's ``prepare(key, z)``).
+    """
+    name = type(planner).__name__
+    version = getattr(planner, "protocol_version", PLANNER_PROTOCOL)
+    if version != PLANNER_PROTOCOL:
+        raise ValueError(f"planner {name} has protocol_version={version!r}; this cpjax takes version {PLANNER_PROTOCOL}: "
+                         "prepare(key, z, objective=None) (cpjax.types.Planner)")
+    prepare = getattr(planner, "prepare", None)
+    if not callable(prepare):
+        raise ValueError(f"planner {name} has no prepare(key, z, objective=None) (cpjax.types.Planner)")
+    try:
+        inspect.signature(prepare).bind(None, None, None)
+    except TypeError:
+        raise ValueError(f"planner {name}.prepare{inspect.signature(prepare)} is version 1's prepare(key, z); "
+                         f"version {PLANNER_PROTOCOL} planners take prepare(key, z, objective=None) (cpjax.types.Planner)") from None
+    except ValueError:  # a builtin without a signature: nothing to check
+        pass
 
 
 # ------------------------------------------------------------------------------------ perturbations

@@ -28,6 +28,8 @@ from cpjax.types import Scored
 class BangBangThenLocal:
     """All (2^act_dim)^N corner sequences of the box, then ``local`` Gaussian perturbations of the best."""
 
+    protocol_version = 2  # the version of cpjax.types.Planner it follows: prepare(key, z, objective)
+
     def __init__(self, space, horizon: int, local: int = 32, radius: float = 0.25):
         corners = vertex_actions(space)
         self.space, self.horizon, self.local, self.radius = space, horizon, local, radius

@@ -17,7 +17,7 @@ from cpjax.models.dynamics import LearnedModel, SimulatorPredictor
 from cpjax.planners.cem import CEM
 from cpjax.planners.enumerate import Enumerate, RandomShooting, grid_actions
 from cpjax.planners.gradient import GradientPlanner
-from cpjax.types import Planner, Scored
+from cpjax.types import PLANNER_PROTOCOL, Planner, Scored
 
 from fakes import CRITICAL_T, CliffEnv, ZeroPolicy, divergence_x
 
@@ -50,6 +50,8 @@ SIM = CPParams(delta=jnp.float32(0.5), predictor=ENV.default_params)
 class ScoredEnumerate:
     """Enumerate, but scoring every candidate itself with the objective it is handed."""
 
+    protocol_version = PLANNER_PROTOCOL
+
     def __init__(self, inner: Enumerate):
         self.inner, self.horizon, self.num_candidates = inner, inner.horizon, inner.num_candidates
 
@@ -67,6 +69,36 @@ def test_planners_satisfy_the_protocol():
     for p in (Enumerate(grid_actions(SPACE, 3), 2), RandomShooting(SPACE, 2, 4), CEM(SPACE, 2), GradientPlanner(SPACE, 2),
               ScoredEnumerate(Enumerate(grid_actions(SPACE, 3), 2))):
         assert isinstance(p, Planner)
+
+
+class OldPlanner:
+    """A planner of the protocol's version 1: ``prepare(key, z)``, no objective."""
+
+    horizon, num_candidates = 2, 9
+
+    def __init__(self):
+        self.inner = Enumerate(grid_actions(SPACE, 3), 2)
+
+    def prepare(self, key, z):
+        return self.inner.prepare(key, z)
+
+    def candidate(self, prepared, i):
+        return self.inner.candidate(prepared, i)
+
+
+def test_a_planner_of_another_protocol_version_is_refused_at_construction_in_one_line():
+    with pytest.raises(ValueError, match=r"OldPlanner\.prepare\(key, z\) is version 1's prepare\(key, z\)") as e:
+        cliff_cp(OldPlanner(), 2)
+    assert "\n" not in str(e.value)
+    versioned = ScoredEnumerate(Enumerate(grid_actions(SPACE, 3), 2))
+    versioned.protocol_version = 1
+    with pytest.raises(ValueError, match="has protocol_version=1; this cpjax takes version 2"):
+        cliff_cp(versioned, 2)
+    unversioned = OldPlanner()  # no protocol_version: its prepare's signature decides
+    unversioned.prepare = lambda key, z, objective=None: unversioned.inner.prepare(key, z)
+    cliff_cp(unversioned, 2)
+    for p in (Enumerate(grid_actions(SPACE, 3), 2), RandomShooting(SPACE, 2, 4), CEM(SPACE, 2), GradientPlanner(SPACE, 2)):
+        assert p.protocol_version == PLANNER_PROTOCOL == 2
 
 
 @pytest.mark.parametrize("select", ["argmax", "first"])

@@ -37,7 +37,8 @@ import jax
 import jax.numpy as jnp
 
 from cpjax.sharding import AXIS, make_mesh
-from cpjax.types import AttackDecision, Array, Divergence, Objective, Params, Planner, Policy, Predictor, PyTree, Scored
+from cpjax.types import (AttackDecision, Array, Divergence, Objective, Params, Planner, Policy, Predictor, PyTree, Scored,
+                         check_planner)
 
 SELECT_RULES = ("argmax", "first")
 DAM_RULES = ("abs", "increase")  # |T(s') - T(s)| (the paper's), or T(s') - T(s) (only toward danger)
@@ -123,6 +124,7 @@ class CriticalPoint:
         planner: Planner,
     ):
         cfg.validate()
+        check_planner(planner)
         if planner.horizon != cfg.horizon_n:
             raise ValueError(
                 f"the planner's horizon ({planner.horizon}) must equal N (horizon_n={cfg.horizon_n})"

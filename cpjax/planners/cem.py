@@ -13,7 +13,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from cpjax.types import Array, BoxSpace, Objective, PRNGKey, PyTree, Scored
+from cpjax.types import Array, BoxSpace, Objective, PLANNER_PROTOCOL, PRNGKey, PyTree, Scored
 
 
 class CEM:
@@ -29,6 +29,8 @@ class CEM:
       min_std: a floor on the standard deviation, in half-widths (keeps exploring).
       smoothing: weight of the old mean / std in each refit (0: replace them).
     """
+
+    protocol_version = PLANNER_PROTOCOL  # cpjax.types.Planner's version: prepare(key, z, objective)
 
     def __init__(
         self,

@@ -20,13 +20,14 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+from typing import ClassVar
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from cpjax.limits import check_memory
-from cpjax.types import ActionSpace, Array, BoxSpace, DiscreteSpace, Objective, PRNGKey, PyTree, StaticArray
+from cpjax.types import ActionSpace, Array, BoxSpace, DiscreteSpace, Objective, PLANNER_PROTOCOL, PRNGKey, PyTree, StaticArray
 
 
 # ------------------------------------------------------------------------------ per-step action sets
@@ -119,6 +120,8 @@ class Enumerate:
       horizon: N.
     """
 
+    protocol_version: ClassVar[int] = PLANNER_PROTOCOL  # cpjax.types.Planner's version: prepare(key, z, objective)
+
     table: StaticArray
     horizon: int
 
@@ -163,6 +166,8 @@ class Enumerate:
 @dataclasses.dataclass(frozen=True)
 class RandomShooting:
     """K sequences sampled uniformly from the action space, fresh at every decision."""
+
+    protocol_version: ClassVar[int] = PLANNER_PROTOCOL  # cpjax.types.Planner's version: prepare(key, z, objective)
 
     space: ActionSpace
     horizon: int

@@ -19,7 +19,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from cpjax.types import Array, BoxSpace, Objective, PRNGKey, PyTree, Scored
+from cpjax.types import Array, BoxSpace, Objective, PLANNER_PROTOCOL, PRNGKey, PyTree, Scored
 
 
 class GradientPlanner:
@@ -35,6 +35,8 @@ class GradientPlanner:
         receives the *negated* gradient, so it ascends.
       grad: ``reverse`` (``jax.grad``) or ``forward`` (``jax.jacfwd``; for MJX).
     """
+
+    protocol_version = PLANNER_PROTOCOL  # cpjax.types.Planner's version: prepare(key, z, objective)
 
     def __init__(
         self,

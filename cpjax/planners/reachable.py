@@ -21,7 +21,7 @@ from typing import Callable
 import jax
 import jax.numpy as jnp
 
-from cpjax.types import Array, Objective, Planner, PRNGKey, PyTree, Scored
+from cpjax.types import Array, Objective, Planner, PLANNER_PROTOCOL, PRNGKey, PyTree, Scored
 
 
 class Reachable:
@@ -33,6 +33,8 @@ class Reachable:
         perturbation makes the victim take when it aims at ``aims`` (single-instance; vmapped here).
       batch_size: aims reached at once (memory); 0: all K together.
     """
+
+    protocol_version = PLANNER_PROTOCOL  # cpjax.types.Planner's version: prepare(key, z, objective)
 
     def __init__(self, inner: Planner, reach: Callable[[Array], Array], batch_size: int = 0):
         if batch_size < 0:
