@@ -33,8 +33,8 @@ from cpjax.attacks.antagonist import AttackEnv
 from cpjax.checkpoint import atomic_write_text
 from cpjax.config import main_guard, parse
 from cpjax.envs.wrappers import AutoReset, VecEnv
-from cpjax.studies.antagonist import make_env
-from cpjax.studies.runs import check_results, json_safe
+from cpjax.protocol.antagonists import make_env
+from cpjax.protocol.runs import check_results, json_safe
 
 
 @dataclass(frozen=True)

@@ -29,7 +29,7 @@ from cpjax.agents.ppo.train import PPOConfig
 from cpjax.checkpoint import atomic_write_text
 from cpjax.config import main_guard, parse
 from cpjax.envs.atari import AtariVectorEnv
-from cpjax.studies.runs import check_results
+from cpjax.protocol.runs import check_results
 
 
 @dataclass(frozen=True)

@@ -64,7 +64,7 @@ from cpjax.models.dynamics import SimulatorPredictor
 from cpjax.planners.cem import CEM
 from cpjax.planners.enumerate import Enumerate, sampled_actions
 from cpjax.planners.gradient import GradientPlanner
-from cpjax.studies.runs import check_results, json_safe
+from cpjax.protocol.runs import check_results, json_safe
 
 
 @dataclass(frozen=True)
@@ -378,7 +378,7 @@ def bench_episodes(cfg: BenchConfig) -> dict:
     from cpjax.attacks.pgd import PGD, PGDConfig, EpsHyper
     from cpjax.attacks.box import obs_box
     from cpjax.divergences import default_deltas
-    from cpjax.studies.protocol import Study
+    from cpjax.protocol.study import Study
 
     s = zoo.build_cp_attack("driving", predictor="model", n=1, m=3, perturbation="cw")
     seeds = list(range(cfg.episode_seeds))

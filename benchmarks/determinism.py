@@ -48,7 +48,7 @@ def run_sweep(args, out: Path, deterministic: bool) -> tuple[dict, float]:
     env["XLA_FLAGS"] = (flags + (" --xla_gpu_deterministic_ops=true" if deterministic else "")).strip()
     cmd = [sys.executable, "-m", "cpjax", "sweep", "--env", args.env, "--predictor", args.predictor,
            "--budgets", *map(str, args.budgets), "--tune-seeds", str(args.seeds), "--test-seeds", str(args.seeds),
-           "--m", str(args.m), "--out", str(out), "--no-progress", "--no-frames", "--no-resume"]
+           "--horizon-m", str(args.m), "--out", str(out), "--no-progress", "--no-frames", "--no-resume"]
     if args.max_steps:
         cmd += ["--max-steps", str(args.max_steps)]
     t0 = time.perf_counter()
@@ -122,7 +122,7 @@ def main(argv=None) -> None:
         "deterministic_vs_default": compare(runs["det_0"][0], runs["default_0"][0]),
     }
     tmp = out.with_suffix(".json.tmp")
-    from cpjax.studies.runs import json_safe
+    from cpjax.protocol.runs import json_safe
 
     tmp.write_text(json.dumps(json_safe(result), indent=1, allow_nan=False) + "\n")
     tmp.replace(out)

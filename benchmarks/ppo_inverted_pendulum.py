@@ -23,9 +23,9 @@ import jax.numpy as jnp
 
 from cpjax.agents.ppo.train import PPOConfig, export_policy, make_train
 from cpjax.config import main_guard, parse
-from cpjax.studies.runs import json_safe
+from cpjax.protocol.runs import json_safe
 from cpjax.envs.wrappers import TimeLimit
-from cpjax.studies.runs import check_results
+from cpjax.protocol.runs import check_results
 from cpjax.types import BoxSpace
 
 

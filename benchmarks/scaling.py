@@ -37,7 +37,7 @@ from cpjax import zoo
 from cpjax.attacks.critical_point import CPConfig, CPParams, CriticalPoint
 from cpjax.checkpoint import atomic_write_text
 from cpjax.config import main_guard, parse
-from cpjax.studies.runs import check_results, json_safe
+from cpjax.protocol.runs import check_results, json_safe
 
 FRAMES_TARGET = 8_000_000
 
@@ -181,7 +181,7 @@ def bench_cp_mjx(cfg: ScalingConfig, counts: list[int]) -> list[dict]:
 
 def bench_sweep(cfg: ScalingConfig, counts: list[int]) -> list[dict]:
     from cpjax.divergences import default_deltas
-    from cpjax.studies.protocol import Seeds, Study
+    from cpjax.protocol.study import Seeds, Study
 
     s = zoo.build_cp_attack("driving", predictor="model", n=1, m=3, perturbation=cfg.perturbation)
     force = cfg.perturbation == "force"
@@ -213,7 +213,7 @@ def bench_sweep(cfg: ScalingConfig, counts: list[int]) -> list[dict]:
 def bench_ppo(cfg: ScalingConfig, counts: list[int]) -> list[dict]:
     from cpjax.agents.ppo.train import PPOConfig, make_train
     from cpjax.attacks.antagonist import AttackEnv
-    from cpjax.studies.antagonist import make_env
+    from cpjax.protocol.antagonists import make_env
 
     env = make_env(cfg.ppo_env)
     if cfg.ppo_antagonist:

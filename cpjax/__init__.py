@@ -40,8 +40,8 @@ _PUBLIC: dict[str, str] = {
     "AttackParams": "cpjax.attacks.episode",
     "make_episode_fn": "cpjax.attacks.episode",
     # the evaluation protocol
-    "Seeds": "cpjax.studies.protocol",
-    "Study": "cpjax.studies.protocol",
+    "Seeds": "cpjax.protocol.study",
+    "Study": "cpjax.protocol.study",
 }
 
 __all__ = sorted(_PUBLIC)

@@ -7,6 +7,7 @@ mismatched checkpoint fails with a message naming what differs.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import os
@@ -50,6 +51,15 @@ def _paths(path: str | os.PathLike) -> tuple[Path, Path]:
     if p.suffix in (".msgpack", ".json"):
         p = p.with_suffix("")
     return p.with_suffix(".msgpack"), p.with_suffix(".json")
+
+
+def file_digest(path: str | os.PathLike) -> str:
+    """sha256 of a checkpoint's files (``.msgpack`` and ``.json``), so a retrained one never resumes."""
+    path, h = Path(path), hashlib.sha256()
+    for suffix in (".msgpack", ".json"):
+        f = path.with_suffix(suffix)
+        h.update(f.read_bytes() if f.exists() else b"")
+    return h.hexdigest()[:16]
 
 
 def save(path: str | os.PathLike, tree: Any, manifest: dict) -> None:

@@ -40,20 +40,133 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {' '.join(message.split())} (see {self.prog} --help)\n")
 
 
+class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Appends ``(default: X)`` to a help line unless the line already says what its default is."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        help_ = action.help or ""
+        return help_ if "default" in help_.lower() else super()._get_help_string(action)
+
+
+class _Paragraphs(argparse.HelpFormatter):
+    """Wraps each paragraph of the description on its own (a blank line between paragraphs)."""
+
+    def _fill_text(self, text: str, width: int, indent: str) -> str:
+        return "\n\n".join(super(_Paragraphs, self)._fill_text(p, width, indent) for p in text.split("\n\n"))
+
+
+class _Deprecated(argparse.Action):
+    """A hidden old spelling of a flag: does what the flag does, after one line saying the new spelling."""
+
+    def __init__(self, option_strings, dest, canonical: str = "", inner: type = argparse._StoreAction, **kw):
+        super().__init__(option_strings, dest, **kw)
+        self.canonical = canonical
+        self.inner = inner(option_strings, dest, **kw)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        import sys
+
+        new = self.canonical if not (option_string or "").startswith("--no-") else "--no-" + self.canonical[2:]
+        print(f"note: {option_string} is deprecated; use {new}", file=sys.stderr)
+        self.inner(parser, namespace, values, option_string)
+
+
+def flag_of(f: dataclasses.Field) -> str:
+    """A config field's flag: its metadata's ``"flag"``, else ``--field-name``."""
+    return f.metadata.get("flag") or "--" + f.name.replace("_", "-")
+
+
+def flag(config: Any, name: str) -> str:
+    """The flag of field ``name`` of the dataclass (or instance) ``config``: for error messages."""
+    return flag_of(next(f for f in dataclasses.fields(config) if f.name == name))
+
+
+def aliases_of(f: dataclasses.Field) -> tuple[str, ...]:
+    """A field's hidden, deprecated spellings: its metadata's ``"aliases"`` and, when ``"flag"`` renames
+    it, ``--field-name``."""
+    own = "--" + f.name.replace("_", "-")
+    return tuple(dict.fromkeys((*f.metadata.get("aliases", ()), *((own,) if flag_of(f) != own else ()))))
+
+
+def _default(f: dataclasses.Field) -> Any:
+    return f.default if f.default is not dataclasses.MISSING else f.default_factory()  # type: ignore[misc]
+
+
+def _add_field(parser: argparse.ArgumentParser, f: dataclasses.Field, tp: Any, default: Any, help_: str) -> None:
+    """``f``'s flag (and its hidden old spellings) on ``parser``."""
+    name = flag_of(f)
+    if tp is bool:
+        action = parser.add_argument(name, action=argparse.BooleanOptionalAction, default=default, help=help_, dest=f.name)
+        if "default" in help_.lower():  # the action appends "(default: ...)" itself; the line says it already
+            action.help = help_
+        for old in aliases_of(f):
+            parser.add_argument(old, f"--no-{old[2:]}", action=_Deprecated, canonical=name, dest=f.name, nargs=0,
+                                inner=_StoreBool, default=argparse.SUPPRESS, help=argparse.SUPPRESS)
+        return
+    kw = _parser_for(tp)
+    parser.add_argument(name, default=default, help=help_, dest=f.name, **kw)
+    for old in aliases_of(f):
+        parser.add_argument(old, action=_Deprecated, canonical=name, dest=f.name, default=argparse.SUPPRESS,
+                            help=argparse.SUPPRESS, **kw)
+
+
 def build_parser(cls: type, description: str | None = None) -> argparse.ArgumentParser:
-    parser = _Parser(description=description or cls.__doc__, formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    """The parser of the dataclass ``cls``: one flag per field (:func:`flag_of`), each old spelling
+    (:func:`aliases_of`) a hidden alias that still works and says the new one."""
+    parser = _Parser(description=description or cls.__doc__, formatter_class=_HelpFormatter)
     hints = typing.get_type_hints(cls)
     for f in dataclasses.fields(cls):
-        tp = hints[f.name]
-        name = "--" + f.name.replace("_", "-")
-        help_ = f.metadata.get("help", "")
-        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()  # type: ignore[misc]
-        if tp is bool:
-            parser.add_argument(name, action=argparse.BooleanOptionalAction, default=default, help=help_)
-            continue
-        kw = _parser_for(tp)
-        parser.add_argument(name, default=default, help=help_, **kw)
+        _add_field(parser, f, hints[f.name], _default(f), f.metadata.get("help", ""))
     return parser
+
+
+def build_either_parser(primary: type, other: type, other_when: str,
+                        description: str | None = None) -> argparse.ArgumentParser:
+    """One parser for a verb whose flags are ``primary``'s, or ``other``'s where ``other_when`` holds
+    (e.g. ``"--env torcs"``): every field of both once, no defaults filled in (the chosen config's own
+    apply), each help line saying its default and, for ``other``'s own flags, that they are its."""
+    parser = _Parser(description=description or primary.__doc__, formatter_class=_Paragraphs)
+    hints = {**typing.get_type_hints(other), **typing.get_type_hints(primary)}
+    first = {f.name: f for f in dataclasses.fields(primary)}
+    second = {f.name: f for f in dataclasses.fields(other)}
+    for name, f in {**first, **{k: v for k, v in second.items() if k not in first}}.items():
+        help_ = f.metadata.get("help", "")
+        if name not in first:
+            help_ = f"{other_when} only: {help_}"
+        said = "default" in help_.lower()
+        if name in first and name in second and _default(first[name]) != _default(second[name]) and name != "env":
+            help_ += ("" if said else f" (default: {_default(f)})") + f" ({other_when}: {_default(second[name])})"
+        elif not said:
+            help_ += f" (default: {_default(f)})"
+        _add_field(parser, f, hints[name], argparse.SUPPRESS, help_)
+    return parser
+
+
+def parse_either(primary: type, other: type, argv: list[str] | None, use_other: typing.Callable[[dict], bool],
+                 other_when: str, description: str | None = None) -> Any:
+    """Parse ``argv`` with :func:`build_either_parser` into ``other`` where ``use_other(given flags)``,
+    else ``primary``; a flag of the config not chosen is refused in one line.
+
+    Raises:
+      ValueError: a flag the chosen config does not take, naming it and ``other_when``.
+    """
+    given = vars(build_either_parser(primary, other, other_when, description).parse_args(argv))
+    cls = other if use_other(given) else primary
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    foreign = [n for n in given if n not in fields]
+    if foreign:
+        owner = dataclasses.fields(other if cls is primary else primary)
+        flags = [flag_of(f) for f in owner if f.name in foreign]
+        where = f"only with {other_when}" if cls is primary else f"not with {other_when}"
+        raise ValueError(f"{', '.join(flags)}: {'a flag' if len(flags) == 1 else 'flags'} {where}")
+    return _instance(cls, given)
+
+
+class _StoreBool(argparse.Action):
+    """``--x`` stores True, ``--no-x`` False (the inner action of a deprecated boolean spelling)."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        setattr(namespace, self.dest, not (option_string or "").startswith("--no-"))
 
 
 def parse(cls: type[T], argv: list[str] | None = None, description: str | None = None) -> T:
@@ -62,15 +175,21 @@ def parse(cls: type[T], argv: list[str] | None = None, description: str | None =
     Integers must fit a 32-bit JAX integer (seeds: ``0..2**31 - 1``) unless the field's metadata says
     ``"wide": True``.
     """
-    ns = build_parser(cls, description).parse_args(argv)
+    return _instance(cls, vars(build_parser(cls, description).parse_args(argv)))
+
+
+def _instance(cls: type[T], values: dict) -> T:
+    """``cls(**values)``: lists as tuples, integers checked against 32 bits (:func:`parse`)."""
     kwargs = {}
     hints = typing.get_type_hints(cls)
     for f in dataclasses.fields(cls):
-        v = getattr(ns, f.name)
+        if f.name not in values:
+            continue
+        v = values[f.name]
         if get_origin(hints[f.name]) is tuple and v is not None:
             v = tuple(v)
         if not f.metadata.get("wide"):
-            _check_number("--" + f.name.replace("_", "-"), f.name, v)
+            _check_number(flag_of(f), f.name, v)
         kwargs[f.name] = v
     return cls(**kwargs)
 

@@ -204,7 +204,7 @@ def victim_digest(spec: str | Path | None, env_name: str) -> str:
 
     from cpjax.agents import importers
     from cpjax.envs import make
-    from cpjax.studies.runs import file_digest
+    from cpjax.checkpoint import file_digest
 
     if importers.is_spec(spec):  # an imported agent: its files
         return importers.spec_digest(str(spec))
@@ -261,6 +261,16 @@ def load_model(path: str | Path, env: Env) -> tuple[Any, ModelParams, dict]:
         raise CheckpointError(f"model {path} has obs_dim={cfg['obs_dim']}, env {env.name} has {env.obs_dim}")
     model = LearnedModel(env.obs_dim, env.action_space, tuple(cfg["hidden"]))
     params, _ = checkpoint.load(path, model.init_params(jax.random.key(0)))
+    return model, params, manifest
+
+
+def load_torcs_model(path: str, env: Env):
+    """``(model, params, manifest)`` of a TORCS model (:func:`load_model`); refuses one learned at another
+    ``frame_skip`` than the env's (a ``cpjax.envs.torcs.TorcsEnv``)."""
+    model, params, manifest = load_model(path, env)
+    fs = manifest.get("frame_skip")
+    if fs != env.frame_skip:
+        raise ValueError(f"model {path} was learned at frame_skip={fs}, the env has {env.frame_skip}")
     return model, params, manifest
 
 
@@ -367,8 +377,8 @@ def check_work(actions: int, n: int, m: int, limit: int) -> int:
         raise ValueError(
             f"N={n} over {actions} actions per step is {_sci(log_k)} candidate sequences per decision "
             f"(~{_sci(hours)} h per decision on a 2-core CPU), over the limit of "
-            + (f"{limit:.0e}: lower --n or --action-set-size, or pass --max-sequences -1 to run it anyway"
-               if limit >= 0 else "2^63 (a 64-bit index): lower --n or --action-set-size"))
+            + (f"{limit:.0e}: lower --horizon-n or --action-set-size, or pass --max-sequences -1 to run it anyway"
+               if limit >= 0 else "2^63 (a 64-bit index): lower --horizon-n or --action-set-size"))
     return k
 
 

@@ -2,7 +2,7 @@
 
     python experiments/compare_baselines.py                              # driving DDPG victim
     python experiments/compare_baselines.py --env driving-discrete       # adds strategically-timed
-    python experiments/compare_baselines.py --env hopper --budget 3
+    python experiments/compare_baselines.py --env hopper --budgets 3
 
 Each method's knob is chosen on tuning seeds and reported on test seeds beside its matched
 random-timing control.  Writes runs/baselines/<env>/results.json and baselines.png (``--out``

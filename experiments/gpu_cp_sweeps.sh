@@ -16,7 +16,7 @@ tarloop=$!
 pids=()
 for spec in ${RUNS:-hopper:sim walker2d:sim halfcheetah:sim hopper:model walker2d:model halfcheetah:model}; do
   IFS=: read -r env pred <<< "$spec"
-  python3 -m cpjax sweep --env "$env" --predictor "$pred" --budgets 1 2 3 5 10 --m 5 --action-set vertices \
+  python3 -m cpjax sweep --env "$env" --predictor "$pred" --budgets 1 2 3 5 10 --horizon-m 5 --action-set vertices \
     --out "$out/r/sweep_$pred" --no-progress --no-frames ${SWEEP_ARGS:-} > "$out/r/sweep_${env}_$pred.log" 2>&1 &
   pids+=($!)
 done

@@ -1,8 +1,8 @@
 """Train one antagonist (Sun et al. 2020, Algorithm 2) against a victim and measure it under the protocol.
 
-    python experiments/train_antagonist.py --env driving --budget 1
-    python experiments/train_antagonist.py --env hopper --budget 1 --total-steps 8000000
-    python experiments/train_antagonist.py --env driving --budget 2 --mode perturb --resume
+    python experiments/train_antagonist.py --env driving --budgets 1
+    python experiments/train_antagonist.py --env hopper --budgets 1 --total-steps 8000000
+    python experiments/train_antagonist.py --env driving --budgets 2 --mode perturb --resume
 
 PPO trains the antagonist (--mode force: a' imposed, fast; --mode perturb: C&W on every step), with
 its training state checkpointed under --run-dir.  It is saved to

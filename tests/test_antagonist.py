@@ -434,8 +434,8 @@ def test_study_control_places_exactly_the_antagonists_count(cliff):
     at uniformly random times, towards the antagonist's a'; the trained antagonist (one push at t=5)
     beats it on crashes, and a budget-3 antagonist where timing cannot matter does not."""
     from cpjax.agents.ppo.networks import Actor
-    from cpjax.studies.antagonist import evaluate_under_protocol
-    from cpjax.studies.protocol import Seeds
+    from cpjax.protocol.antagonists import evaluate_under_protocol
+    from cpjax.protocol.study import Seeds
 
     env, victim = cliff["env"], cliff["victim"]
     evaluations = {"force": (None, jnp.zeros(())),

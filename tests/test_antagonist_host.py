@@ -9,8 +9,8 @@ import pytest
 from cpjax import zoo
 from cpjax.agents.ppo.train import PPOConfig
 from cpjax.attacks import antagonist as ant_lib
-from cpjax.studies.antagonist_host_env import HostAttackEnv, NumpyVictim, budget_features_np
-from cpjax.studies.antagonist_host import (
+from cpjax.envs.mujoco_host_attack import HostAttackEnv, NumpyVictim, budget_features_np
+from cpjax.agents.ppo.host_antagonist import (
     _NumpyAntagonist, bernoulli_kl, export_host_antagonist, host_evaluate_antagonist, masked_log_prob, spread_logit,
     train_host_antagonist)
 from cpjax.checkpoint import CheckpointError
@@ -94,7 +94,7 @@ def test_perturb_in_the_loop_decides_what_an_attacked_victim_does(hopper):
     their own action; the perturbation is not run on a step without attacks; the ε-bounded PGD of
     ``host_eps_actor`` at ε = 0 leaves the victim's action as it was."""
     from cpjax.attacks.pgd import PGD, EpsHyper, PGDConfig, victim_obs_scale
-    from cpjax.studies.antagonist import host_eps_actor
+    from cpjax.protocol.antagonists import host_eps_actor
 
     env, policy, vp, activation = hopper
     calls = []
@@ -209,7 +209,7 @@ def test_study_backend_host_trains_saves_and_the_mjx_evaluator_runs_it(tmp_path)
     from cpjax.checkpoint import load_manifest
 
     assert load_manifest(path)["train_eps"] == {"eps": 0.075, "pgd_steps": 2, "pgd_step": 0.25}
-    from cpjax.studies.antagonist import prepare
+    from cpjax.protocol.antagonists import prepare
 
     prep = prepare(cfg)
     state = tmp_path / "run/antagonist_hopper_n1_host_eps_s0"

@@ -18,7 +18,7 @@ from cpjax.agents.ppo.train import PPOConfig
 from cpjax.attacks import antagonist as ant_lib
 from cpjax.envs.toy import PointMass
 from cpjax.studies.antagonist import BudgetsConfig, TrainAntagonistConfig, run_budgets
-from cpjax.studies.sweep import RunMismatch
+from cpjax.protocol.sweep import RunMismatch
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -195,7 +195,7 @@ def test_jax_backend_trains_with_the_eps_actor_in_the_loop(toy_run, tmp_path):
                                 eps_steps=2, total_steps=2 * 64 * 32, set=("num_envs=32", "rollout_len=64"),
                                 checkpoints="", out=str(tmp_path / "out"), run_dir=str(tmp_path / "run"))
     assert train.numbers()["eps"] == pytest.approx(0.2) and "eps" not in dataclasses.replace(train, mode="force").numbers()
-    from cpjax.studies.antagonist import prepare
+    from cpjax.protocol.antagonists import prepare
 
     prep = prepare(train)
     from cpjax.attacks.pgd import PGD
@@ -211,7 +211,7 @@ def test_a_kept_evaluation_of_a_replaced_antagonist_is_measured_again_or_refused
     a replaced one again; a replaced one this run does not measure is refused, never kept."""
     import shutil
 
-    from cpjax.studies.runs import file_digest
+    from cpjax.protocol.runs import file_digest
 
     tmp, cfg, _ = toy_run
     shutil.copytree(tmp / "ckpt", tmp_path / "ckpt")
@@ -246,7 +246,7 @@ def test_training_never_replaces_an_antagonist_without_overwrite(toy_run, tmp_pa
     before = target.with_suffix(".msgpack").read_bytes()
     tiny = ["--env", "point_mass", "--victim", cfg.victim, "--total-steps", "64", "--no-progress",
             "--run-dir", str(tmp_path / "run"), "--set", "num_envs=2", "rollout_len=32"]
-    cli_fails(capsys, ["train-antagonist", "--budget", "1", "--out", str(target), "--results", str(tmp_path / "r"), *tiny],
+    cli_fails(capsys, ["train-antagonist", "--budgets", "1", "--out", str(target), "--results", str(tmp_path / "r"), *tiny],
               "pass --overwrite to replace it, or another --out")
     cli_fails(capsys, ["antagonists", "--budgets", "1", "--checkpoints", str(target.parent), "--out", str(tmp_path / "r"),
                        "--no-evaluate", *tiny], "pass --overwrite to replace it, or another --checkpoints")

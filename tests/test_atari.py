@@ -19,7 +19,7 @@ from cpjax.envs import make  # noqa: E402
 from cpjax.envs.atari import OBS_DIM, AtariSimulatorPredictor, pixels, ram_of  # noqa: E402
 from cpjax.envs.atari_ram import RAM_SIZE, breakout_positions, pong_positions  # noqa: E402
 from cpjax.planners.enumerate import Enumerate  # noqa: E402
-from cpjax.studies.host_episode import HostEpisode  # noqa: E402
+from cpjax.attacks.host_episode import HostEpisode  # noqa: E402
 from cpjax.types import DiscreteSpace  # noqa: E402
 
 # the agent's paddle and ball on ALE's RGB screen: colour, rows searched, columns searched

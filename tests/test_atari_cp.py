@@ -59,7 +59,7 @@ def test_cw_on_the_pixel_victim_stays_in_the_frame_box():
 def test_sweep_runs_on_pong_through_the_host_loop(tmp_path):
     """``cpjax sweep --env pong``: the paper's N = M = 2 by default, point-episodes, the protocol's
     tuning / test / control arms, the learned RAM model refused M > N before any work."""
-    from cpjax.studies.sweep import SweepConfig, run_sweep
+    from cpjax.protocol.sweep import SweepConfig, run_sweep
 
     cfg = SweepConfig(env="pong", predictor="sim", victim="test_atari_ram_model:tracker_factory", deltas=(0.0, 1000.0),
                       tune_seeds=1, test_seeds=1, budgets=(2,), perturbation="force", out=str(tmp_path), progress=False,

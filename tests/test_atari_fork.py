@@ -134,8 +134,8 @@ def test_point_episodes_under_jit():
 
 def test_sweep_runs_jitted_on_the_fork(tmp_path):
     """``cpjax sweep --env pong-jax``: the jitted protocol study (not the host loop) on the fork."""
-    from cpjax.studies.protocol import select_best
-    from cpjax.studies.sweep import SweepConfig, run_sweep
+    from cpjax.protocol.study import select_best
+    from cpjax.protocol.sweep import SweepConfig, run_sweep
 
     res = run_sweep(SweepConfig(env="pong-jax", predictor="sim", victim="test_atari_ram_model:tracker_factory",
                                 deltas=(0.0, 1000.0), tune_seeds=2, test_seeds=2, budgets=(2,), perturbation="force",

@@ -37,7 +37,7 @@ def test_each_verb_has_help(capsys, verb):
     (["sweep", "--deltas", "0.1", "-1"], "must be >= 0, got -1.0"),
     (["sweep", "--deltas", "nan"], "must be >= 0, got nan"),
     (["sweep", "--action-set-size", "1"], "action_set_size must be 0 (its default) or >= 2, got 1"),
-    (["sweep", "--n", "4", "--m", "3"], "need 1 <= N <= M, got N=4, M=3"),
+    (["sweep", "--horizon-n", "4", "--horizon-m", "3"], "need 1 <= N <= M, got N=4, M=3"),
     (["sweep", "--env", "pacman"], "unknown env 'pacman'"),
     (["atari-fidelity", "--games", "pacman"], "--games ['pacman']: allowed: pong, breakout"),
     (["baselines", "--ks", "0"], "--ks values must be >= 1"),
@@ -80,7 +80,7 @@ def test_unwritable_output_fails_before_work(capsys, tmp_path):
 
 
 def test_bring_your_own_victim_by_factory(tmp_path, capsys):
-    from cpjax.studies.sweep import SweepConfig, run_sweep
+    from cpjax.protocol.sweep import SweepConfig, run_sweep
 
     res = run_sweep(SweepConfig(victim="examples.byo_victim:make_victim", out=str(tmp_path), tune_seeds=2,
                                 test_seeds=2, budgets=(1,), deltas=(0.05,), max_steps=20, cw_steps=5, cw_search=1,
@@ -94,7 +94,7 @@ def test_bring_your_own_victim_by_factory(tmp_path, capsys):
 
 def test_an_enumeration_too_large_to_finish_is_refused_before_work(capsys, tmp_path):
     # N = 4 on the 201-value steering grid: 1.6e9 sequences per decision, hours each on a CPU
-    err = _fails(capsys, ["sweep", "--n", "4", "--m", "4", "--out", str(tmp_path)],
+    err = _fails(capsys, ["sweep", "--horizon-n", "4", "--horizon-m", "4", "--out", str(tmp_path)],
                  "N=4 over 201 actions per step is 1.6e+09 candidate sequences per decision")
     assert "--max-sequences -1" in err
     from cpjax.zoo import check_work
@@ -132,3 +132,87 @@ def test_the_torcs_victim_is_never_replaced_by_default(capsys):
         main_guard(train_torcs_victim_main, ["--out", shipped])
     err = capsys.readouterr().err.strip()
     assert e.value.code == 2 and "exists; pass --overwrite" in err and len(err.splitlines()) == 1
+
+
+# ------------------------------------------------------------------------------ one vocabulary
+def _verb_configs() -> dict:
+    """verb -> the config dataclass its function parses (``parse(Config, argv)``), plus TORCS' sweep."""
+    import ast
+    import importlib
+    import inspect
+
+    from cpjax.cli import VERBS
+    from cpjax.protocol.torcs_sweep import TorcsCPConfig
+
+    out = {"sweep --env torcs": TorcsCPConfig}
+    for verb, (module, function, _) in VERBS.items():
+        mod = importlib.import_module(module)
+        for node in ast.walk(ast.parse(inspect.getsource(getattr(mod, function)))):
+            if isinstance(node, ast.Call) and getattr(node.func, "id", None) in ("parse", "parse_either"):
+                out[verb] = getattr(mod, node.args[0].id)
+    return out
+
+
+CONFIGS = _verb_configs()
+
+
+def test_one_spelling_for_budgets_and_the_cp_horizons():
+    """The attack budget is ``--budgets`` in every verb, CP's N and M ``--horizon-n`` / ``--horizon-m``;
+    the old spellings (``--budget``, ``--n``, ``--m``) are hidden, never in a help text."""
+    import dataclasses
+
+    from cpjax.config import build_parser, flag_of
+
+    seen = set()
+    for verb, cls in CONFIGS.items():
+        flags = {f.name: flag_of(f) for f in dataclasses.fields(cls)}
+        for name, want in (("budget", "--budgets"), ("budgets", "--budgets"), ("n", "--horizon-n"), ("m", "--horizon-m")):
+            if name in flags:
+                assert flags[name] == want, (verb, name, flags[name])
+                seen.add(name)
+        text = build_parser(cls).format_help()
+        for old in ("--budget ", "--n ", "--m ", "--budget\n"):
+            assert old not in text, (verb, old)
+    assert seen == {"budget", "budgets", "n", "m"}
+
+
+def test_an_old_spelling_still_works_and_says_the_new_one(capsys):
+    from cpjax.config import parse
+    from cpjax.protocol.sweep import SweepConfig
+    from cpjax.studies.baselines import CompareBaselinesConfig
+
+    cfg = parse(SweepConfig, ["--n", "2", "--m", "4", "--budget", "1", "5"])
+    assert (cfg.n, cfg.m, cfg.budgets) == (2, 4, (1, 5))
+    err = capsys.readouterr().err.splitlines()
+    assert err == ["note: --n is deprecated; use --horizon-n", "note: --m is deprecated; use --horizon-m",
+                   "note: --budget is deprecated; use --budgets"]
+    assert parse(CompareBaselinesConfig, ["--budget", "3"]).budget == 3
+    capsys.readouterr()
+    assert parse(CompareBaselinesConfig, ["--budgets", "3"]).budget == 3 and parse(SweepConfig, ["--horizon-n", "2"]).n == 2
+    assert capsys.readouterr().err == ""
+
+
+def test_no_help_line_prints_its_default_twice(capsys):
+    import re
+
+    from cpjax.config import build_parser
+
+    for verb, cls in CONFIGS.items():
+        parser = build_parser(cls)
+        for action in parser._actions:
+            if action.help and action.help != "==SUPPRESS==":
+                text = parser._get_formatter()._get_help_string(action)
+                assert len(re.findall(r"\bdefault\b", text.replace("%(default)s", ""), re.I)) <= 1, (verb, action.dest, text)
+    with pytest.raises(SystemExit):
+        main(["sweep", "--help"])  # one parser: the real TORCS' flags too, each default once
+    text = " ".join(capsys.readouterr().out.split())
+    assert "--frame-skip FRAME_SKIP --env torcs only: robot calls" in text
+    for line in text.split(" --"):
+        assert len(re.findall(r"\(default", line)) <= 1, line
+
+
+def test_sweep_is_one_parser_and_refuses_a_flag_of_the_other_world(capsys):
+    """``cpjax sweep --env torcs`` is the same parser: TORCS' flags are refused without it, and the
+    JAX worlds' flags with it, in one line."""
+    _fails(capsys, ["sweep", "--frame-skip", "5"], "--frame-skip: a flag only with --env torcs")
+    _fails(capsys, ["sweep", "--env", "torcs", "--predictor", "sim"], "--predictor: a flag not with --env torcs")

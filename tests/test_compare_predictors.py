@@ -60,7 +60,7 @@ def test_the_verb_is_listed_and_bad_values_are_named(capsys, tmp_path):
     main(["--help"])
     assert "compare-predictors" in capsys.readouterr().out
     cli_fails(capsys, ["compare-predictors", "--env", "pong"], "unknown env 'pong'")
-    cli_fails(capsys, ["compare-predictors", "--n", "2", "--m", "1"], "need 1 <= N <= M, got N=2, M=1")
+    cli_fails(capsys, ["compare-predictors", "--horizon-n", "2", "--horizon-m", "1"], "need 1 <= N <= M, got N=2, M=1")
     cli_fails(capsys, ["compare-predictors", "--ms", "0"], "every M of --ms must be >= N=1")
     cli_fails(capsys, ["compare-predictors", "--stride", "0"], "--stride must be >= 1")
     blocker = tmp_path / "file"

@@ -414,7 +414,7 @@ def test_quick_table_on_inverted_pendulum(tmp_path, capsys):
 
 
 def test_one_batch_size_serves_every_call_with_little_padding():
-    from cpjax.studies.eps_table import batch_size
+    from cpjax.protocol.eps_task import batch_size
 
     assert batch_size([200, 100], 200) == 100  # no padding, three calls
     assert batch_size([110], 200) == 110  # one call
@@ -435,7 +435,7 @@ def test_the_bar_needs_a_real_drop():
 
 def test_chunk_cache_reads_back_what_it_kept(tmp_path):
     from cpjax.attacks.episode import EpisodeMetrics
-    from cpjax.studies.eps_table import ChunkCache, chunk_key
+    from cpjax.protocol.eps_task import ChunkCache, chunk_key
 
     m = EpisodeMetrics(ret=np.array([1.5, -2.25], np.float32), steps=np.array([3, 4], np.int32),
                        attacked=np.array([0, 2], np.int32), perturb_success=np.array([0, 1], np.int32),
@@ -455,22 +455,23 @@ def test_chunk_cache_reads_back_what_it_kept(tmp_path):
 
 @pytest.mark.slow
 def test_an_interrupted_task_resumes_at_its_next_batch(tmp_path, monkeypatch):
+    import cpjax.protocol.eps_task as task
     import cpjax.studies.eps_table as et
     from cpjax.config import parse
 
     cfg = parse(et.EpsTableConfig, ["--quick", "--envs", "inverted_pendulum", "--eps", "0.1", "--out", str(tmp_path),
                                     "--no-progress"])
-    real_controls = et._controls
+    real_controls = task._controls
 
     def interrupted(*a, **k):
         raise RuntimeError("interrupted")
 
-    monkeypatch.setattr(et, "_controls", interrupted)
+    monkeypatch.setattr(task, "_controls", interrupted)
     with pytest.raises(RuntimeError, match="interrupted"):
         et.run_table(cfg)
     kept = json.loads((tmp_path / "partial.json").read_text())["chunks"]
     assert len(kept) >= 2  # the every-step batch and ε-CP's
-    monkeypatch.setattr(et, "_controls", real_controls)
+    monkeypatch.setattr(task, "_controls", real_controls)
     computed = []
     real_put = et.ChunkCache.put
     monkeypatch.setattr(et.ChunkCache, "put", lambda self, key, m: (computed.append(key), real_put(self, key, m)))

@@ -4,7 +4,7 @@ import json
 import pytest
 
 from cpjax.studies.eps_blocks import EpsBlocksConfig, run_eps_blocks
-from cpjax.studies.runs import RunMismatch
+from cpjax.protocol.runs import RunMismatch
 from fakes import cli_fails
 
 pytest.importorskip("mujoco")

@@ -166,7 +166,7 @@ def test_a_missing_optional_package_is_one_line(monkeypatch):
 
 
 def test_sweep_refuses_a_world_without_victim_or_model():
-    from cpjax.studies.sweep import SweepConfig
+    from cpjax.protocol.sweep import SweepConfig
 
     with pytest.raises(ValueError, match="--victim module:factory"):
         SweepConfig(env="gymnax:CartPole-v1", predictor="sim")
@@ -185,7 +185,7 @@ def test_sweep_refuses_a_world_without_victim_or_model():
 
 
 def test_a_run_identity_names_the_world_and_the_divergence_factory():
-    from cpjax.studies.sweep import SweepConfig, run_identity
+    from cpjax.protocol.sweep import SweepConfig, run_identity
 
     cfg = SweepConfig(env="gymnax:CartPole-v1", predictor="sim", victim="examples.byo_world:make_victim")
     from importlib.metadata import version

@@ -17,7 +17,7 @@ from PIL import Image
 
 from cpjax.config import main_guard
 from cpjax.envs.mujoco_render import FrameRenderer, HeadlessGLUnavailable, headless_backend
-from cpjax.studies.episode_plots import filmstrip_steps, plot_mujoco_episode, write_episode_gif
+from cpjax.protocol.episode_plots import filmstrip_steps, plot_mujoco_episode, write_episode_gif
 from cpjax.studies.frames import FramesConfig, frames_main
 
 # a cart on a rail with a hinged pole: qpos = [cart x, pole angle]
@@ -106,7 +106,7 @@ def test_frames_verb_rejects_bad_input_before_any_work(tmp_path, capsys):
 @pytest.mark.slow
 def test_frames_verb_on_a_short_pendulum_episode(model, tmp_path):
     info = frames_main(["--env", "inverted_pendulum", "--max-steps", "20", "--perturbation", "force",
-                        "--delta", "0", "--budget", "2", "--columns", "4", "--out", str(tmp_path)])
+                        "--delta", "0", "--budgets", "2", "--columns", "4", "--out", str(tmp_path)])
     out = tmp_path / "inverted_pendulum"
     assert Image.open(out / "frames.png").size == tuple(info["size"])
     assert Image.open(out / "frames.gif").n_frames == info["gif_frames"]

@@ -45,7 +45,7 @@ def _trip(*args, **kwargs):
 
 # verb -> where its work starts (module, attribute); everything called before these runs for real
 TRIPWIRES: dict[str, list[tuple[str, str]]] = {
-    "sweep": [("cpjax.studies.sweep", "tqdm"), ("cpjax.studies.torcs_cp", "run_sweep")],
+    "sweep": [("cpjax.protocol.sweep", "tqdm"), ("cpjax.protocol.torcs_sweep", "run_sweep")],
     "baselines": [("cpjax.studies.baselines", "tqdm")],
     "critical-moments": [("cpjax.studies.critical_moments", "tqdm")],
     "train-victim": [("cpjax.agents.ppo.train", "train"), ("cpjax.agents.ddpg.train", "train"),
@@ -60,8 +60,8 @@ TRIPWIRES: dict[str, list[tuple[str, str]]] = {
     "compare-predictors": [("cpjax.studies.compare_predictors", "trajectory_states")],
     "compare-planners": [("cpjax.studies.planners", "compare_case")],
     "first-crossing": [("cpjax.studies.first_crossing", "best_dams")],
-    "frames": [("cpjax.studies.episode_plots", "record_episodes")],
-    "cp-table": [("cpjax.studies.sweep", "tqdm")],
+    "frames": [("cpjax.protocol.episode_plots", "record_episodes")],
+    "cp-table": [("cpjax.protocol.sweep", "tqdm")],
     "eps-table": [("cpjax.studies.eps_table", "run_task")],
     "eps-blocks": [("cpjax.studies.eps_blocks", "tqdm")],
     "atari-fidelity": [("cpjax.studies.atari_fidelity", "play_ale")],
@@ -130,7 +130,8 @@ def _option(action: argparse.Action, paths: list[str]) -> st.SearchStrategy[list
 
 
 def argument_lists(parser: argparse.ArgumentParser, paths: list[str]) -> st.SearchStrategy[list[str]]:
-    real = [a for a in parser._actions if a.option_strings and a.dest != "help"]
+    real = [a for a in parser._actions if a.option_strings and a.dest != "help"
+            and a.help != argparse.SUPPRESS]  # not the hidden old spellings
     junk = st.sampled_from([["--nope"], ["--nope", "1"], ["stray"], ["--"], ["-x"], ["--help"]])
     # mostly real flags; junk (unknown flags, stray words, --help) in one draw of sixteen
     options = {a.dest: _option(a, paths) for a in real}
@@ -209,7 +210,7 @@ def workdir(tmp_path_factory):
 
 def _targets():
     """(verb, fixed leading args, the config class whose flags are drawn) for every verb."""
-    from cpjax.studies.torcs_cp import TorcsCPConfig
+    from cpjax.protocol.torcs_sweep import TorcsCPConfig
 
     out = []
     for verb, (module, function, _) in cli.VERBS.items():
@@ -225,8 +226,8 @@ def _config_of(module: str, function: str) -> type:
     mod = importlib.import_module(module)
     src = inspect.getsource(getattr(mod, function))
     for node in ast.walk(ast.parse(src)):
-        if isinstance(node, ast.Call) and getattr(node.func, "id", None) == "parse":
-            return getattr(mod, node.args[0].id)
+        if isinstance(node, ast.Call) and getattr(node.func, "id", None) in ("parse", "parse_either"):
+            return getattr(mod, node.args[0].id)  # parse_either: the first config (sweep's; TORCS' is drawn below)
     raise AssertionError(f"{module}.{function} does not call parse(Config, argv)")
 
 
@@ -254,7 +255,7 @@ def test_any_command_line_exits_0_or_one_line_and_2(workdir, verb, lead, config)
 
 
 @pytest.mark.parametrize("argv", [
-    ["sweep", "--n", "x"], ["sweep", "--nope"], ["sweep", "--deltas"], ["sweep", "--n", "4", "--m", "3"],
+    ["sweep", "--horizon-n", "x"], ["sweep", "--nope"], ["sweep", "--deltas"], ["sweep", "--horizon-n", "4", "--horizon-m", "3"],
     ["train-victim", "--env", "nope"], ["sweep", "--out", UNWRITABLE],
 ])
 def test_the_tripwire_harness_sees_exit_2(workdir, argv):
@@ -269,8 +270,8 @@ def test_accepted_input_reaches_the_tripwire(workdir):
     assert o.kind == "work", o
 
 
-@pytest.mark.parametrize("args", [["sweep", "--n", "x"], ["train-critic", "--num-envs", "0"],
-                                  ["compare-predictors", "--n", "5", "--m", "2"]])
+@pytest.mark.parametrize("args", [["sweep", "--horizon-n", "x"], ["train-critic", "--num-envs", "0"],
+                                  ["compare-predictors", "--horizon-n", "5", "--horizon-m", "2"]])
 def test_the_real_command_prints_one_line(args, tmp_path):
     # through a real process: import-time warnings and native libraries' logs must not add lines
     import subprocess

@@ -1,4 +1,4 @@
-"""The Python-loop attacked episode (cpjax.studies.host_episode) against the jitted driver.
+"""The Python-loop attacked episode (cpjax.attacks.host_episode) against the jitted driver.
 
 On the JAX driving env both must give the same rows for the same seeds: CP with the learned model,
 its matched random-timing control and a random-timing rule, in force mode and with C&W.
@@ -13,8 +13,8 @@ import pytest
 from cpjax import zoo
 from cpjax.attacks.baselines import RandomTiming
 from cpjax.attacks.critical_point import CPParams
-from cpjax.studies.host_episode import HostStudy
-from cpjax.studies.protocol import Study, episode_rows
+from cpjax.protocol.host import HostStudy
+from cpjax.protocol.study import Study, episode_rows
 
 SEEDS = [0, 1, 2]
 STEPS = 40

@@ -74,7 +74,7 @@ def one_gib(monkeypatch):
     (["train-victim", "--set", "num_envs=99999999999"], "--set num_envs=99999999999 is out of range"),
     (["train-victim", "--set", "buffer_size=4000000000"], "--set buffer_size=4000000000 is out of range"),
     (["train-victim", "--set", "buffer_size=1000000000"], "a replay buffer of 1000000000 transitions needs ~"),
-    (["sweep", "--n", "2147483647", "--m", "2147483647", "--max-steps", "2147483647"],
+    (["sweep", "--horizon-n", "2147483647", "--horizon-m", "2147483647", "--max-steps", "2147483647"],
      "N=2147483647 over 201 actions per step is 1.4e+4946075869 candidate sequences"),
     (["antagonists", "--gate-seeds", "100000000"], "100000000 tuning and 1 test seeds needs ~18.6 GiB"),
     (["compare-planners", "--scale", "2147483647"], "random shooting for 1099511627264 candidate sequences"),
@@ -111,7 +111,7 @@ def test_an_enumeration_is_counted_before_its_action_set_is_built(capsys, tmp_pa
         raise AssertionError("the action set was built before the count was checked")
 
     monkeypatch.setattr(enum, "steering_grid", never)
-    cli_fails(capsys, ["sweep", "--n", "3", "--m", "3", "--action-set-size", "1000", "--out", str(tmp_path)],
+    cli_fails(capsys, ["sweep", "--horizon-n", "3", "--horizon-m", "3", "--action-set-size", "1000", "--out", str(tmp_path)],
               "N=3 over 1000 actions per step is 1e+09 candidate sequences")
 
 
@@ -252,7 +252,7 @@ def _png(path) -> bool:
 
 
 def test_the_antagonists_figure_and_table_are_drawn_from_a_result_with_nulls(tmp_path):
-    from cpjax.studies.antagonist import markdown, plot
+    from cpjax.protocol.antagonists import markdown, plot
 
     row = {"budget": 1, "evaluation": "force", "return_mean": None, "return_ci95": None, "crashed": 0, "seeds": 2,
            "attacked_mean": None, "perturb_success_rate": None, "control_return_mean": 5.0, "control_return_ci95": INF,
@@ -300,7 +300,7 @@ def test_the_eps_blocks_and_first_crossing_figures_are_drawn_from_nulls(tmp_path
 
 
 def test_the_torcs_budgets_figure_is_drawn_from_nulls(tmp_path):
-    from cpjax.studies.torcs_cp import plot_budgets
+    from cpjax.protocol.torcs_report import plot_budgets
 
     arm = {"return_mean": None, "return_ci95": None, "crashed": 1}
     res = {"table": [{"budget": 1, "attack": arm, "control": {**arm, "return_mean": 2.0}, "p_crash": None}],

@@ -14,21 +14,52 @@ from cpjax import divergences as dv
 from cpjax.attacks.box import obs_box
 
 PACKAGE = Path(__file__).resolve().parents[1] / "cpjax"
-UPPER = ("cpjax.studies", "cpjax.zoo", "cpjax.cli", "experiments")  # the floors above the library
+LOWEST = ("limits.py", "factories.py", "config.py")  # below every floor: they import (almost) nothing of cpjax
 LIBRARY = ("attacks", "agents", "envs", "models", "planners", "divergences.py", "types.py",
-           "checkpoint.py", "evaluation.py", "plotting.py", "sharding.py", "limits.py", "factories.py")
+           "checkpoint.py", "evaluation.py", "plotting.py", "sharding.py")
+# each floor and the floors above it, which it may never import (docs/architecture.md)
+ABOVE = {
+    "library": ("cpjax.zoo", "cpjax.protocol", "cpjax.studies", "cpjax.cli", "experiments"),
+    "zoo": ("cpjax.protocol", "cpjax.studies", "cpjax.cli", "experiments"),
+    "protocol": ("cpjax.studies", "cpjax.cli", "experiments"),
+    "studies": ("cpjax.cli", "experiments"),
+}
+
+
+def _module_of(path: Path) -> str:
+    rel = path.relative_to(PACKAGE.parent).with_suffix("")
+    parts = rel.parts[:-1] if rel.name == "__init__" else rel.parts
+    return ".".join(parts)
+
+
+def _imports_in(tree: ast.AST, package: str = "cpjax") -> set[str]:
+    """Every module ``tree`` imports: at the top, inside any function or class body (``ast.walk`` visits
+    them all), relative imports resolved against the ``package`` the file is in, and
+    ``importlib.import_module`` / ``__import__`` called on a string."""
+    names = set()
+    package = package.split(".")
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                base = ".".join(package[:len(package) - node.level + 1] + ([base] if base else []))
+            names.add(base)
+            names.update(f"{base}.{a.name}" for a in node.names)
+        elif isinstance(node, ast.Call):
+            f = node.func
+            fname = f.attr if isinstance(f, ast.Attribute) else getattr(f, "id", "")
+            if fname in ("import_module", "__import__") and node.args and isinstance(node.args[0], ast.Constant) \
+                    and isinstance(node.args[0].value, str):
+                names.add(node.args[0].value)
+    return names
 
 
 def _imports(path: Path) -> set[str]:
     """Every module ``path`` imports, at the top or inside a function."""
-    names = set()
-    for node in ast.walk(ast.parse(path.read_text())):
-        if isinstance(node, ast.Import):
-            names.update(a.name for a in node.names)
-        elif isinstance(node, ast.ImportFrom) and node.module and not node.level:
-            names.add(node.module)
-            names.update(f"{node.module}.{a.name}" for a in node.names)
-    return names
+    package = _module_of(path) if path.name == "__init__.py" else _module_of(path).rpartition(".")[0]
+    return _imports_in(ast.parse(path.read_text()), package)
 
 
 def _files(*parts: str) -> list[Path]:
@@ -39,13 +70,72 @@ def _files(*parts: str) -> list[Path]:
     return out
 
 
+def _bad(names: set[str], forbidden: tuple[str, ...]) -> list[str]:
+    return sorted(m for m in names if any(m == x or m.startswith(x + ".") for x in forbidden))
+
+
 def _offenders(files: list[Path], forbidden: tuple[str, ...]) -> list[str]:
-    return [f"{f.relative_to(PACKAGE.parent)} imports {m}" for f in files for m in sorted(_imports(f))
-            if any(m == x or m.startswith(x + ".") for x in forbidden)]
+    return [f"{f.relative_to(PACKAGE.parent)} imports {m}" for f in files for m in _bad(_imports(f), forbidden)]
 
 
-def test_the_library_never_imports_studies_the_zoo_or_the_cli():
-    assert _offenders(_files(*LIBRARY), UPPER) == []
+def test_the_detector_sees_imports_inside_functions_relative_ones_and_by_name():
+    for source in ("def f():\n    from cpjax.studies.sweep import sweep_main", "class A:\n    def m(self):\n        import cpjax.cli",
+                   "from ..studies import sweep", "from ..cli import main", "importlib.import_module('cpjax.studies.sweep')",
+                   "def f():\n    return __import__('cpjax.cli')"):
+        assert _bad(_imports_in(ast.parse(source), "cpjax.protocol"), ("cpjax.studies", "cpjax.cli")), source
+    for source in ("from cpjax.protocol.study import Study", "from . import stats", "import_module(name)"):
+        assert not _bad(_imports_in(ast.parse(source), "cpjax.protocol"), ("cpjax.studies", "cpjax.cli")), source
+
+
+def test_the_library_never_imports_the_zoo_the_protocol_the_studies_or_the_cli():
+    assert _offenders(_files(*LIBRARY), ABOVE["library"]) == []
+
+
+def test_the_zoo_never_imports_the_protocol_the_studies_or_the_cli():
+    assert _offenders(_files("zoo.py"), ABOVE["zoo"]) == []
+
+
+def test_the_protocol_never_imports_a_verb_or_the_cli():
+    assert _offenders(_files("protocol"), ABOVE["protocol"]) == []
+
+
+def test_no_verb_imports_the_cli_or_another_verb():
+    """Verbs compose the floors below them; what two verbs share lives on a floor (``cpjax.protocol``,
+    ``cpjax.config``), never in one of them."""
+    verbs = _files("studies")
+    assert _offenders(verbs, ABOVE["studies"]) == []
+    assert [f"{f.relative_to(PACKAGE.parent)} imports {m}" for f in verbs for m in _bad(_imports(f), ("cpjax.studies",))
+            if m != _module_of(f) and not m.startswith(_module_of(f) + ".")] == []
+
+
+def _verb_table() -> dict:
+    """``cli.VERBS`` read off cli.py's source (importing nothing)."""
+    tree = ast.parse((PACKAGE / "cli.py").read_text())
+    for node in tree.body:
+        if isinstance(node, ast.AnnAssign) and getattr(node.target, "id", "") == "VERBS":
+            return ast.literal_eval(node.value)
+    raise AssertionError("cli.py has no VERBS table")
+
+
+def test_the_verb_table_points_into_the_studies_and_the_cli_imports_only_the_lowest_floor():
+    table = _verb_table()
+    assert len(table) >= 15
+    for verb, (module, function, _) in table.items():
+        assert module.startswith("cpjax.studies."), (verb, module)
+        path = PACKAGE.parent / (module.replace(".", "/") + ".py")
+        defined = {n.name for n in ast.parse(path.read_text()).body if isinstance(n, ast.FunctionDef)}
+        assert function in defined, (verb, module, function)
+    assert _bad(_imports(PACKAGE / "cli.py"), ("cpjax",)) == _bad(_imports(PACKAGE / "cli.py"), ("cpjax.config",)) != []
+
+
+def test_the_studies_hold_only_verbs():
+    """Every module of ``cpjax/studies/`` is a verb of the table, a ``python -m`` command or a script's
+    command (``experiments/``): nothing reusable (a trainer, an env, an episode driver) hides among them."""
+    commands = {m for m, _, _ in _verb_table().values()}
+    commands |= {m for p in (PACKAGE.parent / "experiments").glob("*.py") for m in _imports(p)}
+    others = [f.name for f in _files("studies") if f.name != "__init__.py" and _module_of(f) not in commands
+              and 'if __name__ == "__main__":' not in f.read_text()]
+    assert others == []
 
 
 def test_attacks_know_no_concrete_env():
@@ -142,5 +232,7 @@ def test_reward_divergences_are_minus_brax_reward_read_off_the_observation():
 
 
 def test_the_lowest_floor_imports_nothing_of_cpjax():
-    """``limits`` (size checks) and ``factories`` (users' factories) sit below every floor that uses them."""
+    """``limits`` (size checks), ``factories`` (users' factories) and ``config`` (parsing, overrides) sit
+    below every floor that uses them; ``config`` checks numbers with ``limits``."""
     assert _offenders(_files("limits.py", "factories.py"), ("cpjax",)) == []
+    assert _offenders(_files("config.py"), ("cpjax",)) == _offenders(_files("config.py"), ("cpjax.limits",)) != []

@@ -135,7 +135,7 @@ def test_native_predictor_forks_like_the_host_copy_and_cp_scores_them(mjx_envs):
     from cpjax.divergences import hopper_fall
     from cpjax.models.native import NativeMujocoPredictor
     from cpjax.planners.enumerate import Enumerate, grid_actions
-    from cpjax.studies.sweep import SweepConfig
+    from cpjax.protocol.sweep import SweepConfig
 
     env = mjx_envs["hopper"]
     p = env.default_params

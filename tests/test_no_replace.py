@@ -6,7 +6,7 @@ from __future__ import annotations
 import pytest
 
 from fakes import cli_fails
-from cpjax.studies import runs
+from cpjax.protocol import runs
 
 # verb, its flags, the file of an earlier run it would replace (relative to --out's folder)
 CASES = [
@@ -69,7 +69,7 @@ def test_no_resume_refuses_to_replace_an_earlier_run_without_overwrite(tmp_path,
 
     from cpjax.cli import VERBS
 
-    module = importlib.import_module(VERBS[verb][0])
+    module = importlib.import_module({"sweep": "cpjax.protocol.sweep"}.get(verb, VERBS[verb][0]))  # where its work is
     earlier = tmp_path / rel
     earlier.parent.mkdir(parents=True, exist_ok=True)
     earlier.write_bytes(b"not even JSON\n")

@@ -12,8 +12,8 @@ from cpjax.attacks.baselines import MatchedTiming, RandomTiming, matched_starts
 from cpjax.attacks.critical_point import CPConfig, CPParams, CriticalPoint
 from cpjax.models.dynamics import SimulatorPredictor
 from cpjax.planners.enumerate import Enumerate, grid_actions
-from cpjax.studies.protocol import Seeds, Study, compare_with_control, select_best
-from cpjax.studies.stats import fisher_exact, mean_ci, sign_flip_test
+from cpjax.protocol.study import Seeds, Study, compare_with_control, select_best
+from cpjax.protocol.stats import fisher_exact, mean_ci, sign_flip_test
 from cpjax.types import BoxSpace
 
 from fakes import CRITICAL_T, CliffEnv, ZeroPolicy, divergence_x
@@ -126,7 +126,7 @@ def test_timing_that_cannot_matter_gives_no_significant_difference():
     ref = study.reference(seeds.test)
     params = RandomTiming.make_params(0.2)
     attack = study.run("attack", seeds.test, params, 3)
-    from cpjax.studies.protocol import episode_rows
+    from cpjax.protocol.study import episode_rows
 
     rows = episode_rows(attack, seeds.test)
     control = study.control(rows, ref, params)

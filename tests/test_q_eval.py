@@ -239,7 +239,7 @@ def test_a_run_made_before_the_critic_says_how_to_resume_it(tmp_path):
     import json
 
     from cpjax.studies.eps_table import EpsTableConfig, prepare_output
-    from cpjax.studies.runs import RunMismatch
+    from cpjax.protocol.runs import RunMismatch
 
     cfg = EpsTableConfig(envs=("hopper",), out=str(tmp_path))
     task = {"eps": [0.075], "deltas": [0.1], "victim_sha256": "v", "model_sha256": "m"}

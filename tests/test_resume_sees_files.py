@@ -10,8 +10,8 @@ import shutil
 import pytest
 
 from cpjax import zoo
-from cpjax.studies import torcs_cp
-from cpjax.studies.runs import RunMismatch
+from cpjax.protocol import torcs_sweep as torcs_cp
+from cpjax.protocol.runs import RunMismatch
 
 
 class Started(Exception):

@@ -12,7 +12,7 @@ import pytest
 
 from fakes import cli_fails
 from cpjax import zoo
-from cpjax.studies.runs import RunMismatch
+from cpjax.protocol.runs import RunMismatch
 
 FACTORY = '''
 import json
@@ -73,7 +73,7 @@ def test_a_factory_victims_digest_follows_its_imported_modules_and_its_outputs(f
 
 
 def test_a_resume_after_editing_a_module_the_factory_imports_is_refused(factory_pkg, tmp_path, capsys):
-    from cpjax.studies.sweep import SweepConfig, run_identity
+    from cpjax.protocol.sweep import SweepConfig, run_identity
 
     root, spec = factory_pkg
     args = ["--victim", spec, "--out", str(tmp_path / "out"), "--quick", "--deltas", "1.0"]
@@ -104,7 +104,7 @@ def test_a_damaged_results_file_is_one_line_naming_it(tmp_path, capsys, verb, ar
 @pytest.mark.parametrize("content, what", [("{\"chunks\": [", "partial.json is damaged"),
                                            ("{\"identity\": {}, \"chunks\": []}", "'chunks' is a JSON list")])
 def test_a_damaged_partial_file_is_one_line_naming_it(tmp_path, content, what):
-    from cpjax.studies.eps_table import ChunkCache
+    from cpjax.protocol.eps_task import ChunkCache
 
     (tmp_path / "partial.json").write_text(content)
     with pytest.raises(RunMismatch, match=what):
@@ -112,7 +112,7 @@ def test_a_damaged_partial_file_is_one_line_naming_it(tmp_path, content, what):
 
 
 def test_sweep_quick_has_its_own_default_folder(tmp_path):
-    from cpjax.studies.sweep import SweepConfig, prepare_output, run_identity
+    from cpjax.protocol.sweep import SweepConfig, prepare_output, run_identity
 
     full, quick = SweepConfig().effective(), SweepConfig(quick=True).effective()
     assert full.out == "runs/sweep_delta" and quick.out == "runs/sweep_delta_quick"
@@ -134,7 +134,7 @@ def test_the_control_seed_moves_the_control_and_nothing_else():
     from cpjax.attacks.critical_point import CPConfig, CPParams, CriticalPoint
     from cpjax.models.dynamics import SimulatorPredictor
     from cpjax.planners.enumerate import Enumerate, grid_actions
-    from cpjax.studies.protocol import Seeds, Study
+    from cpjax.protocol.study import Seeds, Study
     from fakes import CliffEnv, ZeroPolicy, divergence_x
 
     env = CliffEnv()
@@ -152,8 +152,8 @@ def test_the_control_seed_moves_the_control_and_nothing_else():
 
 def test_sweep_hands_its_control_seed_to_the_protocol(tmp_path, monkeypatch):
     """``sweep --control-seed`` reaches ``tune_and_test`` (which the test above shows moves the control)."""
-    from cpjax.studies import protocol
-    from cpjax.studies.sweep import SweepConfig, run_sweep
+    from cpjax.protocol import study as protocol
+    from cpjax.protocol.sweep import SweepConfig, run_sweep
 
     class Stop(Exception):
         pass
@@ -225,7 +225,8 @@ def _identity_cases(tmp):
     A field's case changes it on ``base`` with ``context`` applied (where the field means something)."""
     from types import SimpleNamespace
 
-    from cpjax.studies import antagonist, eps_blocks, eps_table, sweep, torcs_cp
+    from cpjax.protocol import sweep, torcs_sweep as torcs_cp
+    from cpjax.studies import antagonist, eps_blocks, eps_table
 
     ship = lambda env, kind: zoo.resolve(None, env, kind)  # noqa: E731
     hopper_victim = _changed_copy(ship("hopper", "victim"), tmp / "hopper_victim")

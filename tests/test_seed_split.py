@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from cpjax.attacks.episode import AttackParams, EpisodeConfig, make_episode_fn
-from cpjax.studies.protocol import Seeds, Study, select_best, summarize
+from cpjax.protocol.study import Seeds, Study, select_best, summarize
 from fakes import AtStep, SeededCliffEnv, ZeroPolicy
 
 MAX_STEPS = 12
@@ -161,7 +161,7 @@ def _which_set(seeds, split):
 
 
 def _sweep(tmp_path):
-    from cpjax.studies.sweep import SweepConfig, run_sweep
+    from cpjax.protocol.sweep import SweepConfig, run_sweep
 
     cfg = SweepConfig(out=str(tmp_path), tune_seeds=3, test_seeds=3, budgets=(1,), deltas=(0.02, 1.0), max_steps=30,
                       cw_steps=5, cw_search=1, action_set_size=11, progress=False)

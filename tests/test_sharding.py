@@ -18,7 +18,7 @@ from cpjax.attacks.critical_point import CPConfig, CPParams, CriticalPoint
 from cpjax.attacks.episode import AttackParams, EpisodeConfig, make_episode_fn
 from cpjax.models.dynamics import SimulatorPredictor
 from cpjax.planners.enumerate import Enumerate
-from cpjax.studies.protocol import Seeds, Study, episode_rows
+from cpjax.protocol.study import Seeds, Study, episode_rows
 
 from fakes import CRITICAL_T, CliffEnv, ZeroPolicy, divergence_x
 
@@ -171,7 +171,7 @@ def test_study_seeds_sharded_equal_unsharded():
 
 def test_sweep_devices_option_does_not_change_the_run_identity():
     from cpjax.config import parse
-    from cpjax.studies.sweep import SweepConfig
+    from cpjax.protocol.sweep import SweepConfig
 
     cfg = parse(SweepConfig, ["--devices", "all"])
     assert cfg.devices == "all" and "devices" not in cfg.numbers()

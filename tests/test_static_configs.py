@@ -19,7 +19,7 @@ from cpjax.envs.driving import DrivingEnv
 from cpjax.envs.tracks import TRACK_SPECS
 from cpjax.models.dynamics import LearnedModel, SimulatorPredictor
 from cpjax.planners.enumerate import Enumerate, RandomShooting
-from cpjax.studies.torcs_cp import SteeringLevels
+from cpjax.protocol.torcs_sweep import SteeringLevels
 from cpjax.studies.torcs_sim2sim import PreFixTyres
 from cpjax.types import BoxSpace, DiscreteSpace, StaticArray
 from fakes import CliffEnv

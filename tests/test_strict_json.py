@@ -60,7 +60,7 @@ def test_no_writer_leaves_allow_nan_on():
 
 
 def test_json_safe_maps_every_non_finite_to_null():
-    from cpjax.studies.runs import json_safe
+    from cpjax.protocol.runs import json_safe
 
     x = {"a": float("nan"), "b": [float("inf"), -math.inf, 1.5], "c": np.float32("nan"), "d": np.float64(2.0),
          "e": (np.int64(3), "s")}

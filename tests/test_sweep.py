@@ -2,8 +2,8 @@ import json
 
 import pytest
 
-from cpjax.studies.protocol import select_best
-from cpjax.studies.sweep import RunMismatch, SweepConfig, run_sweep
+from cpjax.protocol.study import select_best
+from cpjax.protocol.sweep import RunMismatch, SweepConfig, run_sweep
 
 
 def _cfg(out, **kw):
@@ -91,7 +91,7 @@ def test_sweep_defaults_follow_the_env():
 
 
 def test_compare_with_the_committed_reference(tmp_path):
-    from cpjax.studies.sweep import compare_with_reference
+    from cpjax.protocol.sweep import compare_with_reference
 
     ref = run_sweep(_cfg(tmp_path / "ref", budgets=(1, 2), deltas=(1.0,)))
     mine = run_sweep(_cfg(tmp_path / "mine", budgets=(1,), deltas=(1.0,)))

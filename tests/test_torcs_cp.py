@@ -1,4 +1,5 @@
-"""CP on the real TORCS (cpjax.studies.torcs_cp): the sweep dispatch and a tiny end-to-end run.
+"""CP on the real TORCS (cpjax.protocol.torcs_sweep): its config and a tiny end-to-end run (``cpjax sweep
+--env torcs``, one parser with the other worlds', is tested in test_cli.py).
 
 The end-to-end run is skipped, with the install command as the reason, when TORCS is absent.
 """
@@ -10,17 +11,9 @@ import json
 import pytest
 
 from cpjax.envs.torcs import missing_install
-from cpjax.studies.torcs_cp import TorcsCPConfig, main, wants_torcs
+from cpjax.protocol.torcs_sweep import TorcsCPConfig, main
 
 MISSING = missing_install()
-
-
-def test_wants_torcs():
-    assert wants_torcs(["--env", "torcs", "--quick"])
-    assert wants_torcs(["--quick", "--env=torcs"])
-    assert not wants_torcs(["--env", "driving"])
-    assert not wants_torcs(["--model", "torcs"])
-    assert not wants_torcs([])
 
 
 def test_config_validation_and_defaults():
@@ -54,7 +47,7 @@ def test_tiny_run_resumes(tmp_path):
 def test_auc_and_pooling(tmp_path):
     import numpy as np
 
-    from cpjax.studies.torcs_cp import _auc, pool_crash_tests
+    from cpjax.protocol.torcs_report import _auc, pool_crash_tests
 
     assert _auc(np.array([0.1, 0.2, 0.9]), np.array([False, False, True])) == 1.0
     assert _auc(np.array([0.5, 0.5]), np.array([False, True])) == 0.5

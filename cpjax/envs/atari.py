@@ -145,7 +145,7 @@ class AtariEnv:
       ImportError: when ale-py is not installed (``pip install ale-py``).
     """
 
-    jittable = False  # the host drivers (cpjax.studies.host_episode) call it eagerly
+    jittable = False  # the host drivers (cpjax.attacks.host_episode) call it eagerly
 
     def __init__(self, game: str = "pong", frame_skip: int = 4, points: int = 0):
         check_args(game, frame_skip, points)

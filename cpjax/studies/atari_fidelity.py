@@ -36,8 +36,8 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from cpjax.checkpoint import atomic_write_text
-from cpjax.config import parse
-from cpjax.studies.runs import check_results, json_safe
+from cpjax.config import flag, parse
+from cpjax.protocol.runs import check_results, json_safe
 
 GAMES = ("pong", "breakout")
 FRAME_SKIP = 4
@@ -68,7 +68,7 @@ class FidelityConfig:
             raise ValueError(f"--victim plays one game: pass --games pong or --games breakout, got {list(self.games)}")
         for name in ("ale_games", "jax_games", "max_steps", "paddle_steps"):
             if getattr(self, name) < 1:
-                raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
+                raise ValueError(f"{flag(self, name)} must be >= 1, got {getattr(self, name)}")
 
 
 # ------------------------------------------------------------------------------- statistics

@@ -19,8 +19,8 @@ import time
 from dataclasses import dataclass, field
 from typing import Literal
 
-from cpjax.config import parse, with_overrides
-from cpjax.studies.training import check_output
+from cpjax.config import flag, parse, with_overrides
+from cpjax.protocol.runs import check_output
 
 GAME_NAMES = ("pong", "breakout")
 ALGO_NAMES = ("a2c", "ppo")
@@ -55,10 +55,10 @@ class TrainAtariConfig:
             raise ValueError(f"unknown algo {self.algo!r}; allowed: {', '.join(ALGO_NAMES)}")
         for name in ("total_steps", "threads", "eval_every", "eval_episodes", "log_every"):
             if getattr(self, name) < 0:
-                raise ValueError(f"--{name.replace('_', '-')} must be >= 0, got {getattr(self, name)}")
+                raise ValueError(f"{flag(self, name)} must be >= 0, got {getattr(self, name)}")
         for name in ("checkpoint_minutes", "max_minutes"):
             if not getattr(self, name) >= 0:
-                raise ValueError(f"--{name.replace('_', '-')} must be >= 0, got {getattr(self, name)}")
+                raise ValueError(f"{flag(self, name)} must be >= 0, got {getattr(self, name)}")
 
 
 def learner_config(cfg: TrainAtariConfig):

@@ -31,14 +31,14 @@ from cpjax import zoo
 from cpjax.attacks.baselines import EveryStep, RandomTiming, StrategicallyTimed, Uniform
 from cpjax.attacks.critical_point import CPParams
 from cpjax.checkpoint import atomic_write_text
-from cpjax.config import parse
+from cpjax.config import flag, parse
 from cpjax.divergences import default_deltas
 from cpjax.envs import ENV_NAMES
-from cpjax.studies.host_episode import study_class
+from cpjax.protocol.host import study_class
 from cpjax.plotting import pyplot, save_png
-from cpjax.studies.protocol import Seeds
-from cpjax.studies.sweep import ANY_ATARI, default_horizons, env_kwargs_of
-from cpjax.studies.runs import check_horizons, check_results, device_name, finite_mean, json_safe, num, warn_nonfinite
+from cpjax.protocol.study import Seeds
+from cpjax.protocol.options import ANY_ATARI, default_horizons, env_kwargs_of
+from cpjax.protocol.runs import check_horizons, check_results, device_name, finite_mean, json_safe, num, warn_nonfinite
 
 METHODS = ("cp", "strategically_timed", "uniform", "random", "fgsm_every_step")
 
@@ -54,10 +54,10 @@ class CompareBaselinesConfig:
     methods: tuple[str, ...] = field(default=METHODS, metadata={"help": f"any of {', '.join(METHODS)}"})
     tune_seeds: int = field(default=20, metadata={"help": "tuning episodes (knobs are chosen on these)"})
     test_seeds: int = field(default=20, metadata={"help": "test episodes (reported)"})
-    budget: int = field(default=2, metadata={"help": "max attacked steps per episode (not FGSM every step)"})
+    budget: int = field(default=2, metadata={"flag": "--budgets", "help": "max attacked steps per episode (not FGSM every step)"})
     max_steps: int = field(default=0, metadata={"help": "episode length (0: the env's)"})
-    n: int = field(default=0, metadata={"help": "CP attack steps N (0: the env's: 2 for Atari, else 1)"})
-    m: int = field(default=0, metadata={"help": "CP look-ahead M >= N (0: the env's: N for Atari, else 3)"})
+    n: int = field(default=0, metadata={"flag": "--horizon-n", "help": "CP attack steps N (0: the env's: 2 for Atari, else 1)"})
+    m: int = field(default=0, metadata={"flag": "--horizon-m", "help": "CP look-ahead M >= N (0: the env's: N for Atari, else 3)"})
     points: int = field(default=1, metadata={"help": "Atari: an episode ends after this many points / lost lives (0: whole games)"})
     deltas: tuple[float, ...] = field(default=(), metadata={"help": "CP Δ grid (empty: the env's)"})
     betas: tuple[float, ...] = field(default=(0.1, 0.3, 0.5, 0.7, 0.9, 0.95), metadata={"help": "strategically-timed β grid"})
@@ -81,7 +81,7 @@ class CompareBaselinesConfig:
         check_horizons(*default_horizons(self.env, self.n, self.m))
         for name in ("tune_seeds", "test_seeds", "budget", "cw_steps", "cw_search"):
             if getattr(self, name) < 1:
-                raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
+                raise ValueError(f"{flag(self, name)} must be >= 1, got {getattr(self, name)}")
         if self.max_steps < 0:
             raise ValueError(f"--max-steps must be >= 0 (0: the env's), got {self.max_steps}")
         checks = (("betas", lambda v: 0 <= v <= 1, "in [0, 1]"), ("ks", lambda v: v >= 1, ">= 1"),
@@ -89,7 +89,7 @@ class CompareBaselinesConfig:
         for name, ok, allowed in checks:
             bad = [v for v in getattr(self, name) if not (isinstance(v, (int, float)) and math.isfinite(v) and ok(v))]
             if bad or not getattr(self, name):
-                raise ValueError(f"--{name} values must be {allowed} (and at least one), got {getattr(self, name)}")
+                raise ValueError(f"{flag(self, name)} values must be {allowed} (and at least one), got {getattr(self, name)}")
 
 
 def run_baselines(cfg: CompareBaselinesConfig) -> dict:

@@ -35,10 +35,10 @@ from cpjax.attacks.compare import (
 )
 from cpjax.attacks.critical_point import CPConfig
 from cpjax.checkpoint import atomic_write_text
-from cpjax.config import parse
+from cpjax.config import flag, parse
 from cpjax.envs import MUJOCO
 from cpjax.plotting import pyplot, save_png, finite
-from cpjax.studies.runs import (check_horizons, check_results, device_name, file_digest, json_safe,
+from cpjax.protocol.runs import (check_horizons, check_results, device_name, file_digest, json_safe,
                                 warn_nonfinite)
 from cpjax.limits import check_memory
 from cpjax.types import Divergence, Env, Params, Planner, Policy, Predictor, PyTree
@@ -59,8 +59,8 @@ class ComparePredictorsConfig:
     env: str = field(default="hopper", metadata={"help": f"MuJoCo task, one of {', '.join(MUJOCO)}"})
     victim: str = field(default="", metadata={"help": "victim checkpoint (default: the shipped one)"})
     model: str = field(default="", metadata={"help": "prediction model checkpoint (default: the shipped one)"})
-    n: int = field(default=1, metadata={"help": "attack steps N"})
-    m: int = field(default=5, metadata={"help": "look-ahead M >= N of the main comparison"})
+    n: int = field(default=1, metadata={"flag": "--horizon-n", "help": "attack steps N"})
+    m: int = field(default=5, metadata={"flag": "--horizon-m", "help": "look-ahead M >= N of the main comparison"})
     ms: tuple[int, ...] = field(default=(1, 3, 5, 10), metadata={"help": "look-aheads of the M sweep (each >= N)"})
     divergence: str = field(default="default", metadata={"help": "divergence T (cpjax.divergences kind)"})
     sweep_reward: bool = field(default=True, metadata={"help": "also sweep M with the reward-based divergence"})
@@ -89,7 +89,7 @@ class ComparePredictorsConfig:
             raise ValueError(f"--crash-horizon ({self.crash_horizon}) must be >= N ({self.n})")
         for name in ("episodes", "steps", "stride", "top_k", "batch_size"):
             if getattr(self, name) < 1:
-                raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
+                raise ValueError(f"{flag(self, name)} must be >= 1, got {getattr(self, name)}")
         if self.action_set_size < 0 or self.action_set_size == 1:
             raise ValueError(f"--action-set-size must be 0 (its default) or >= 2, got {self.action_set_size}")
 

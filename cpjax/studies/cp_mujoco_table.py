@@ -29,8 +29,9 @@ from cpjax.attacks.critical_point import validate_delta
 from cpjax.checkpoint import atomic_write_text
 from cpjax.config import parse
 from cpjax.envs import LITERATURE_EPS, MUJOCO
-from cpjax.studies.runs import RunMismatch, read_json, rows_csv, ensure_writable, json_safe
-from cpjax.studies.sweep import SweepConfig, run_sweep
+from cpjax.protocol.runs import RunMismatch, read_json, rows_csv, ensure_writable, json_safe
+from cpjax.protocol.options import overrides
+from cpjax.protocol.sweep import SweepConfig, run_sweep
 from cpjax.zoo import NATIVE_TASKS, check_native
 
 PAPER_ANTAGONIST_STEPS = {"inverted_pendulum": 2, "hopper": 1, "halfcheetah": 5, "walker2d": 3}
@@ -47,11 +48,11 @@ class CPTableConfig:
         "help": "model, sim (MJX forks) and/or native (native MuJoCo forks: the simulator column on a CPU)"})
     victim: tuple[str, ...] = field(default=(), metadata={"help": "victim overrides: ENV=PATH, or one PATH with one env"})
     model: tuple[str, ...] = field(default=(), metadata={"help": "model overrides: ENV=PATH, or one PATH with one env"})
-    budgets: tuple[int, ...] = field(default=DEFAULT_BUDGETS, metadata={"help": "attack budgets (max attacked steps)"})
+    budgets: tuple[int, ...] = field(default=DEFAULT_BUDGETS, metadata={"aliases": ("--budget",), "help": "attack budgets (max attacked steps)"})
     deltas: tuple[float, ...] = field(default=(), metadata={"help": "Δ grid (empty: each task's, cpjax.divergences.DELTA_GRIDS)"})
     tune_seeds: int = field(default=20, metadata={"help": "tuning episodes (seeds 10000..)"})
     test_seeds: int = field(default=20, metadata={"help": "test episodes (seeds 0..)"})
-    m: int = field(default=5, metadata={"help": "look-ahead M (N = 1)"})
+    m: int = field(default=5, metadata={"flag": "--horizon-m", "help": "look-ahead M (N = 1)"})
     action_set: Literal["vertices", "grid", "samples"] = field(default="vertices", metadata={"help": "per-step candidates"})
     perturbation: Literal["cw", "force"] = field(default="cw", metadata={"help": "cw: C&W on the observation; force: impose a'"})
     quick: bool = field(default=False, metadata={"help": "a smoke run (each sweep's --quick)"})
@@ -90,21 +91,6 @@ class CPTableConfig:
                            deltas=self.deltas, tune_seeds=self.tune_seeds, test_seeds=self.test_seeds,
                            budgets=self.budgets, action_set=self.action_set, perturbation=self.perturbation,
                            quick=self.quick, out=str(self.sweep_dir(predictor)), progress=self.progress)
-
-
-def overrides(entries: tuple[str, ...], envs: tuple[str, ...], what: str) -> dict[str, str]:
-    """``("hopper=/p", ...)`` -> ``{"hopper": "/p"}``; one bare path is allowed with exactly one env."""
-    out = {}
-    for e in entries:
-        env, sep, path = e.partition("=")
-        if not sep:
-            if len(envs) != 1 or len(entries) != 1:
-                raise ValueError(f"--{what} {e!r}: with several envs give ENV=PATH entries")
-            env, path = envs[0], e
-        if env not in MUJOCO:
-            raise ValueError(f"--{what} {e!r}: unknown env {env!r}; allowed: {', '.join(MUJOCO)}")
-        out[env] = path
-    return out
 
 
 def rows_of(result: dict, predictor: str) -> list[dict]:

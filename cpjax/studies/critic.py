@@ -21,10 +21,10 @@ import time
 from dataclasses import dataclass, field
 
 from cpjax import limits, zoo
-from cpjax.config import parse
+from cpjax.config import flag, parse
 from cpjax.envs import make
-from cpjax.studies.runs import json_safe
-from cpjax.studies.training import check_output
+from cpjax.protocol.runs import json_safe
+from cpjax.protocol.runs import check_output
 
 CRITIC_TASKS = ("hopper", "walker2d", "halfcheetah")  # where native MuJoCo (HostMujoco) exists
 
@@ -57,7 +57,7 @@ class TrainCriticConfig:
             raise ValueError(f"unknown env {self.env!r} for train-critic; allowed: {', '.join(CRITIC_TASKS)}")
         for name in ("num_envs", "steps", "train_steps", "batch_size", "probe_horizon"):
             if getattr(self, name) < 1:
-                raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
+                raise ValueError(f"{flag(self, name)} must be >= 1, got {getattr(self, name)}")
         if self.num_envs < 2:
             raise ValueError(f"--num-envs must be >= 2 (some copies are held out), got {self.num_envs}")
         if self.probe_states < 0:
@@ -71,7 +71,7 @@ class TrainCriticConfig:
         for name in ("lr", "tau"):
             v = getattr(self, name)
             if not (math.isfinite(v) and 0 < v <= 1):
-                raise ValueError(f"--{name} must be in (0, 1], got {v}")
+                raise ValueError(f"{flag(self, name)} must be in (0, 1], got {v}")
         if not self.hidden or min(self.hidden) < 1:
             raise ValueError(f"--hidden must be sizes >= 1, got {self.hidden}")
 

@@ -24,11 +24,11 @@ from cpjax import zoo
 from cpjax.attacks.analysis import critical_moment_accuracy, damage_and_crash_maps, trajectory_bytes, victim_trajectory
 from cpjax.attacks.critical_point import CPParams
 from cpjax.checkpoint import atomic_write_text
-from cpjax.config import parse
+from cpjax.config import flag, parse
 from cpjax.limits import check_memory
 from cpjax.plotting import finite, fmt, pyplot, save_png
-from cpjax.studies.protocol import Seeds
-from cpjax.studies.runs import check_results, device_name, json_safe, warn_nonfinite
+from cpjax.protocol.study import Seeds
+from cpjax.protocol.runs import check_results, device_name, json_safe, warn_nonfinite
 
 PREDICTORS = ("model", "sim")
 
@@ -39,7 +39,7 @@ class CriticalMomentsConfig:
 
     env: str = field(default="driving", metadata={"help": "environment"})
     predictors: tuple[str, ...] = field(default=PREDICTORS, metadata={"help": "any of model, sim"})
-    m: int = field(default=3, metadata={"help": "look-ahead M"})
+    m: int = field(default=3, metadata={"flag": "--horizon-m", "help": "look-ahead M"})
     deltas: tuple[float, ...] = field(default=(0.01, 0.02, 0.04, 0.05, 0.06, 0.07, 0.08, 0.1, 0.15, 0.2),
                                       metadata={"help": "Δ values"})
     tune_seeds: int = field(default=2, metadata={"help": "tuning trajectories (Δ is chosen on these)"})
@@ -58,7 +58,7 @@ class CriticalMomentsConfig:
             raise ValueError(f"unknown predictors {bad or '(none)'}; allowed: {', '.join(PREDICTORS)}")
         for name in ("m", "tune_seeds", "test_seeds", "steps", "stride", "horizon"):
             if getattr(self, name) < 1:
-                raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
+                raise ValueError(f"{flag(self, name)} must be >= 1, got {getattr(self, name)}")
         if self.action_set_size < 2:
             raise ValueError(f"--action-set-size must be >= 2, got {self.action_set_size}")
         if not self.deltas or any(not d >= 0 for d in self.deltas):

@@ -38,12 +38,12 @@ from cpjax import zoo
 from cpjax.attacks.box import obs_box
 from cpjax.attacks.pgd import PGD, EpsHyper, PGDConfig, validate_eps, victim_obs_scale
 from cpjax.checkpoint import atomic_write_text
-from cpjax.config import parse
+from cpjax.config import flag, parse
 from cpjax.envs import LITERATURE_EPS, make
 from cpjax.envs.mujoco_host import HOST_TASKS, HostMujoco
 from cpjax.planners.enumerate import action_set
 from cpjax.plotting import pyplot, save_png, finite, fmt
-from cpjax.studies.runs import (RunMismatch, device_name, ensure_writable, json_safe, read_json, rows_csv,
+from cpjax.protocol.runs import (RunMismatch, device_name, ensure_writable, json_safe, read_json, rows_csv,
                                 say_complete, warn_nonfinite)
 from cpjax.limits import check_memory
 
@@ -75,7 +75,7 @@ class EpsBlocksConfig:
         object.__setattr__(self, "ks", tuple(sorted(set(int(k) for k in self.ks))))
         for name in ("episodes", "stride", "max_steps", "pgd_steps"):
             if getattr(self, name) < 1:
-                raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
+                raise ValueError(f"{flag(self, name)} must be >= 1, got {getattr(self, name)}")
         if not (math.isfinite(self.pgd_step) and self.pgd_step > 0):
             raise ValueError(f"--pgd-step must be > 0 (a fraction of ε), got {self.pgd_step}")
 

@@ -26,13 +26,13 @@ import numpy as np
 from cpjax import zoo
 from cpjax.attacks.critical_point import validate_delta
 from cpjax.checkpoint import atomic_write_text
-from cpjax.config import parse
+from cpjax.config import flag, parse
 from cpjax.divergences import default_deltas, get_divergence
 from cpjax.envs import make
 from cpjax.envs.mujoco_host import HOST_TASKS, HostMujoco
 from cpjax.planners.enumerate import action_set
 from cpjax.plotting import pyplot, save_png, finite
-from cpjax.studies.runs import check_results, device_name, file_digest, json_safe, warn_nonfinite
+from cpjax.protocol.runs import check_results, device_name, file_digest, json_safe, warn_nonfinite
 
 
 @dataclass(frozen=True)
@@ -42,7 +42,7 @@ class FirstCrossingConfig:
     env: str = field(default="hopper", metadata={"help": f"task, one of {', '.join(HOST_TASKS)}"})
     victim: str = field(default="", metadata={"help": "victim checkpoint (default: the shipped one)"})
     model: str = field(default="", metadata={"help": "prediction model checkpoint (default: the shipped one)"})
-    m: int = field(default=5, metadata={"help": "look-ahead M (N = 1)"})
+    m: int = field(default=5, metadata={"flag": "--horizon-m", "help": "look-ahead M (N = 1)"})
     episodes: int = field(default=2, metadata={"help": "victim episodes (native-MuJoCo reset seeds 0..)"})
     steps: int = field(default=400, metadata={"help": "steps per episode"})
     deltas: tuple[float, ...] = field(default=(), metadata={"help": "Δ values (empty: the sweep's grid)"})
@@ -54,7 +54,7 @@ class FirstCrossingConfig:
             raise ValueError(f"--env {self.env!r}: allowed {', '.join(HOST_TASKS)}")
         for name in ("m", "episodes", "steps"):
             if getattr(self, name) < 1:
-                raise ValueError(f"--{name} must be >= 1, got {getattr(self, name)}")
+                raise ValueError(f"{flag(self, name)} must be >= 1, got {getattr(self, name)}")
         for d in self.deltas:
             validate_delta(d)
 

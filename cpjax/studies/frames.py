@@ -18,10 +18,9 @@ from typing import Literal
 
 import jax.numpy as jnp
 
-from cpjax.checkpoint import atomic_write_text
 from cpjax.config import parse
 from cpjax.envs import MUJOCO
-from cpjax.studies.runs import check_horizons, check_results, json_safe, warn_nonfinite
+from cpjax.protocol.runs import check_horizons, check_results
 
 
 @dataclass(frozen=True)
@@ -32,10 +31,10 @@ class FramesConfig:
     victim: str = field(default="", metadata={"help": "victim checkpoint or module:factory (default: the shipped one)"})
     model: str = field(default="", metadata={"help": "prediction model checkpoint (default: shipped)"})
     predictor: Literal["model", "sim"] = field(default="model", metadata={"help": "learned model or the true simulator"})
-    n: int = field(default=1, metadata={"help": "attack steps N"})
-    m: int = field(default=5, metadata={"help": "look-ahead M >= N"})
+    n: int = field(default=1, metadata={"flag": "--horizon-n", "help": "attack steps N"})
+    m: int = field(default=5, metadata={"flag": "--horizon-m", "help": "look-ahead M >= N"})
     delta: float = field(default=0.2, metadata={"help": "CP threshold Δ, in the units of the task's divergence (0.2: hopper's shipped victim falls on seeds 0 and 1)"})
-    budget: int = field(default=3, metadata={"help": "attack budget (max attacked steps)"})
+    budget: int = field(default=3, metadata={"flag": "--budgets", "help": "attack budget (max attacked steps)"})
     seed: int = field(default=0, metadata={"help": "episode seed (0..19 are the protocol's test seeds)"})
     max_steps: int = field(default=0, metadata={"help": "episode length (0: the env's, 1000)"})
     perturbation: Literal["cw", "force"] = field(default="cw", metadata={"help": "cw: C&W on the observation; force: impose the target"})
@@ -63,36 +62,12 @@ class FramesConfig:
             raise ValueError(f"cw_steps and cw_search must be >= 1, got {self.cw_steps}, {self.cw_search}")
 
 
-def write_frames(out: Path, setup, attacked: dict, clean: dict, title: str, columns: int = 8,
-                 width: int = 240, height: int = 180, gif: bool = True, extra: dict | None = None) -> dict:
-    """``frames.png`` (+ ``frames.gif``) and ``frames.json`` of two recorded episodes into ``out``."""
-    from cpjax.divergences import get_divergence
-    from cpjax.envs.mujoco_render import FrameRenderer
-    from cpjax.studies.episode_plots import plot_mujoco_episode, write_episode_gif
-
-    env = setup.env
-    with FrameRenderer(env.brax_env.sys.mj_model, width, height) as r:
-        drawn = plot_mujoco_episode(env, setup.policy, setup.victim_params, attacked, clean, out / "frames.png",
-                                    divergence=get_divergence(env.name), title=title, columns=columns, renderer=r)
-        if gif:
-            drawn["gif_frames"] = write_episode_gif(env, attacked, clean, out / "frames.gif", renderer=r)
-    tr = attacked["trace"]
-    att = drawn["attacked_steps"]
-    info = {**(extra or {}), "title": title, **drawn,
-            "attacked": {"return": attacked["return"], "steps": attacked["steps"], "crashed": attacked["crashed"],
-                         "target": tr["target"][att].tolist(), "taken": tr["action"][att].tolist()},
-            "unattacked": {"return": clean["return"], "steps": clean["steps"], "crashed": clean["crashed"]}}
-    warn_nonfinite(info, f"frames ({env.name})")
-    atomic_write_text(out / "frames.json", json.dumps(json_safe(info), indent=1, allow_nan=False) + "\n")
-    return info
-
-
 def run_frames(cfg: FramesConfig) -> dict:
     """Record the two episodes and write the frames (the GL backend and the folder are checked first)."""
     from cpjax import zoo
     from cpjax.attacks.critical_point import CPParams
     from cpjax.envs.mujoco_render import headless_backend
-    from cpjax.studies.episode_plots import record_episodes
+    from cpjax.protocol.episode_plots import record_episodes, write_frames
 
     out = Path(cfg.out) / cfg.env
     check_results([out / n for n in ("frames.json", "frames.png", *(["frames.gif"] if cfg.gif else []))],

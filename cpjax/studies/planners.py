@@ -23,11 +23,11 @@ import numpy as np
 from cpjax import zoo
 from cpjax.attacks.critical_point import CPConfig, CPParams, CriticalPoint
 from cpjax.checkpoint import atomic_write_text
-from cpjax.config import parse
+from cpjax.config import flag, parse
 from cpjax.planners.cem import CEM
 from cpjax.planners.enumerate import Enumerate, RandomShooting, grid_actions, steering_grid
 from cpjax.planners.gradient import GradientPlanner
-from cpjax.studies.runs import check_results, json_safe, warn_nonfinite
+from cpjax.protocol.runs import check_results, json_safe, warn_nonfinite
 
 # (env, predictor) -> {N: enumeration grid sizes per action dimension, the last one the reference}
 ENUM_GRIDS = {
@@ -49,7 +49,7 @@ class ComparePlannersConfig:
     cases: str = field(default="driving:model,driving:sim,hopper:model", metadata={"help": "env:predictor list"})
     states: int = field(default=3, metadata={"help": "states of the victim's trajectory"})
     stride: int = field(default=15, metadata={"help": "steps between the states (the first at stride)"})
-    m: int = field(default=3, metadata={"help": "look-ahead M (raised to N where N > M)"})
+    m: int = field(default=3, metadata={"flag": "--horizon-m", "help": "look-ahead M (raised to N where N > M)"})
     seed: int = field(default=0, metadata={"help": "episode seed of the victim's trajectory"})
     scale: int = field(default=1, metadata={"help": "multiplies every iterative planner's budget"})
     repeats: int = field(default=2, metadata={"help": "timed calls per planner (best reported)"})
@@ -65,7 +65,7 @@ class ComparePlannersConfig:
                 raise ValueError(f"unknown case {c!r}; allowed: {', '.join(f'{e}:{p}' for e, p in ENUM_GRIDS)}")
         for name in ("states", "stride", "m", "scale", "repeats"):
             if getattr(self, name) < 1:
-                raise ValueError(f"--{name} must be >= 1, got {getattr(self, name)}")
+                raise ValueError(f"{flag(self, name)} must be >= 1, got {getattr(self, name)}")
         if 512 * self.scale > zoo.MAX_SEQUENCES:  # the largest budget: random shooting's 512 x scale candidates
             raise ValueError(f"--scale {self.scale} asks random shooting for {512 * self.scale} candidate sequences per "
                              f"decision, over the limit of {zoo.MAX_SEQUENCES:.0e}; allowed: at most "

@@ -21,7 +21,8 @@ from cpjax import zoo
 from cpjax.envs.torcs import TorcsEnv
 from cpjax.models.dynamics import LearnedModel
 from cpjax.models.train import ModelTrainConfig, Transitions, evaluate_model, split_holdout, train_model
-from cpjax.studies.runs import check_output
+from cpjax.protocol.runs import check_output
+from cpjax.zoo import load_torcs_model
 
 COLLECT_KEY0 = 50_000  # collection races reset with keys 50000, 50001, ... (never a tune/test seed)
 
@@ -106,15 +107,6 @@ def train_torcs_model(
     zoo.save_model(out, model, mparams, env, **manifest)
     print(json.dumps({"heldout_errors": {k: v for k, v in errors.items() if k != "mse_1_per_feature"}}))
     return manifest
-
-
-def load_torcs_model(path: str, env: TorcsEnv):
-    """``(model, params, manifest)``; refuses a model of another frame_skip."""
-    model, params, manifest = zoo.load_model(path, env)
-    fs = manifest.get("frame_skip")
-    if fs != env.frame_skip:
-        raise ValueError(f"model {path} was learned at frame_skip={fs}, the env has {env.frame_skip}")
-    return model, params, manifest
 
 
 USAGE = "python -m cpjax.studies.torcs_model OUT FRAME_SKIP COLUMNS STEPS EPOCHS [--overwrite]"

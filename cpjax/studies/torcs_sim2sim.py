@@ -22,10 +22,10 @@ import numpy as np
 
 from cpjax import zoo
 from cpjax.checkpoint import atomic_write_text
-from cpjax.studies.runs import json_safe
+from cpjax.protocol.runs import json_safe
 from cpjax.envs.driving import DrivingEnv
 from cpjax.envs.torcs import S_SPEEDX, S_TRACKPOS, S_WIDTH, S_YAWRATE, TorcsEnv
-from cpjax.studies.runs import check_results
+from cpjax.protocol.runs import check_results
 
 VICTIM = "cpjax/checkpoints/torcs/victim_ddpg"
 PROBES = (0.1, 0.2, 0.5, 1.0)  # s after the pulse starts

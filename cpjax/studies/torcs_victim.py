@@ -103,7 +103,7 @@ def run(cfg: TorcsVictimConfig, command: str = "") -> dict:
     Raises:
       FileExistsError: a checkpoint exists at ``cfg.out`` and ``cfg.overwrite`` is off (before any work).
     """
-    from cpjax.studies.training import check_output
+    from cpjax.protocol.runs import check_output
 
     check_output(cfg.out, cfg.overwrite)
     env = TorcsEnv(tracks=cfg.tracks, frame_skip=cfg.frame_skip)

@@ -18,12 +18,12 @@ from typing import Literal
 import jax
 
 from cpjax import zoo
-from cpjax.config import parse, parse_overrides, with_overrides
+from cpjax.config import flag, parse, parse_overrides, with_overrides
 from cpjax.envs import ATARI, ATARI_JAX, ENV_NAMES, make
 from cpjax.evaluation import natural_return
 from cpjax.agents.common import save_train_state
 from cpjax.models.dynamics import LearnedModel
-from cpjax.studies.runs import check_output
+from cpjax.protocol.runs import check_output
 from cpjax.models.train import ModelTrainConfig, collect_host_transitions, collect_transitions, evaluate_model, split_holdout, train_model
 
 
@@ -252,7 +252,7 @@ class TrainModelConfig:
             raise ValueError(f"--collect host needs --env one of {', '.join(HOST_PRESETS)}, got {self.env!r}")
         for name in ("num_envs", "steps", "epochs", "batch_size"):
             if getattr(self, name) < 1:
-                raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
+                raise ValueError(f"{flag(self, name)} must be >= 1, got {getattr(self, name)}")
         if not 0.0 <= self.random_prob <= 1.0:
             raise ValueError(f"random_prob must be in [0, 1], got {self.random_prob}")
 

@@ -32,34 +32,20 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from cpjax.agents.common import (
-    bind_last,
-    evaluate_deterministic,
-    last_episode_stats,
-    load_train_state,
-    masked_mean,
-    save_train_state,
-    train_resumable,
-)
-from cpjax.agents.distributions import DiagGaussian
-from cpjax.agents.networks import NetworkPolicy
+from cpjax.agents.common import bind_last, evaluate_deterministic, last_episode_stats, masked_mean, train_resumable
 from cpjax.agents.normalization import (
     RunningMeanStd,
     init_running_stats,
     normalize,
     update_running_stats,
 )
+from cpjax.agents.ppo.export import export_policy, load_checkpoint, save_checkpoint  # noqa: F401 (export_policy: train's API)
 from cpjax.agents.ppo.losses import Batch, gae, ppo_loss
-from cpjax.agents.ppo.networks import (
-    PPONetworks,
-    VictimActor,
-    make_ppo_networks,
-    victim_variables,
-)
+from cpjax.agents.ppo.networks import PPONetworks, make_ppo_networks
 from cpjax.envs.wrappers import AutoReset, EpisodeStats, VecEnv
 from cpjax.limits import check_ranges
 from cpjax.sharding import batch_sharding, make_mesh, replicated, resolve_devices
-from cpjax.types import Array, BoxSpace, Env, Params, PRNGKey, PyTree
+from cpjax.types import Array, Env, Params, PRNGKey, PyTree
 
 __all__ = [
     "PPOConfig",
@@ -426,71 +412,6 @@ def make_optimizer(cfg: PPOConfig) -> optax.GradientTransformation:
 
 
 _cached_functions = functools.lru_cache(maxsize=32)(_functions)
-
-
-# --------------------------------------------------------------------------------------- export
-def export_policy(trainer: PPOTrainer, state: PPOState) -> tuple[NetworkPolicy, Params]:
-    """The trained actor as a deterministic ``NetworkPolicy`` on *raw* observations.
-
-    The module is ``VictimActor``: it normalises inside (when ``normalize_obs``), so
-    ``policy.output(params, raw_obs)`` is logits (discrete) or ``tanh``-squashed mean (continuous),
-    differentiable in ``raw_obs``; ``policy.act`` equals the mode the evaluation uses.
-
-    Raises:
-      TypeError: the head is not representable (a joint head, a non-tanh Gaussian, or a Gaussian
-        box that differs from the env's action space).
-    """
-    cfg, space = trainer.config, trainer.env.action_space
-    module = VictimActor(actor=trainer.networks.actor, normalize=cfg.normalize_obs)
-    stats = state.obs_stats
-    params = victim_variables(
-        state.params["actor"],
-        stats.mean if cfg.normalize_obs else None,
-        stats.std if cfg.normalize_obs else None,
-    )
-    dummy = jnp.zeros((trainer.env.obs_dim,))
-    jax.eval_shape(module.apply, params, dummy)  # TypeError for a head NetworkPolicy can't hold
-    dist = jax.eval_shape(lambda p: trainer.networks.actor.apply(p, dummy), state.params["actor"])
-    if isinstance(space, BoxSpace) != isinstance(dist, DiagGaussian):
-        raise TypeError(f"cannot export a {type(dist).__name__} head for action space {space}")
-    if isinstance(space, BoxSpace) and (dist.low, dist.high) != (space.low, space.high):
-        raise TypeError(
-            f"cannot export: the head's box [{dist.low}, {dist.high}] differs from the action "
-            f"space [{space.low}, {space.high}]"
-        )
-    return NetworkPolicy(module, space), params
-
-
-# ---------------------------------------------------------------------------------- checkpoints
-def save_checkpoint(
-    path: str | Path, trainer: PPOTrainer, state: PPOState, extra: dict | None = None
-) -> None:
-    """Save the full train state (``NAME.msgpack`` + ``NAME.json`` manifest)."""
-    it = int(state.iteration)
-    save_train_state(
-        path,
-        state,
-        algo="ppo",
-        env_name=trainer.env.name,
-        config=trainer.config,
-        extra={"iteration": it, "env_steps": it * trainer.config.steps_per_iter, **(extra or {})},
-    )
-
-
-def load_checkpoint(path: str | Path, trainer: PPOTrainer) -> PPOState:
-    """Load a state saved by :func:`save_checkpoint`; training resumes at its iteration.
-
-    Raises:
-      cpjax.checkpoint.CheckpointError: different algo/env/config, or mismatched arrays.
-    """
-    state, _ = load_train_state(
-        path,
-        lambda: trainer.init(jax.random.key(0)),
-        algo="ppo",
-        env_name=trainer.env.name,
-        config=trainer.config,
-    )
-    return state
 
 
 # ----------------------------------------------------------------------------------- the loop

@@ -213,7 +213,7 @@ class AttackEnv:
         """The last features a learner's observation normaliser leaves as they are: the budget
         features (already in [0, 1]; nearly constant while attacks are rare, so a running std
         would turn a spent budget into an input of tens of sigma).  The host trainer
-        (``cpjax.studies.antagonist_host``) leaves them unnormalised too."""
+        (``cpjax.agents.ppo.host_antagonist``) leaves them unnormalised too."""
         return NUM_BUDGET_FEATURES if self.budget_obs else 0
 
     def __repr__(self) -> str:

@@ -29,7 +29,7 @@ from cpjax.attacks.baselines import MatchedTiming, matched_starts
 from cpjax.attacks.episode import AttackParams, EpisodeConfig, EpisodeMetrics, NoAttack, make_episode_fn
 from cpjax.limits import INT32_MAX, check_memory
 from cpjax.sharding import call_chunked, call_padded, make_mesh, resolve_devices, shard_batched
-from cpjax.studies.stats import fisher_exact, mean_ci, sign_flip_test
+from cpjax.protocol.stats import fisher_exact, mean_ci, sign_flip_test
 
 TUNE_OFFSET = 10_000  # tuning seeds are TUNE_OFFSET + i, test seeds are i: never the same
 

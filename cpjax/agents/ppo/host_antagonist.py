@@ -1,4 +1,4 @@
-"""Training the antagonist on native MuJoCo (:class:`~cpjax.studies.antagonist_host_env.HostAttackEnv`).
+"""Training the antagonist on native MuJoCo (:class:`~cpjax.envs.mujoco_host_attack.HostAttackEnv`).
 
 ``cpjax.agents.ppo.host``'s recipe (host rollout with a numpy forward pass, SB3-style running
 observation and return normalisation, GAE and the epochs in one jitted call) with the
@@ -39,7 +39,7 @@ from cpjax.agents.ppo.losses import gae, ppo_objective
 from cpjax.agents.ppo.networks import PPONetworks, make_ppo_networks
 from cpjax.agents.ppo.train import PPOConfig, make_optimizer, make_sgd
 from cpjax.attacks.antagonist.env import antagonist_head
-from cpjax.studies.antagonist_host_env import HostAttackEnv, NumpyVictim
+from cpjax.envs.mujoco_host_attack import HostAttackEnv, NumpyVictim
 from cpjax.attacks.antagonist.scheduler import Antagonist, AntagonistParams
 from cpjax.checkpoint import CheckpointError
 from cpjax.envs.mujoco import MujocoEnv

@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 from pathlib import Path
 
 import numpy as np
+
+from cpjax.checkpoint import file_digest  # noqa: F401 (a run's identity names its checkpoints by it)
 
 
 class RunMismatch(ValueError):
@@ -74,15 +75,6 @@ def say_complete(path: Path) -> None:
     """The line a re-run of an identical, complete run prints: its record is kept as it was (no new wall
     time or device written over the first run's)."""
     print(f"{path}: already complete (an identical run); nothing recomputed, the record kept as it was", flush=True)
-
-
-def file_digest(path: Path) -> str:
-    """sha256 of a checkpoint's files (``.msgpack`` and ``.json``), so a retrained one never resumes."""
-    h = hashlib.sha256()
-    for suffix in (".msgpack", ".json"):
-        f = path.with_suffix(suffix)
-        h.update(f.read_bytes() if f.exists() else b"")
-    return h.hexdigest()[:16]
 
 
 def json_safe(x):

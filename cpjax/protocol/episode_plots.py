@@ -8,12 +8,14 @@ scheduler's score.
 ``plot_mujoco_episode`` draws a MuJoCo task's attacked episode as rendered frames (MuJoCo's own
 renderer, headless: ``cpjax.envs.mujoco_render``) above the unattacked episode of the same seed at
 the same steps, around the attacked steps, with the forced action beside the victim's own and the
-divergence T of both episodes; ``write_episode_gif`` makes the same comparison an animation.
+divergence T of both episodes; ``write_episode_gif`` makes the same comparison an animation;
+``write_frames`` writes both, with ``frames.json``, into a run folder.
 """
 
 from __future__ import annotations
 
 import io
+import json
 from pathlib import Path
 from typing import Any
 
@@ -22,9 +24,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from cpjax.attacks.episode import AttackParams, EpisodeConfig, make_episode_fn
-from cpjax.checkpoint import atomic_write_bytes
+from cpjax.checkpoint import atomic_write_bytes, atomic_write_text
 from cpjax.plotting import finite, pyplot, save_png
-from cpjax.studies.protocol import broadcast
+from cpjax.protocol.runs import json_safe, warn_nonfinite
+from cpjax.protocol.study import broadcast
 
 
 def record_episodes(env, env_params, policy, victim_params, scheduler, perturbation, perturb_hyper,
@@ -328,3 +331,26 @@ def write_episode_gif(env, attacked: dict, clean: dict, path: str | Path, width:
     images[0].save(buf, format="GIF", save_all=True, append_images=images[1:], duration=hold, loop=0)
     atomic_write_bytes(path, buf.getvalue())
     return len(images)
+
+
+def write_frames(out: Path, setup, attacked: dict, clean: dict, title: str, columns: int = 8,
+                 width: int = 240, height: int = 180, gif: bool = True, extra: dict | None = None) -> dict:
+    """``frames.png`` (+ ``frames.gif``) and ``frames.json`` of two recorded episodes into ``out``."""
+    from cpjax.divergences import get_divergence
+    from cpjax.envs.mujoco_render import FrameRenderer
+
+    env = setup.env
+    with FrameRenderer(env.brax_env.sys.mj_model, width, height) as r:
+        drawn = plot_mujoco_episode(env, setup.policy, setup.victim_params, attacked, clean, out / "frames.png",
+                                    divergence=get_divergence(env.name), title=title, columns=columns, renderer=r)
+        if gif:
+            drawn["gif_frames"] = write_episode_gif(env, attacked, clean, out / "frames.gif", renderer=r)
+    tr = attacked["trace"]
+    att = drawn["attacked_steps"]
+    info = {**(extra or {}), "title": title, **drawn,
+            "attacked": {"return": attacked["return"], "steps": attacked["steps"], "crashed": attacked["crashed"],
+                         "target": tr["target"][att].tolist(), "taken": tr["action"][att].tolist()},
+            "unattacked": {"return": clean["return"], "steps": clean["steps"], "crashed": clean["crashed"]}}
+    warn_nonfinite(info, f"frames ({env.name})")
+    atomic_write_text(out / "frames.json", json.dumps(json_safe(info), indent=1, allow_nan=False) + "\n")
+    return info
