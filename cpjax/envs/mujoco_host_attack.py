@@ -87,7 +87,7 @@ class HostAttackEnv:
       perturb: None (force mode: an attacked victim takes ``a'``), or
         ``perturb(victim_obs [B, obs_dim], target [B, act_dim]) -> [B, act_dim]``, the actions the
         victim takes on observations perturbed toward the targets (every row is computed; the
-        attacked rows are used), e.g. :func:`cpjax.studies.antagonist.host_eps_actor`.
+        attacked rows are used), e.g. :func:`cpjax.protocol.antagonists.host_eps_actor`.
     """
 
     def __init__(self, task: str, num_envs: int, victim: NumpyVictim, budget: int, *, seed: int = 0,
