@@ -236,3 +236,10 @@ def test_the_lowest_floor_imports_nothing_of_cpjax():
     below every floor that uses them; ``config`` checks numbers with ``limits``."""
     assert _offenders(_files("limits.py", "factories.py"), ("cpjax",)) == []
     assert _offenders(_files("config.py"), ("cpjax",)) == _offenders(_files("config.py"), ("cpjax.limits",)) != []
+
+
+def test_no_module_is_over_500_lines():
+    """One job per module: a file past 500 lines is split along its seams (docs/architecture.md)."""
+    long = {str(p.relative_to(ROOT)): n for p in sorted(PACKAGE.rglob("*.py"))
+            if (n := len(p.read_text().splitlines())) > 500}
+    assert long == {}
