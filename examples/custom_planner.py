@@ -20,13 +20,15 @@ import numpy as np
 
 from cpjax import zoo
 from cpjax.attacks.critical_point import CPParams, CriticalPoint
-from cpjax.cli import parse
+from cpjax.config import parse
 from cpjax.planners.enumerate import vertex_actions
 from cpjax.types import Scored
 
 
 class BangBangThenLocal:
     """All (2^act_dim)^N corner sequences of the box, then ``local`` Gaussian perturbations of the best."""
+
+    protocol_version = 2  # the version of cpjax.types.Planner it follows: prepare(key, z, objective)
 
     def __init__(self, space, horizon: int, local: int = 32, radius: float = 0.25):
         corners = vertex_actions(space)

@@ -2,7 +2,7 @@
 
     python experiments/compare_baselines.py                              # driving DDPG victim
     python experiments/compare_baselines.py --env driving-discrete       # adds strategically-timed
-    python experiments/compare_baselines.py --env hopper --budget 3
+    python experiments/compare_baselines.py --env hopper --budgets 3
 
 Each method's knob is chosen on tuning seeds and reported on test seeds beside its matched
 random-timing control.  Writes runs/baselines/<env>/results.json and baselines.png (``--out``
@@ -11,7 +11,7 @@ elsewhere).  See cpjax.studies.baselines.
 
 from __future__ import annotations
 
-from cpjax.cli import main_guard
+from cpjax.config import main_guard
 from cpjax.studies.baselines import baselines_main as main
 
 if __name__ == "__main__":

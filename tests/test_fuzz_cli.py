@@ -2,7 +2,7 @@
 or prints one line on stderr and exits 2 -- never a traceback -- within a time bound, before any work.
 
 The argument lists are drawn from each verb's real flags (its frozen config dataclass, through
-``cpjax.cli.build_parser``) with values of the right and the wrong types, huge and negative numbers,
+``cpjax.config.build_parser``) with values of the right and the wrong types, huge and negative numbers,
 NaN and inf, empty strings, unknown flags and paths that do not exist or cannot be written.
 
 Each verb runs in-process through ``cpjax.cli.main`` with its *work* replaced by a tripwire: the function
@@ -30,6 +30,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
 from cpjax import cli
+from cpjax import config as config_helpers
 
 BOUND_S = 60.0  # one example, parse to tripwire (the slowest verbs build a MuJoCo env: a few seconds)
 
@@ -44,7 +45,7 @@ def _trip(*args, **kwargs):
 
 # verb -> where its work starts (module, attribute); everything called before these runs for real
 TRIPWIRES: dict[str, list[tuple[str, str]]] = {
-    "sweep": [("cpjax.studies.sweep", "tqdm"), ("cpjax.studies.torcs_cp", "run_sweep")],
+    "sweep": [("cpjax.protocol.sweep", "tqdm"), ("cpjax.protocol.torcs_sweep", "run_sweep")],
     "baselines": [("cpjax.studies.baselines", "tqdm")],
     "critical-moments": [("cpjax.studies.critical_moments", "tqdm")],
     "train-victim": [("cpjax.agents.ppo.train", "train"), ("cpjax.agents.ddpg.train", "train"),
@@ -59,8 +60,8 @@ TRIPWIRES: dict[str, list[tuple[str, str]]] = {
     "compare-predictors": [("cpjax.studies.compare_predictors", "trajectory_states")],
     "compare-planners": [("cpjax.studies.planners", "compare_case")],
     "first-crossing": [("cpjax.studies.first_crossing", "best_dams")],
-    "frames": [("cpjax.studies.episode_plots", "record_episodes")],
-    "cp-table": [("cpjax.studies.sweep", "tqdm")],
+    "frames": [("cpjax.protocol.episode_plots", "record_episodes")],
+    "cp-table": [("cpjax.protocol.sweep", "tqdm")],
     "eps-table": [("cpjax.studies.eps_table", "run_task")],
     "eps-blocks": [("cpjax.studies.eps_blocks", "tqdm")],
     "atari-fidelity": [("cpjax.studies.atari_fidelity", "play_ale")],
@@ -129,7 +130,8 @@ def _option(action: argparse.Action, paths: list[str]) -> st.SearchStrategy[list
 
 
 def argument_lists(parser: argparse.ArgumentParser, paths: list[str]) -> st.SearchStrategy[list[str]]:
-    real = [a for a in parser._actions if a.option_strings and a.dest != "help"]
+    real = [a for a in parser._actions if a.option_strings and a.dest != "help"
+            and a.help != argparse.SUPPRESS]  # not the hidden old spellings
     junk = st.sampled_from([["--nope"], ["--nope", "1"], ["stray"], ["--"], ["-x"], ["--help"]])
     # mostly real flags; junk (unknown flags, stray words, --help) in one draw of sixteen
     options = {a.dest: _option(a, paths) for a in real}
@@ -208,7 +210,7 @@ def workdir(tmp_path_factory):
 
 def _targets():
     """(verb, fixed leading args, the config class whose flags are drawn) for every verb."""
-    from cpjax.studies.torcs_cp import TorcsCPConfig
+    from cpjax.protocol.torcs_sweep import TorcsCPConfig
 
     out = []
     for verb, (module, function, _) in cli.VERBS.items():
@@ -224,8 +226,8 @@ def _config_of(module: str, function: str) -> type:
     mod = importlib.import_module(module)
     src = inspect.getsource(getattr(mod, function))
     for node in ast.walk(ast.parse(src)):
-        if isinstance(node, ast.Call) and getattr(node.func, "id", None) == "parse":
-            return getattr(mod, node.args[0].id)
+        if isinstance(node, ast.Call) and getattr(node.func, "id", None) in ("parse", "parse_either"):
+            return getattr(mod, node.args[0].id)  # parse_either: the first config (sweep's; TORCS' is drawn below)
     raise AssertionError(f"{module}.{function} does not call parse(Config, argv)")
 
 
@@ -234,7 +236,7 @@ TARGETS = _targets()
 
 @pytest.mark.parametrize("verb, lead, config", TARGETS, ids=[" ".join([t[0], *t[1]]) for t in TARGETS])
 def test_any_command_line_exits_0_or_one_line_and_2(workdir, verb, lead, config):
-    parser = cli.build_parser(config)
+    parser = config_helpers.build_parser(config)
     paths = _paths(workdir)
     n = max(SLOW[verb], EXAMPLES // 6) if verb in SLOW else EXAMPLES
 
@@ -253,7 +255,7 @@ def test_any_command_line_exits_0_or_one_line_and_2(workdir, verb, lead, config)
 
 
 @pytest.mark.parametrize("argv", [
-    ["sweep", "--n", "x"], ["sweep", "--nope"], ["sweep", "--deltas"], ["sweep", "--n", "4", "--m", "3"],
+    ["sweep", "--horizon-n", "x"], ["sweep", "--nope"], ["sweep", "--deltas"], ["sweep", "--horizon-n", "4", "--horizon-m", "3"],
     ["train-victim", "--env", "nope"], ["sweep", "--out", UNWRITABLE],
 ])
 def test_the_tripwire_harness_sees_exit_2(workdir, argv):
@@ -268,8 +270,8 @@ def test_accepted_input_reaches_the_tripwire(workdir):
     assert o.kind == "work", o
 
 
-@pytest.mark.parametrize("args", [["sweep", "--n", "x"], ["train-critic", "--num-envs", "0"],
-                                  ["compare-predictors", "--n", "5", "--m", "2"]])
+@pytest.mark.parametrize("args", [["sweep", "--horizon-n", "x"], ["train-critic", "--num-envs", "0"],
+                                  ["compare-predictors", "--horizon-n", "5", "--horizon-m", "2"]])
 def test_the_real_command_prints_one_line(args, tmp_path):
     # through a real process: import-time warnings and native libraries' logs must not add lines
     import subprocess

@@ -22,10 +22,10 @@ import numpy as np
 
 from cpjax import zoo
 from cpjax.checkpoint import atomic_write_text
-from cpjax.studies.runs import json_safe
+from cpjax.protocol.runs import json_safe
 from cpjax.envs.driving import DrivingEnv
 from cpjax.envs.torcs import S_SPEEDX, S_TRACKPOS, S_WIDTH, S_YAWRATE, TorcsEnv
-from cpjax.studies.runs import check_results
+from cpjax.protocol.runs import check_results
 
 VICTIM = "cpjax/checkpoints/torcs/victim_ddpg"
 PROBES = (0.1, 0.2, 0.5, 1.0)  # s after the pulse starts
@@ -246,7 +246,7 @@ def main(out: str = "runs/torcs/sim_to_sim.json", seed: int = 3, speed_kmh: floa
 if __name__ == "__main__":
     import sys
 
-    from cpjax.cli import main_guard
+    from cpjax.config import main_guard
 
     # python -m cpjax.studies.torcs_sim2sim [OUT] [--overwrite]
     r = main_guard(lambda argv: main(*[a for a in argv if a != "--overwrite"][:1], overwrite="--overwrite" in argv),

@@ -103,7 +103,7 @@ def run(cfg: TorcsVictimConfig, command: str = "") -> dict:
     Raises:
       FileExistsError: a checkpoint exists at ``cfg.out`` and ``cfg.overwrite`` is off (before any work).
     """
-    from cpjax.studies.training import check_output
+    from cpjax.protocol.runs import check_output
 
     check_output(cfg.out, cfg.overwrite)
     env = TorcsEnv(tracks=cfg.tracks, frame_skip=cfg.frame_skip)
@@ -200,7 +200,7 @@ def train_torcs_victim_main(argv: list[str] | None = None) -> dict:
     """The ``experiments/train_torcs_victim.py`` command: fine-tune, save, print the summary."""
     import sys
 
-    from cpjax.cli import parse
+    from cpjax.config import parse
 
     cfg = parse(TorcsVictimConfig, argv)
     args = argv if argv is not None else sys.argv[1:]
