@@ -70,7 +70,7 @@ def _distributed(verb: str, module: str, argv: list[str]) -> list[str]:
     import importlib
     import os
 
-    from cpjax import distributed
+    import cpjax.distributed as distributed
 
     dcfg, rest = distributed.split_argv(argv)
     if not dcfg.active or "-h" in rest or "--help" in rest:
@@ -89,7 +89,7 @@ def _distributed(verb: str, module: str, argv: list[str]) -> list[str]:
 def _in_child() -> bool:
     import os
 
-    from cpjax import distributed
+    import cpjax.distributed as distributed
 
     return os.environ.get(distributed.CHILD_ENV) == "1"
 
@@ -176,7 +176,7 @@ def main(argv: list[str] | None = None) -> None:
         try:
             return getattr(importlib.import_module(module), function)(args)
         except Exception as e:  # a collective that failed: a peer left (one line, exit 1)
-            from cpjax import distributed
+            import cpjax.distributed as distributed
 
             if distributed.process_count() > 1 and distributed.is_collective_failure(e):
                 distributed.peer_left(e)
@@ -188,7 +188,7 @@ def main(argv: list[str] | None = None) -> None:
         if process and e.code == 130:
             _leave_now(130)
         if verb in DISTRIBUTED and e.code == 0 and ("-h" in rest or "--help" in rest):
-            from cpjax import distributed
+            import cpjax.distributed as distributed
 
             print(distributed.help_text())
         if e.code and _in_child():  # skip JAX's shutdown barrier: the peers may be gone

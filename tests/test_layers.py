@@ -14,7 +14,7 @@ from cpjax import divergences as dv
 from cpjax.attacks.box import obs_box
 
 PACKAGE = Path(__file__).resolve().parents[1] / "cpjax"
-LOWEST = ("limits.py", "factories.py", "config.py")  # below every floor: they import (almost) nothing of cpjax
+LOWEST = ("limits.py", "factories.py", "config.py", "distributed.py")  # below every floor: they import (almost) nothing of cpjax
 LIBRARY = ("attacks", "agents", "envs", "models", "planners", "divergences.py", "types.py",
            "checkpoint.py", "evaluation.py", "plotting.py", "sharding.py")
 # each floor and the floors above it, which it may never import (docs/architecture.md)
@@ -125,7 +125,8 @@ def test_the_verb_table_points_into_the_studies_and_the_cli_imports_only_the_low
         path = PACKAGE.parent / (module.replace(".", "/") + ".py")
         defined = {n.name for n in ast.parse(path.read_text()).body if isinstance(n, ast.FunctionDef)}
         assert function in defined, (verb, module, function)
-    assert _bad(_imports(PACKAGE / "cli.py"), ("cpjax",)) == _bad(_imports(PACKAGE / "cli.py"), ("cpjax.config",)) != []
+    cli = _imports(PACKAGE / "cli.py")
+    assert _bad(cli, ("cpjax",)) == _bad(cli, ("cpjax.config", "cpjax.distributed")) != []
 
 
 def test_the_studies_hold_only_verbs():
@@ -234,7 +235,8 @@ def test_reward_divergences_are_minus_brax_reward_read_off_the_observation():
 def test_the_lowest_floor_imports_nothing_of_cpjax():
     """``limits`` (size checks), ``factories`` (users' factories) and ``config`` (parsing, overrides) sit
     below every floor that uses them; ``config`` checks numbers with ``limits``."""
-    assert _offenders(_files("limits.py", "factories.py"), ("cpjax",)) == []
+    # the process group (cpjax.distributed) too, so the library's sharding and checkpoints may use it
+    assert _offenders(_files("limits.py", "factories.py", "distributed.py"), ("cpjax",)) == []
     assert _offenders(_files("config.py"), ("cpjax",)) == _offenders(_files("config.py"), ("cpjax.limits",)) != []
 
 
