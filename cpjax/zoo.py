@@ -46,6 +46,26 @@ def resolve(path: str | Path | None, env_name: str, kind: str) -> Path:
     return victim if kind == "victim" else victim.parent / ("critic_q" if kind == "critic" else "model")
 
 
+def resolve_model(model: str | Path | None, env_name: str, victim: str | Path | None = None) -> Path:
+    """The prediction model a run uses: ``model`` when given, else the shipped one, but only for the victim
+    it was fitted to.  A shipped model was fitted to episodes of the shipped victim (its manifest's
+    ``victim_digest``); for another ``victim`` it is never borrowed.
+
+    Raises:
+      ValueError: ``victim`` is not the one the shipped model of ``env_name`` was fitted to (one line
+        saying how to go on: the simulator, or a model fitted to this victim).
+    """
+    path = resolve(model, env_name, "model")
+    if model or not victim:
+        return path
+    fitted = checkpoint.load_manifest(path).get("victim_digest")
+    if fitted is not None and fitted == victim_digest(victim, env_name):
+        return path  # the shipped victim under another name
+    raise ValueError(f"--victim {victim}: the shipped model of {env_name} was fitted to the shipped victim's episodes "
+                     "and is not borrowed for another victim; pass --predictor sim, or fit a model to this victim "
+                     f"(cpjax train-model --env {env_name} --victim {victim} --out PATH) and pass --model PATH")
+
+
 def shipped(env_name: str, kind: str = "victim") -> Path:
     """The shipped checkpoint of ``kind`` (victim | model | critic) for ``env_name``: ``resolve(None, ...)``."""
     return resolve(None, env_name, kind)
@@ -415,7 +435,7 @@ def build_cp_attack(
     env_params = env.default_params
     policy, vparams, vman = load_any_victim(victim, env_name, env)
     if predictor == "model":
-        lm, mparams, mman = load_model(resolve(model, env_name, "model"), env)
+        lm, mparams, mman = load_model(resolve_model(model, env_name, victim), env)
         pred, pred_params = lm, mparams
         if hasattr(lm, "check_horizon"):
             lm.check_horizon(n, m)

@@ -1,6 +1,6 @@
 """Bring your own victim: wrap any flax policy in cpjax's ``Policy`` protocol and attack it.
 
-    python -m cpjax sweep --victim examples.byo_victim:make_victim --quick
+    python -m cpjax sweep --victim examples.byo_victim:make_victim --predictor sim --quick
 
 ``make_victim(env) -> (policy, params)`` is all the CLI needs (``--victim module:function``).  A policy
 has ``action_space``, ``output(params, obs)`` (what C&W attacks: the action for a continuous policy,

@@ -82,14 +82,26 @@ def test_unwritable_output_fails_before_work(capsys, tmp_path):
 def test_bring_your_own_victim_by_factory(tmp_path, capsys):
     from cpjax.studies.sweep import SweepConfig, run_sweep
 
-    res = run_sweep(SweepConfig(victim="examples.byo_victim:make_victim", out=str(tmp_path), tune_seeds=2,
-                                test_seeds=2, budgets=(1,), deltas=(0.05,), max_steps=20, cw_steps=5, cw_search=1,
-                                action_set_size=11, progress=False))
+    res = run_sweep(SweepConfig(victim="examples.byo_victim:make_victim", predictor="sim", out=str(tmp_path),
+                                tune_seeds=2, test_seeds=2, budgets=(1,), deltas=(0.05,), max_steps=20, cw_steps=5,
+                                cw_search=1, action_set_size=11, progress=False))
     assert res["victim"]["factory"] == "examples.byo_victim:make_victim"
     assert len(res["budgets"]["1"]["test"]) == 2
     _fails(capsys, ["sweep", "--victim", "examples.byo_victim:nope", "--out", str(tmp_path / "x")],
            "has no function 'nope'")
     _fails(capsys, ["sweep", "--victim", "no_such_module:f", "--out", str(tmp_path / "y")], "cannot import module")
+
+
+def test_a_shipped_model_is_never_borrowed_for_another_victim(capsys, tmp_path):
+    model = zoo.shipped("driving", "model")
+    assert zoo.resolve_model(None, "driving", str(zoo.shipped("driving"))) == model  # the victim it was fitted to
+    assert zoo.resolve_model(str(tmp_path / "mine"), "driving", "examples.byo_victim:make_victim") == tmp_path / "mine"
+    for victim in ("examples.byo_victim:make_victim", "sb3:tests/data/importers/sb3_td3_driving.zip"):
+        _fails(capsys, ["sweep", "--victim", victim, "--out", str(tmp_path / "o"), "--quick"],
+               f"--victim {victim}: the shipped model of driving was fitted to the shipped victim's episodes and is "
+               "not borrowed for another victim; pass --predictor sim, or fit a model to this victim (cpjax "
+               f"train-model --env driving --victim {victim} --out PATH) and pass --model PATH")
+    assert not (tmp_path / "o" / "driving" / "results.json").exists()
 
 
 def test_an_enumeration_too_large_to_finish_is_refused_before_work(capsys, tmp_path):

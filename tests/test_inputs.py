@@ -152,8 +152,8 @@ def test_a_broken_factory_module_is_one_line_naming_it(capsys, tmp_path, monkeyp
 def test_a_nan_victim_finishes_with_a_warning_flagged_json_and_a_figure(capsys, tmp_path):
     from cpjax.cli import main
 
-    main(["sweep", "--victim", "test_inputs:victim_nan", "--out", str(tmp_path), "--perturbation", "force",
-          "--deltas", "0.05", "--tune-seeds", "1", "--test-seeds", "1", "--budgets", "1", "--max-steps", "8",
+    main(["sweep", "--victim", "test_inputs:victim_nan", "--model", str(zoo.shipped("driving", "model")),
+          "--out", str(tmp_path), "--perturbation", "force", "--deltas", "0.05", "--tune-seeds", "1", "--test-seeds", "1", "--budgets", "1", "--max-steps", "8",
           "--action-set-size", "3", "--no-progress"])
     err = capsys.readouterr().err
     warnings = [line for line in err.splitlines() if line.startswith("warning:")]

@@ -132,7 +132,7 @@ def load_setup(cfg: ComparePredictorsConfig) -> Setup:
     from cpjax.planners.enumerate import Enumerate, action_set
 
     env = make(cfg.env)
-    vpath, mpath = zoo.resolve(cfg.victim or None, cfg.env, "victim"), zoo.resolve(cfg.model or None, cfg.env, "model")
+    vpath, mpath = zoo.resolve(cfg.victim or None, cfg.env, "victim"), zoo.resolve_model(cfg.model or None, cfg.env, cfg.victim or None)
     policy, vparams, vman = zoo.load_victim(vpath, env)
     model, mparams, mman = zoo.load_model(mpath, env)
     kind, size = (cfg.action_set, cfg.action_set_size) if cfg.action_set else DEFAULT_ACTION_SET[cfg.env]

@@ -582,7 +582,7 @@ def resolve_checkpoints(cfg: EpsTableConfig) -> dict:
         digests = {"victim_sha256": zoo.victim_digest(v, e)}
         mpath = None
         if cfg.predictor == "model":
-            mpath = zoo.resolve(models.get(e), e, "model")
+            mpath = zoo.resolve_model(models.get(e), e, victims.get(e))
             if not (mpath.with_suffix(".json").exists() and mpath.with_suffix(".msgpack").exists()):
                 raise ValueError(f"no prediction model for {e} at {mpath}.{{json,msgpack}} (train it with cpjax "
                                  f"train-model --env {e}, or pass --model {e}=PATH)")

@@ -65,7 +65,7 @@ def best_dams(cfg: FirstCrossingConfig, seed: int) -> dict:
 
     env = make(cfg.env)
     policy, vp, _ = zoo.load_victim(zoo.resolve(cfg.victim or None, cfg.env, "victim"), env)
-    lm, mp, _ = zoo.load_model(zoo.resolve(cfg.model or None, cfg.env, "model"), env)
+    lm, mp, _ = zoo.load_model(zoo.resolve_model(cfg.model or None, cfg.env, cfg.victim or None), env)
     T = get_divergence(cfg.env)
     cands = jnp.asarray(action_set(env.action_space, "vertices", None))
     act = jax.jit(policy.act)
