@@ -236,3 +236,38 @@ def test_brax_physics_through_the_adapter_is_brax():
     np.testing.assert_array_equal(o, lo)
     np.testing.assert_array_equal(r, lr)
     np.testing.assert_array_equal(crashed, ldone > 0.5)
+
+
+SB3_CARTPOLE = "sb3:tests/data/importers/sb3_ppo_cartpole.zip"
+
+
+def test_the_cli_attacks_a_real_sb3_agent_on_gymnax_cartpole(tmp_path, capsys, monkeypatch):
+    """`cpjax sweep --env gymnax:CartPole-v1 --victim sb3:...zip --predictor sim`, tiny: the run is of the SB3
+    agent (its files' digest, its manifest), and its unattacked episodes are the imported policy's own."""
+    from cpjax.agents.importers import load_sb3, spec_digest
+    from cpjax.cli import main
+    from fakes import cli_fails
+
+    monkeypatch.chdir(ROOT)
+    cli_fails(capsys, ["sweep", "--env", "gymnax:CartPole-v1", "--victim", SB3_CARTPOLE, "--out", str(tmp_path)],
+              "no learned model exists for it (none is borrowed from another env): pass --predictor sim")
+    main(["sweep", "--env", "gymnax:CartPole-v1", "--victim", SB3_CARTPOLE, "--predictor", "sim", "--n", "2", "--m", "4",
+          "--deltas", "0", "--tune-seeds", "1", "--test-seeds", "2", "--budgets", "2", "--max-steps", "40",
+          "--cw-steps", "5", "--cw-search", "1", "--no-progress", "--out", str(tmp_path)])
+    assert "budget 2: Δ=0.0" in capsys.readouterr().out
+    res = json.loads((tmp_path / "gymnax:CartPole-v1" / "results.json").read_text())
+    assert res["complete"] and res["victim"]["source"] == "sb3"
+    assert res["identity"]["victim_sha256"] == spec_digest(SB3_CARTPOLE)
+    env = make("gymnax:CartPole-v1")
+    policy, params, _ = load_sb3(ROOT / SB3_CARTPOLE.removeprefix("sb3:"), env=env)
+    for row in res["reference"]["test"]:  # the unattacked episode, replayed with the imported policy
+        k_init, k_run = jax.random.split(jax.random.key(row["seed"]))
+        obs, s = env.reset(k_init, env.default_params)
+        ret, steps = 0.0, 0
+        for k in jax.random.split(k_run, 40):
+            obs, s, r, done, _ = env.step(jax.random.split(k)[1], s, policy.act(params, obs), env.default_params)
+            ret, steps = ret + float(r), steps + 1
+            if done:
+                break
+        assert (row["return"], row["steps"]) == (ret, steps)
+    assert len(res["budgets"]["2"]["test"]) == len(res["budgets"]["2"]["control"]) == 2
