@@ -25,6 +25,7 @@ nav:
       - Real TORCS: results/torcs.md
       - MuJoCo: results/mujoco.md
       - Atari: results/atari.md
+      - Your agent (SB3 on CartPole): results/your-agent.md
       - Search engine and throughput: results/search.md
   - API reference: api.md
   - CLI reference: cli.md

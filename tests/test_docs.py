@@ -138,3 +138,20 @@ def test_the_mujoco_cp_table_rows_are_the_collated_table():
     rows = [x for x in (ROOT / "docs" / "results" / "mujoco.md").read_text().splitlines()
             if re.match(r"\| (hopper|walker2d|halfcheetah) \| model \|", x)]
     assert len(rows) == 15 and all(r in collated for r in rows)
+
+
+def test_the_your_agent_cp_table_equals_the_committed_json():
+    page = (ROOT / "docs" / "results" / "your-agent.md").read_text()
+    res = json.loads((ROOT / "results" / "sweep_delta_sb3" / "gymnax:CartPole-v1" / "results.json").read_text())
+    assert res["complete"] and res["victim"]["source"] == "sb3" and len(res["table"]) == 4
+    for r in res["table"]:
+        a, c = r["attack"], r["control"]
+        row = (f"| {r['budget']} | {r['delta']:g} | {a['return_mean']:.0f} ± {a['return_ci95']:.0f} | {a['crashed']} | "
+               f"{a['attacked_mean']:.2f} | {a['perturb_success_rate']:.2f} | {a['l2_mean']:.3f} | "
+               f"{c['return_mean']:.0f} ± {c['return_ci95']:.0f} | {c['crashed']} | {_p(r['p_crash'])} | "
+               f"{_p(r['p_return'])} | {a['damage_per_attack']:.0f} vs {c['damage_per_attack']:.0f} |")
+        assert row in page.splitlines(), row
+    cfg = res["config"]
+    command = " ".join(page.split("```bash\n")[1].split("```")[0].replace("\\\n", " ").split())
+    assert f"--n {cfg['n']} --m {cfg['m']} --deltas {' '.join(f'{d:g}' for d in cfg['deltas'])}" in command
+    assert f"--budgets {' '.join(map(str, cfg['budgets']))}" in command and cfg["predictor"] == "sim"
