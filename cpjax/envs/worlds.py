@@ -1,6 +1,8 @@
-"""Worlds by name: any gymnax or Brax env, or a user's own jittable env, as a cpjax ``Env``.
+"""Worlds by name: any gymnax or Brax env, a Gymnasium env whose state restores exactly, or a user's own
+jittable env, as a cpjax ``Env``.
 
-``make("gymnax:CartPole-v1")``, ``make("brax:ant")`` and ``make("mypkg.envs:make_env")`` (a function
+``make("gymnax:CartPole-v1")``, ``make("brax:ant")``, ``make("gymnasium:Hopper-v4")`` (``cpjax.envs.gymnasium_env``:
+Gymnasium's own env on the host, forked by restoring a snapshot of its state) and ``make("mypkg.envs:make_env")`` (a function
 ``make_env(**kwargs)`` returning a cpjax ``Env``, a gymnax ``Environment`` or ``(env, params)``, or a Brax
 env) all give a pure, unbatched, jittable env behind ``cpjax.types.Env``, wrapped in
 ``cpjax.envs.wrappers.TrackReturn`` so that its state carries the reward accumulated since reset, which
@@ -33,7 +35,7 @@ from cpjax.types import Array, BoxSpace, DiscreteSpace
 __all__ = ["FACTORY_SPEC", "FAMILIES", "WorldParams", "check_world", "is_world", "list_worlds",
            "make_world", "space_of", "world_digest"]
 
-FAMILIES = ("gymnax", "brax")  # name prefixes: "gymnax:CartPole-v1", "brax:ant"
+FAMILIES = ("gymnax", "brax", "gymnasium")  # name prefixes: "gymnax:CartPole-v1", "brax:ant", "gymnasium:Hopper-v4"
 FACTORY_SPEC = re.compile(r"^[A-Za-z_][\w.]*:[A-Za-z_]\w*$")  # module:function
 
 
@@ -51,7 +53,8 @@ class WorldParams:
 
 
 def is_world(name: Any) -> bool:
-    """Whether ``name`` names a world of this module: ``gymnax:ID``, ``brax:NAME`` or ``module:factory``."""
+    """Whether ``name`` names a world of this module: ``gymnax:ID``, ``brax:NAME``, ``gymnasium:ID`` or
+    ``module:factory``."""
     if not isinstance(name, str) or ":" not in name:
         return False
     return name.partition(":")[0] in FAMILIES or bool(FACTORY_SPEC.match(name))
@@ -64,6 +67,10 @@ def _names(family: str) -> tuple[str, ...]:
             import gymnax
 
             return tuple(gymnax.registered_envs)
+        if family == "gymnasium":
+            from cpjax.envs.gymnasium_env import registered
+
+            return registered()
         from brax import envs
 
         return tuple(envs._envs)  # pylint: disable=protected-access  (brax has no public listing)
@@ -73,7 +80,8 @@ def _names(family: str) -> tuple[str, ...]:
 
 
 def list_worlds() -> tuple[str, ...]:
-    """Every ``gymnax:ID`` and ``brax:NAME`` the installed libraries register (a missing one lists nothing)."""
+    """Every ``gymnax:ID``, ``brax:NAME`` and ``gymnasium:ID`` the installed libraries register (a missing one
+    lists nothing; a Gymnasium id is listed whether or not cpjax can fork it)."""
     out: list[str] = []
     for family in FAMILIES:
         try:
@@ -93,7 +101,13 @@ def check_world(name: str) -> None:
     if family in FAMILIES:
         names = _names(family)
         if rest not in names:
-            raise ValueError(f"unknown {family} env {rest!r} in {name!r}; allowed: {', '.join(names)}")
+            import difflib
+
+            close = difflib.get_close_matches(rest, names, n=3)
+            listed = ", ".join(names[:40]) + (f", ... ({len(names)} in all: cpjax.envs.worlds.list_worlds())"
+                                              if len(names) > 40 else "")
+            raise ValueError(f"unknown {family} env {rest!r} in {name!r}"
+                             + (f" (did you mean {', '.join(close)}?)" if close else "") + f"; allowed: {listed}")
         return
     import_factory(name, "--env")
 
@@ -106,6 +120,8 @@ def world_digest(spec: str) -> str:
     from importlib.metadata import version
 
     family = spec.partition(":")[0]
+    if family == "gymnasium":  # the physics or the emulator is another package's
+        return ", ".join(f"{p} {version(p)}" for p in ("gymnasium", "mujoco", "ale-py"))
     if family in FAMILIES:
         return f"{family} {version(family)}"
     module, _ = import_factory(spec, "--env")
@@ -119,9 +135,9 @@ def make_world(name: str, **kwargs: Any):
     """Build the world ``name`` names (see the module docstring), wrapped in ``TrackReturn``.
 
     Args:
-      name: ``gymnax:ID``, ``brax:NAME`` or ``module:factory``.
-      **kwargs: to ``gymnax.make``, to the Brax env's constructor (e.g. ``backend="spring"``), or to
-        the factory.
+      name: ``gymnax:ID``, ``brax:NAME``, ``gymnasium:ID`` or ``module:factory``.
+      **kwargs: to ``gymnax.make``, to the Brax env's constructor (e.g. ``backend="spring"``), to
+        ``gymnasium.make``, or to the factory.
     Raises:
       ValueError: an unknown name, a missing package, a factory that returns no env, or an action box
         with per-dimension bounds.
@@ -139,6 +155,10 @@ def make_world(name: str, **kwargs: Any):
         from cpjax.envs.brax_env import BraxWorld
 
         return TrackReturn(BraxWorld(rest, **kwargs))
+    if family == "gymnasium":
+        from cpjax.envs.gymnasium_env import GymnasiumWorld
+
+        return TrackReturn(GymnasiumWorld(rest, **kwargs))
     made = call_factory(name, "factory(**kwargs) -> a cpjax Env, a gymnax env or (env, params), or a Brax env",
                         None, flag="--env", **kwargs)
     env, params = made if isinstance(made, tuple) and len(made) == 2 else (made, None)
