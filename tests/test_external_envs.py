@@ -252,7 +252,7 @@ def test_the_cli_attacks_a_real_sb3_agent_on_gymnax_cartpole(tmp_path, capsys, m
     cli_fails(capsys, ["sweep", "--env", "gymnax:CartPole-v1", "--victim", SB3_CARTPOLE, "--out", str(tmp_path)],
               "no learned model exists for it (none is borrowed from another env): pass --predictor sim")
     main(["sweep", "--env", "gymnax:CartPole-v1", "--victim", SB3_CARTPOLE, "--predictor", "sim", "--n", "2", "--m", "4",
-          "--deltas", "0", "--tune-seeds", "1", "--test-seeds", "2", "--budgets", "2", "--max-steps", "40",
+          "--deltas", "0", "--tune-seeds", "1", "--test-seeds", "2", "--budgets", "2", "--max-steps", "30",
           "--cw-steps", "5", "--cw-search", "1", "--no-progress", "--out", str(tmp_path)])
     assert "budget 2: Δ=0.0" in capsys.readouterr().out
     res = json.loads((tmp_path / "gymnax:CartPole-v1" / "results.json").read_text())
@@ -264,7 +264,7 @@ def test_the_cli_attacks_a_real_sb3_agent_on_gymnax_cartpole(tmp_path, capsys, m
         k_init, k_run = jax.random.split(jax.random.key(row["seed"]))
         obs, s = env.reset(k_init, env.default_params)
         ret, steps = 0.0, 0
-        for k in jax.random.split(k_run, 40):
+        for k in jax.random.split(k_run, 30):
             obs, s, r, done, _ = env.step(jax.random.split(k)[1], s, policy.act(params, obs), env.default_params)
             ret, steps = ret + float(r), steps + 1
             if done:

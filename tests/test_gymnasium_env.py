@@ -140,3 +140,23 @@ def test_the_cli_sweeps_a_gymnasium_env_with_forks_of_it(tmp_path, capsys, monke
                 break
         assert (row["return"], row["steps"]) == (ret, steps)
     assert len(res["budgets"]["2"]["test"]) == len(res["budgets"]["2"]["control"]) == 2
+
+
+@pytest.mark.skipif(not _mujoco_ok(), reason="Gymnasium's MuJoCo extra is not installed")
+def test_the_shipped_mjx_hopper_victim_hops_on_gymnasiums_hopper():
+    """Same observation layout (cpjax.zoo.SAME_OBSERVATIONS): the victim loads and keeps the hopper up."""
+    from cpjax import zoo
+    from cpjax.checkpoint import CheckpointError
+
+    env = make("gymnasium:Hopper-v4")
+    policy, params, _ = zoo.load_victim(zoo.shipped("hopper"), env)
+    act, p = jax.jit(policy.act), env.default_params
+    obs, s = env.reset(jax.random.key(0), p)
+    ret = 0.0
+    for _ in range(200):
+        obs, s, r, done, info = env.step(None, s, act(params, obs), p)
+        ret += float(r)
+        assert not bool(info["crashed"])
+    assert ret > 500  # ~3.6 a step hopping forward (standing still earns the healthy reward 1 a step)
+    with pytest.raises(CheckpointError, match="trained on env='walker2d', not env='gymnasium:Hopper-v4'"):
+        zoo.load_victim(zoo.shipped("walker2d"), env)
