@@ -179,7 +179,7 @@ class GymnasiumWorld:
     """A registered Gymnasium env as a cpjax ``Env`` whose states are exact forks.
 
     Args:
-      env_id: a Gymnasium id (``Hopper-v4``, ``CartPole-v1``, ``ALE/Pong-ram-v5``).
+      env_id: a Gymnasium id (``Hopper-v4``, ``CartPole-v1``, ``ALE/Pong-v5``).
       **kwargs: to ``gymnasium.make``.
     Raises:
       ValueError: an env whose state cpjax cannot restore exactly, one with extra registered wrappers
