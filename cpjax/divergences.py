@@ -387,7 +387,13 @@ def _table(env_name: str) -> dict | None:
     from cpjax.envs.worlds import is_world
 
     if is_world(env_name):
-        return WORLD_DIVERGENCES
+        from cpjax.envs.gymnasium_env import SAME_AS_MJX
+
+        task = DIVERGENCES.get(SAME_AS_MJX.get(env_name, ""))
+        if task is None:
+            return WORLD_DIVERGENCES
+        # a Gymnasium task observed as cpjax's MJX one: return_drop by default, the task's own by name
+        return {**WORLD_DIVERGENCES, "fall": task["default"], **{k: v for k, v in task.items() if k != "default"}}
     return DIVERGENCES.get(_key(env_name)) if isinstance(env_name, str) else None
 
 

@@ -17,6 +17,7 @@ import jax.numpy as jnp
 from cpjax import checkpoint
 from cpjax.attacks.box import obs_box
 from cpjax.checkpoint import CheckpointError
+from cpjax.envs.gymnasium_env import SAME_AS_MJX  # (gymnasium itself is imported lazily)
 from cpjax.factories import call_factory, import_factory, module_tree, one_line  # noqa: F401 (module_tree: zoo's API)
 from cpjax.models.dynamics import LearnedModel, ModelParams, SimulatorPredictor
 from cpjax.types import Env, Params, Policy, PyTree
@@ -136,12 +137,6 @@ def save_victim(path: str | Path, algo: str, config: Any, env: Env, params: Para
     checkpoint.save(path, params, {"kind": "victim", "algo": algo, "env": env.name, "config": config_dict(config), **manifest})
 
 
-# Gymnasium tasks on which a victim of cpjax's MJX task acts as it is: the same observation layout (positions
-# without x, velocities clipped to +-10) and action box; the physics is Gymnasium's XML, not Brax's
-SAME_OBSERVATIONS = {f"gymnasium:{task}-v{v}": env for task, env in (("Hopper", "hopper"), ("Walker2d", "walker2d"))
-                     for v in (4, 5)}
-
-
 def load_victim(path: str | Path, env: Env) -> tuple[Policy, Params, dict]:
     """Load a victim for ``env``.
 
@@ -155,7 +150,7 @@ def load_victim(path: str | Path, env: Env) -> tuple[Policy, Params, dict]:
         raise CheckpointError(f"{path} is not a victim checkpoint (kind={manifest.get('kind')!r})")
     # a victim of a real Atari game also plays its jaxatari fork (pong -> pong-jax): what transfers
     # is the question there (cpjax atari-fidelity); any other env mismatch refuses
-    if manifest.get("env") not in (env.name, env.name.removesuffix("-jax"), SAME_OBSERVATIONS.get(env.name)):
+    if manifest.get("env") not in (env.name, env.name.removesuffix("-jax"), SAME_AS_MJX.get(env.name)):
         raise CheckpointError(f"victim {path} was trained on env={manifest.get('env')!r}, not env={env.name!r}")
     policy = _victim_policy(manifest["algo"], manifest["config"], env)
     # the parameter template from the network's init alone, never evaluated (jax.eval_shape)

@@ -144,7 +144,7 @@ def test_the_cli_sweeps_a_gymnasium_env_with_forks_of_it(tmp_path, capsys, monke
 
 @pytest.mark.skipif(not _mujoco_ok(), reason="Gymnasium's MuJoCo extra is not installed")
 def test_the_shipped_mjx_hopper_victim_hops_on_gymnasiums_hopper():
-    """Same observation layout (cpjax.zoo.SAME_OBSERVATIONS): the victim loads and keeps the hopper up."""
+    """Same observation layout (cpjax.envs.gymnasium_env.SAME_AS_MJX): the victim loads and keeps the hopper up."""
     from cpjax import zoo
     from cpjax.checkpoint import CheckpointError
 
@@ -160,3 +160,13 @@ def test_the_shipped_mjx_hopper_victim_hops_on_gymnasiums_hopper():
     assert ret > 500  # ~3.6 a step hopping forward (standing still earns the healthy reward 1 a step)
     with pytest.raises(CheckpointError, match="trained on env='walker2d', not env='gymnasium:Hopper-v4'"):
         zoo.load_victim(zoo.shipped("walker2d"), env)
+
+
+def test_gymnasiums_hopper_has_return_drop_by_default_and_the_mjx_tasks_divergences_by_name():
+    from cpjax.divergences import get_divergence, hopper_fall, hopper_height, return_drop
+
+    assert get_divergence("gymnasium:Hopper-v4") is return_drop
+    assert get_divergence("gymnasium:Hopper-v5", "fall") is hopper_fall
+    assert get_divergence("gymnasium:Hopper-v4", "height") is hopper_height
+    with pytest.raises(ValueError, match="unknown divergence kind 'fall' for 'gymnasium:CartPole-v1'"):
+        get_divergence("gymnasium:CartPole-v1", "fall")

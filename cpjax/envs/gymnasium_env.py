@@ -42,6 +42,11 @@ from cpjax.types import Array, PRNGKey
 
 __all__ = ["GymnasiumState", "GymnasiumWorld", "forkable"]
 
+# Gymnasium tasks whose observation is that of cpjax's MJX task (positions without x, velocities clipped to
+# +-10), with the same action box and health bounds: that task's victims act there as they are and its
+# divergences read the same quantities; the physics is Gymnasium's XML, not Brax's
+SAME_AS_MJX = {f"gymnasium:{task}-v{v}": env for task, env in (("Hopper", "hopper"), ("Walker2d", "walker2d"))
+               for v in (4, 5)}
 DEFAULT_MAX_STEPS = 10_000  # where Gymnasium registers no max_episode_steps (ALE)
 _LEN = 8  # bytes of the length prefix of a snapshot
 
