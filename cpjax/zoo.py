@@ -451,8 +451,13 @@ def build_cp_attack(
 
         check_native(env_name)
         pred, pred_params, mman = NativeMujocoPredictor(env), env_params, None
+    elif predictor == "mjx":  # MJX forks of a Gymnasium MuJoCo task
+        from cpjax.models.gymnasium_mjx import GymnasiumMjxPredictor
+
+        pred, pred_params, mman = GymnasiumMjxPredictor(env), env_params, None
     else:
-        raise ValueError(f"unknown predictor {predictor!r}; allowed: model, sim, native (MuJoCo tasks)")
+        raise ValueError(f"unknown predictor {predictor!r}; allowed: model, sim, native (MuJoCo tasks), "
+                         "mjx (Gymnasium's MuJoCo tasks)")
     if env.action_space.discrete:
         action_set = "grid"
     elif action_set == "steering" and env.action_space.act_dim != 1:
@@ -465,7 +470,7 @@ def build_cp_attack(
         warn_if_nonfinite_model(pred, pred_params, acts[0], str(resolve(model, env_name, "model")))
     planner = Enumerate(acts, horizon=n)
     T = resolve_divergence(env_name, divergence, env)
-    if getattr(T, "reads_state", False) and predictor != "sim":  # e.g. return_drop: a fork's return
+    if getattr(T, "reads_state", False) and predictor not in ("sim", "mjx"):  # e.g. return_drop: a fork's return
         raise ValueError(f"divergence {divergence!r} of env {env_name!r} reads the simulator's state (the return "
                          "so far): pass --predictor sim, or --divergence module:factory (a T of the observation)")
     cp = CriticalPoint(CPConfig(horizon_n=n, horizon_m=m, select=select, chunk_size=chunk_size, dam=dam).validate(), pred, policy, T, planner)

@@ -2,6 +2,7 @@
 restore of the saved state, forks that replay exactly, refusals in one line, and a CLI sweep on one."""
 
 import json
+import os
 import sys
 import warnings
 from pathlib import Path
@@ -170,3 +171,34 @@ def test_gymnasiums_hopper_has_return_drop_by_default_and_the_mjx_tasks_divergen
     assert get_divergence("gymnasium:Hopper-v4", "height") is hopper_height
     with pytest.raises(ValueError, match="unknown divergence kind 'fall' for 'gymnasium:CartPole-v1'"):
         get_divergence("gymnasium:CartPole-v1", "fall")
+
+
+def test_mjx_forks_are_refused_where_there_are_none(capsys):
+    from fakes import cli_fails
+
+    for env in ("hopper", "gymnasium:CartPole-v1", "gymnasium:Ant-v5"):
+        cli_fails(capsys, ["sweep", "--env", env, "--victim", "x:y", "--predictor", "mjx"],
+                  f"--predictor mjx: MJX forks exist for gymnasium:{{Hopper,Walker2d,HalfCheetah,InvertedPendulum}}-v4/v5, "
+                  f"not '{env}'")
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not _mujoco_ok(), reason="Gymnasium's MuJoCo extra is not installed")
+@pytest.mark.skipif(os.environ.get("CPJAX_MJX_FORK_TEST") != "1",
+                    reason="compiles MJX's hopper step (minutes on 2 cores): CPJAX_MJX_FORK_TEST=1 runs it")
+def test_an_mjx_fork_follows_gymnasiums_own_hopper():
+    """From a state of a Gymnasium episode, the MJX fork (float32) against the exact host fork (Gymnasium's
+    float64 step) over a few open-loop steps: observations within 1e-4, returns within 1e-3, the same ends."""
+    from cpjax.models.gymnasium_mjx import GymnasiumMjxPredictor
+
+    world = make("gymnasium:Hopper-v4")
+    p, rng = world.default_params, np.random.default_rng(0)
+    mjx_fork, exact = GymnasiumMjxPredictor(world), SimulatorPredictor(world)
+    obs, s = world.reset(jax.random.key(0), p)
+    for _ in range(5):
+        obs, s, *_ = world.step(None, s, rng.uniform(-1, 1, 3).astype(np.float32), p)
+    z, zs, step = jax.jit(mjx_fork.init)(p, s, obs), s, jax.jit(mjx_fork.step)
+    for a in jnp.asarray(rng.uniform(-1, 1, (4, 3)), jnp.float32):
+        z, zs = step(p, z, a), exact.step(p, zs, a)
+        assert np.max(np.abs(np.asarray(z.obs) - np.asarray(zs.env_state.obs))) < 1e-4
+        assert abs(float(z.ret) - float(zs.ret)) < 1e-3 and bool(z.ended) == bool(zs.ended)

@@ -59,9 +59,9 @@ class SweepConfig:
                                                            "brax:NAME, or module:factory (your own jittable env)"})
     victim: str = field(default="", metadata={"help": "victim checkpoint, or module:factory returning (policy, params) (default: the shipped one for --env)"})
     model: str = field(default="", metadata={"help": "prediction model checkpoint (default: shipped)"})
-    predictor: Literal["model", "sim", "native"] = field(default="model", metadata={
-        "help": "learned model, the true simulator (MJX forks), or native MuJoCo forks of the MJX state (CPU-fast; "
-                "hopper, walker2d, halfcheetah)"})
+    predictor: Literal["model", "sim", "native", "mjx"] = field(default="model", metadata={
+        "help": "learned model, the true simulator (MJX forks), native MuJoCo forks of the MJX state (CPU-fast; "
+                "hopper, walker2d, halfcheetah), or MJX forks of a Gymnasium MuJoCo task (vmapped; gymnasium:Hopper-v4, ...)"})
     n: int = field(default=0, metadata={"help": "attack steps N (0: the env's: 2 for Atari, the paper's; else 1)"})
     m: int = field(default=0, metadata={"help": "look-ahead M >= N (0: the env's: N for Atari, the paper's M = N; else 3)"})
     deltas: tuple[float, ...] = field(default=(), metadata={"help": "Δ grid (empty: the env's, cpjax.divergences.DELTA_GRIDS)"})
@@ -122,6 +122,10 @@ class SweepConfig:
             RAMModel.check_horizon(*self.horizons())
         if self.predictor == "native":
             zoo.check_native(self.env)
+        if self.predictor == "mjx":
+            from cpjax.models.gymnasium_mjx import check_mjx
+
+            check_mjx(self.env)
         if self.points < 0:
             raise ValueError(f"points must be >= 0 (0: whole games), got {self.points}")
         for d in self.deltas:
