@@ -82,9 +82,9 @@ def test_unwritable_output_fails_before_work(capsys, tmp_path):
 def test_bring_your_own_victim_by_factory(tmp_path, capsys):
     from cpjax.studies.sweep import SweepConfig, run_sweep
 
-    res = run_sweep(SweepConfig(victim="examples.byo_victim:make_victim", predictor="sim", out=str(tmp_path),
-                                tune_seeds=2, test_seeds=2, budgets=(1,), deltas=(0.05,), max_steps=20, cw_steps=5,
-                                cw_search=1, action_set_size=11, progress=False))
+    res = run_sweep(SweepConfig(victim="examples.byo_victim:make_victim", model=str(zoo.shipped("driving", "model")),
+                                out=str(tmp_path), tune_seeds=2, test_seeds=2, budgets=(1,), deltas=(0.05,),
+                                max_steps=20, cw_steps=5, cw_search=1, action_set_size=11, progress=False))
     assert res["victim"]["factory"] == "examples.byo_victim:make_victim"
     assert len(res["budgets"]["1"]["test"]) == 2
     _fails(capsys, ["sweep", "--victim", "examples.byo_victim:nope", "--out", str(tmp_path / "x")],
