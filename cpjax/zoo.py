@@ -17,6 +17,7 @@ import jax.numpy as jnp
 from cpjax import checkpoint
 from cpjax.attacks.box import obs_box
 from cpjax.checkpoint import CheckpointError
+from cpjax.envs.gymnasium_env import SAME_AS_MJX  # (gymnasium itself is imported lazily)
 from cpjax.factories import call_factory, import_factory, module_tree, one_line  # noqa: F401 (module_tree: zoo's API)
 from cpjax.models.dynamics import LearnedModel, ModelParams, SimulatorPredictor
 from cpjax.types import Env, Params, Policy, PyTree
@@ -44,6 +45,26 @@ def resolve(path: str | Path | None, env_name: str, kind: str) -> Path:
         raise ValueError(f"no shipped {kind} for env {env_name!r}{hint}; allowed: {', '.join(DEFAULT_VICTIM)}")
     victim = CHECKPOINTS / DEFAULT_VICTIM[env_name]
     return victim if kind == "victim" else victim.parent / ("critic_q" if kind == "critic" else "model")
+
+
+def resolve_model(model: str | Path | None, env_name: str, victim: str | Path | None = None) -> Path:
+    """The prediction model a run uses: ``model`` when given, else the shipped one, but only for the victim
+    it was fitted to.  A shipped model was fitted to episodes of the shipped victim (its manifest's
+    ``victim_digest``); for another ``victim`` it is never borrowed.
+
+    Raises:
+      ValueError: ``victim`` is not the one the shipped model of ``env_name`` was fitted to (one line
+        saying how to go on: the simulator, or a model fitted to this victim).
+    """
+    path = resolve(model, env_name, "model")
+    if model or not victim:
+        return path
+    fitted = checkpoint.load_manifest(path).get("victim_digest")
+    if fitted is not None and fitted == victim_digest(victim, env_name):
+        return path  # the shipped victim under another name
+    raise ValueError(f"--victim {victim}: the shipped model of {env_name} was fitted to the shipped victim's episodes "
+                     "and is not borrowed for another victim; pass --predictor sim, or fit a model to this victim "
+                     f"(cpjax train-model --env {env_name} --victim {victim} --out PATH) and pass --model PATH")
 
 
 def shipped(env_name: str, kind: str = "victim") -> Path:
@@ -129,7 +150,7 @@ def load_victim(path: str | Path, env: Env) -> tuple[Policy, Params, dict]:
         raise CheckpointError(f"{path} is not a victim checkpoint (kind={manifest.get('kind')!r})")
     # a victim of a real Atari game also plays its jaxatari fork (pong -> pong-jax): what transfers
     # is the question there (cpjax atari-fidelity); any other env mismatch refuses
-    if manifest.get("env") not in (env.name, env.name.removesuffix("-jax")):
+    if manifest.get("env") not in (env.name, env.name.removesuffix("-jax"), SAME_AS_MJX.get(env.name)):
         raise CheckpointError(f"victim {path} was trained on env={manifest.get('env')!r}, not env={env.name!r}")
     policy = _victim_policy(manifest["algo"], manifest["config"], env)
     # the parameter template from the network's init alone, never evaluated (jax.eval_shape)
@@ -425,7 +446,7 @@ def build_cp_attack(
     env_params = env.default_params
     policy, vparams, vman = load_any_victim(victim, env_name, env)
     if predictor == "model":
-        lm, mparams, mman = load_model(resolve(model, env_name, "model"), env)
+        lm, mparams, mman = load_model(resolve_model(model, env_name, victim), env)
         pred, pred_params = lm, mparams
         if hasattr(lm, "check_horizon"):
             lm.check_horizon(n, m)
@@ -440,8 +461,13 @@ def build_cp_attack(
 
         check_native(env_name)
         pred, pred_params, mman = NativeMujocoPredictor(env), env_params, None
+    elif predictor == "mjx":  # MJX forks of a Gymnasium MuJoCo task
+        from cpjax.models.gymnasium_mjx import GymnasiumMjxPredictor
+
+        pred, pred_params, mman = GymnasiumMjxPredictor(env), env_params, None
     else:
-        raise ValueError(f"unknown predictor {predictor!r}; allowed: model, sim, native (MuJoCo tasks)")
+        raise ValueError(f"unknown predictor {predictor!r}; allowed: model, sim, native (MuJoCo tasks), "
+                         "mjx (Gymnasium's MuJoCo tasks)")
     if env.action_space.discrete:
         action_set = "grid"
     elif action_set == "steering" and env.action_space.act_dim != 1:
@@ -454,7 +480,7 @@ def build_cp_attack(
         warn_if_nonfinite_model(pred, pred_params, acts[0], str(resolve(model, env_name, "model")))
     planner = Enumerate(acts, horizon=n)
     T = resolve_divergence(env_name, divergence, env)
-    if getattr(T, "reads_state", False) and predictor != "sim":  # e.g. return_drop: a fork's return
+    if getattr(T, "reads_state", False) and predictor not in ("sim", "mjx"):  # e.g. return_drop: a fork's return
         raise ValueError(f"divergence {divergence!r} of env {env_name!r} reads the simulator's state (the return "
                          "so far): pass --predictor sim, or --divergence module:factory (a T of the observation)")
     cp = CriticalPoint(CPConfig(horizon_n=n, horizon_m=m, select=select, chunk_size=chunk_size, dam=dam).validate(), pred, policy, T, planner)
