@@ -182,7 +182,7 @@ def test_reset_track_choice_and_start_distribution(env, params, fns):
 def test_observation_of_a_hand_made_state(env, params):
     state = _state(env, d=2.0, vx=20.0, vy=-1.0)  # on the oval's first straight, 2 m left
     obs = np.asarray(jax.jit(env.observe)(state, params))
-    hw = env.table.half_width
+    hw = float(env.table.half_width[0])  # the oval
     assert obs[OBS_ANGLE] == 0.0
     np.testing.assert_allclose(obs[OBS_TRACKPOS], 2.0 / hw, rtol=1e-6)
     speeds = obs[[OBS_SPEEDX, OBS_SPEEDY]]
@@ -229,7 +229,7 @@ def test_windowed_range_finders_match_brute_force(env, drives):
 
 
 def test_reward_formula_on_hand_made_states(env, params):
-    hw = env.table.half_width
+    hw = float(env.table.half_width[0])  # the oval
     cases = [  # (vx, mu, d, expected reward at reward_scale 0.1)
         (20.0, 0.0, 0.0, 2.0),
         (20.0, np.pi / 3, hw / 2, 0.0),
@@ -254,7 +254,7 @@ def test_off_track_and_spin_end_the_episode(env, params, fns):
         if crashed:
             break
     assert crashed and bool(done) and not bool(info["truncated"])
-    assert abs(float(state.d)) > env.table.half_width
+    assert abs(float(state.d)) > env.table.half_width[0]
     spun = _state(env, mu=2.0)
     _, _, _, done, info = fns["step"](jax.random.PRNGKey(9), spun, jnp.zeros(1), params)
     assert bool(done) and bool(info["crashed"])
@@ -288,7 +288,7 @@ def test_reference_controller_drives_every_track(env, drives):
         name = env.table.names[track]
         assert not np.any(info["crashed"]), f"{name}: the reference driver crashed"
         assert np.all(info["truncated"][:, -1]) and not np.any(done[:, :-1])
-        assert np.all(np.abs(states.d) < 0.6 * env.table.half_width)
+        assert np.all(np.abs(states.d) < 0.6 * env.table.half_width[track])
         assert np.all(info["progress"][:, -1] > 800.0)  # over 400 steps of 0.1 s at >= 20 m/s
 
 

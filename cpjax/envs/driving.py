@@ -151,6 +151,9 @@ class DrivingParams:
     init_offset: float = 1.0  # |d| <= init_offset
     init_heading: float = 0.05  # |mu| <= init_heading
     init_speed_low: float = 0.9  # initial speed in [init_speed_low, 1] * the local speed limit
+    # settled start (TORCS's): > 0 starts at rest on a straight (uniform over the lap's straights) and lets
+    # reference_controller drive this many env steps before t = 0; 0 (default): the reset above, at speed
+    warmup_steps: int = 0
 
 
 @flax.struct.dataclass
@@ -258,7 +261,8 @@ class DrivingEnv:
         agent's command for (static; 1 is gym_torcs's loop, the default 5 makes a step 0.1 s).
       substeps: Euler substeps per robot call (static; the default 10 gives simuv2's 2 ms steps,
         ``RCM_MAX_DT_SIMU`` in TORCS's ``raceman.h``; before the sim-to-sim fixes it was 2).
-      tracks: names from ``cpjax.envs.tracks.TRACK_SPECS`` (default, or ``None``: all); track id =
+      tracks: names from ``cpjax.envs.tracks.TRACK_SPECS`` (default, or ``None``: all three) or TORCS road
+        tracks of ``cpjax.envs.tracks.TORCS_TRACK_NAMES`` (derived from TORCS's XML); track id =
         index.
     Raises:
       ValueError: for a bad ``discrete_actions``, ``frame_skip``, ``substeps`` or track name.
@@ -319,6 +323,16 @@ class DrivingEnv:
     def track_length(self, track: Array) -> Array:
         """Length (m) of track ``track`` (int32 scalar)."""
         return jnp.asarray(self.table.length)[track]
+
+    def half_width(self, track: Array) -> Array:
+        """Half the width (m) of track ``track`` (int32 scalar): ``|d|`` beyond it is off the road.
+
+        A constant where every track of the table has the same width (XLA then folds ``d / hw`` as
+        before tracks of other widths existed, bit for bit)."""
+        hw = self.table.half_width
+        if np.all(hw == hw[0]):
+            return float(hw[0])
+        return jnp.asarray(hw)[track]
 
     def _segment(self, track: Array, s: Array) -> Array:
         return jnp.sum(s >= jnp.asarray(self.table.seg_s0)[track]) - 1
@@ -419,7 +433,7 @@ class DrivingEnv:
             grip = jnp.where(slip < p.regain_slip * peak, regained, grip)
             return jnp.where(slip > peak, p.slide_grip, grip)
 
-        hw = self.table.half_width
+        hw = self.half_width(state.track)
         return state.replace(
             s=jnp.mod(state.s + h * s_dot, self.track_length(state.track)),
             d=jnp.clip(state.d + h * d_dot, -3.0 * hw, 3.0 * hw),
@@ -472,7 +486,7 @@ class DrivingEnv:
           [OBS_DIM] float32.
         """
         del params
-        track_pos = state.d / self.table.half_width
+        track_pos = state.d / self.half_width(state.track)
         head = jnp.stack([state.mu, track_pos, state.vx * SPEED_SCALE, state.vy * SPEED_SCALE])
         return jnp.concatenate([head, self.range_finders(state) / RAY_RANGE]).astype(jnp.float32)
 
@@ -481,7 +495,10 @@ class DrivingEnv:
 
         The track is random unless ``params.track_id >= 0``.  The speed is
         ``U(init_speed_low, 1)`` times the local speed limit (``target_speed`` on a straight).  The
-        yaw rate is the axis' ``vx * kappa``.
+        yaw rate is the axis' ``vx * kappa``.  With ``params.warmup_steps > 0`` the start is settled
+        instead, as TORCS's (``_settle``): at rest somewhere on a straight, then driven by the
+        reference controller for ``warmup_steps`` env steps, so the wheels, the side-slip and the yaw
+        rate at ``t = 0`` are the driven car's, not a fresh reset's.
 
         Returns:
           obs: [OBS_DIM] float32; state: a ``DrivingState``.
@@ -509,7 +526,33 @@ class DrivingEnv:
             track=track,
         )
         state = _canonical(state)
+        settled = lambda st: self._settle(st, self.straight_position(track, k_s), params)  # noqa: E731
+        state = jax.lax.cond(params.warmup_steps > 0, settled, lambda st: st, state)
         return self.observe(state, params), state
+
+    def straight_position(self, track: Array, key: PRNGKey) -> Array:
+        """An arclength (m) drawn uniformly over the straights of track ``track``: a grid-like spot."""
+        s0 = jnp.asarray(self.table.seg_s0)[track]
+        length = self.track_length(track)
+        end = jnp.minimum(jnp.concatenate([s0[1:], jnp.full((1,), 1e9, s0.dtype)]), length)
+        straight = (jnp.asarray(self.table.seg_kappa)[track] == 0) & (s0 < length)
+        lengths = jnp.where(straight, jnp.maximum(end - s0, 0.0), 0.0)
+        cum = jnp.cumsum(lengths)
+        u = jax.random.uniform(key, ()) * cum[-1]
+        i = jnp.clip(jnp.searchsorted(cum, u, side="right"), 0, s0.shape[0] - 1)
+        return jnp.clip(s0[i] + u - (cum[i] - lengths[i]), 0.0, length - 1e-3)
+
+    def _settle(self, state: DrivingState, s: Array, params: DrivingParams) -> DrivingState:
+        """A TORCS-like start: at rest at arclength ``s`` (with the drawn offset and heading error), then
+        ``params.warmup_steps`` env steps driven by ``reference_controller``; ``t`` and ``progress``
+        restart at 0, so the episode (and every attack window) opens on the settled car."""
+        state = state.replace(s=s, vx=jnp.zeros(()), r=jnp.zeros(()))
+
+        def warm(_, st):
+            return self._drive(st, reference_controller(self, st, params)[0], params)
+
+        state = jax.lax.fori_loop(0, params.warmup_steps, warm, state)
+        return _canonical(state.replace(progress=jnp.zeros(()), t=jnp.zeros((), jnp.int32)))
 
     def step(
         self, key: PRNGKey, state: DrivingState, action: Array, params: DrivingParams
@@ -529,16 +572,7 @@ class DrivingEnv:
           ``{"crashed": bool, "truncated": bool, "progress": float32 m}``.
         """
         del key
-        command = self.steering(action) * params.steer_lock
-        h = params.robot_dt / self.substeps
-
-        def robot_call(_, st):
-            accel = params.speed_gain * (self.speed_command(st, params) - st.vx)
-            accel = jnp.clip(accel, -params.max_brake, params.max_accel)
-            substep = lambda _, x: self._substep(x, command, accel, h, params)  # noqa: E731
-            return jax.lax.fori_loop(0, self.substeps, substep, st)
-
-        state = jax.lax.fori_loop(0, self.frame_skip, robot_call, state)
+        state = self._drive(state, self.steering(action), params)
         state = _canonical(state.replace(t=state.t + 1))
 
         crashed = self.crashed(state)
@@ -547,19 +581,32 @@ class DrivingEnv:
         reward = self.reward(state, params)
         return self.observe(state, params), state, reward, crashed | truncated, info
 
+    def _drive(self, state: DrivingState, steer: Array, params: DrivingParams) -> DrivingState:
+        """``frame_skip`` robot calls holding steering ``steer`` in [-1, 1] (scalar); ``t`` unchanged."""
+        command = steer * params.steer_lock
+        h = params.robot_dt / self.substeps
+
+        def robot_call(_, st):
+            accel = params.speed_gain * (self.speed_command(st, params) - st.vx)
+            accel = jnp.clip(accel, -params.max_brake, params.max_accel)
+            substep = lambda _, x: self._substep(x, command, accel, h, params)  # noqa: E731
+            return jax.lax.fori_loop(0, self.substeps, substep, st)
+
+        return jax.lax.fori_loop(0, self.frame_skip, robot_call, state)
+
     def reward(self, state: DrivingState, params: DrivingParams) -> Array:
         """The paper's ``speed * cos(angle) - speed * |trackPos|``, speed in m/s * ``reward_scale``.
 
         Returns:
           float32 scalar, for the state a step arrives in.
         """
-        track_pos = state.d / self.table.half_width
+        track_pos = state.d / self.half_width(state.track)
         reward = params.reward_scale * state.vx * (jnp.cos(state.mu) - jnp.abs(track_pos))
         return reward.astype(jnp.float32)
 
     def crashed(self, state: DrivingState) -> Array:
         """Off the road (``|trackPos| > 1``) or spun (``|angle| > pi/2``): bool scalar."""
-        return (jnp.abs(state.d) > self.table.half_width) | (jnp.abs(state.mu) > jnp.pi / 2)
+        return (jnp.abs(state.d) > self.half_width(state.track)) | (jnp.abs(state.mu) > jnp.pi / 2)
 
 
 # ------------------------------------------------------------------------------- reference driver

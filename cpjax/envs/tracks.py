@@ -20,11 +20,18 @@ that the driving env can select a track with a traced int and one compiled step 
   segments around the car is one ``dynamic_slice`` even across the start line.
 
 All of it is plain numpy computed once (memoised); the env embeds it as jit constants.
+
+Besides the three tracks of ``TRACK_SPECS`` (11 m wide), the table can hold TORCS's own road tracks
+(``TORCS_TRACK_NAMES``: ``g-track-1``, ``alpine-1``, ...), whose centreline pieces and width were read
+from TORCS's track XML by ``cpjax.envs.torcs_tracks`` and ship in ``data/torcs_tracks.json``: they are
+used as TORCS builds them (no curvature ramps: TORCS's turns start with a step in curvature), flat.
 """
 
 from __future__ import annotations
 
 import functools
+import json
+from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
@@ -37,6 +44,7 @@ TRANSITION = 12.0  # m of curvature ramp at each end of an arc (at most a quarte
 TRANSITION_STEPS = 4  # the ramp is approximated by this many short arcs of stepped curvature
 PROFILE_BRAKE = 0.6  # braking envelope of the speed profile, as a fraction of the corner grip
 PROFILE_MAX_U2 = 1e5  # cap of u2 on straights (so u = sqrt(u2) stays finite)
+TORCS_TABLE_FILE = Path(__file__).parent / "data" / "torcs_tracks.json"  # derived from TORCS's track XML
 
 
 def _straight(length):
@@ -99,7 +107,7 @@ class TrackTable(NamedTuple):
 
     names: tuple[str, ...]
     length: np.ndarray  # [T] track length, m
-    half_width: float  # m
+    half_width: np.ndarray  # [T] half the track's width, m
     seg_s0: np.ndarray  # [T, S] start arclength of each segment (padding: 1e9, never selected)
     seg_x0: np.ndarray  # [T, S] start position x, m
     seg_y0: np.ndarray  # [T, S] start position y, m
@@ -225,24 +233,48 @@ def _edges(segs, length, half_width):
 
 
 @functools.lru_cache(maxsize=None)
+def torcs_tables() -> dict:
+    """The shipped TORCS tracks, ``{name: {"width", "length", "torcs_length", "pieces"}}``."""
+    return json.loads(TORCS_TABLE_FILE.read_text())["tracks"]
+
+
+TORCS_TRACK_NAMES: tuple[str, ...] = tuple(torcs_tables())
+
+
+def track_pieces(name: str) -> tuple[list[tuple[float, float]], float]:
+    """``([(length, curvature)], half_width)`` of a track of ``TRACK_SPECS`` or ``TORCS_TRACK_NAMES``.
+
+    Raises:
+      ValueError: for an unknown name.
+    """
+    if name in TRACK_SPECS:
+        return close_segments(TRACK_SPECS[name]), HALF_WIDTH
+    if name in TORCS_TRACK_NAMES:
+        t = torcs_tables()[name]
+        return [(float(length), float(k)) for length, k in t["pieces"]], 0.5 * float(t["width"])
+    raise ValueError(f"unknown track {name!r}; allowed: {', '.join(TRACK_SPECS + TORCS_TRACK_NAMES)}")
+
+
+@functools.lru_cache(maxsize=None)
 def build_track_table(names: tuple[str, ...] = tuple(TRACK_SPECS)) -> TrackTable:
     """Build (once) the padded table of the named tracks.
 
     Args:
-      names: keys of ``TRACK_SPECS``; the env's track id is the index in ``names``.
+      names: keys of ``TRACK_SPECS`` or ``TORCS_TRACK_NAMES``; the env's track id is the index in ``names``.
     Returns:
       a ``TrackTable`` of float32 (and int32) numpy arrays.
     Raises:
       ValueError: for an unknown track name.
     """
-    unknown = [n for n in names if n not in TRACK_SPECS]
+    allowed = tuple(TRACK_SPECS) + TORCS_TRACK_NAMES
+    unknown = [n for n in names if n not in allowed]
     if unknown or not names:
-        raise ValueError(f"unknown tracks {unknown}; allowed: {', '.join(TRACK_SPECS)}")
-    tracks = [close_segments(TRACK_SPECS[n]) for n in names]
+        raise ValueError(f"unknown tracks {unknown}; allowed: {', '.join(allowed)}")
+    tracks, half_widths = zip(*(track_pieces(n) for n in names))
     geo = [_geometry(t) for t in tracks]
     lengths = [g[4] for g in geo]
     profiles = [_speed_profile(t, length) for t, length in zip(tracks, lengths)]
-    edges = [_edges(t, length, HALF_WIDTH) for t, length in zip(tracks, lengths)]
+    edges = [_edges(t, length, hw) for t, length, hw in zip(tracks, lengths, half_widths)]
 
     def pad(rows, axis_len, fill, axis=0):
         row_shape = np.shape(rows[0])
@@ -256,7 +288,7 @@ def build_track_table(names: tuple[str, ...] = tuple(TRACK_SPECS)) -> TrackTable
     return TrackTable(
         names=tuple(names),
         length=np.array(lengths, np.float32),
-        half_width=HALF_WIDTH,
+        half_width=np.array(half_widths, np.float32),
         seg_s0=pad([g[0] for g in geo], n_seg, 1e9),
         seg_x0=pad([g[1] for g in geo], n_seg, 0.0),
         seg_y0=pad([g[2] for g in geo], n_seg, 0.0),
