@@ -415,3 +415,29 @@ def test_no_retrace_across_a_parameter_sweep(env, params):
     for speed, track in ((30.0, 0), (36.0, 1), (40.0, 2)):
         swept = params.replace(target_speed=speed, track_id=track)
         step(state.replace(track=jnp.int32(track)), swept)
+
+
+# ------------------------------------------------------------------------------ settled starts
+def test_settled_start_begins_on_a_straight_and_opens_on_a_driven_car(env, params):
+    keys = lambda: jax.random.split(jax.random.key(7), 16)  # noqa: E731  (fresh arrays: the same keys, not reused)
+    track = jnp.zeros((), jnp.int32)  # the oval: two 300 m straights
+    s = np.asarray(jax.jit(jax.vmap(lambda u: env.straight_position(track, u)))(jnp.linspace(0.0, 0.999, 64)))
+    kappa = np.asarray(jax.vmap(lambda x: env.curvature(track, x))(jnp.asarray(s)))
+    assert np.all(kappa == 0.0) and np.mean(s < 300.0) == pytest.approx(0.5, abs=0.05)  # both straights, nothing else
+
+    settled = params.replace(warmup_steps=60, track_id=0)  # 6 s from rest
+    reset = jax.jit(jax.vmap(env.reset, in_axes=(0, None)))
+    _, fresh = reset(keys(), params.replace(track_id=0))
+    _, warm = reset(keys(), settled)
+    assert np.all(np.asarray(warm.t) == 0) and np.all(np.asarray(warm.progress) == 0.0)
+    assert np.all(np.asarray(warm.vx) > 15.0) and np.all(np.abs(np.asarray(warm.d)) < 2.0)
+    assert np.all(np.asarray(fresh.wheel) == 0.0) and np.any(np.asarray(warm.wheel) != 0.0)
+
+    def wheel_change(st, p):  # how far the wheels move in the first step under the same driver
+        _, nxt, _, _, _ = env.step(jax.random.key(0), st, reference_controller(env, st, p), p)
+        return jnp.abs(nxt.wheel - st.wheel)
+
+    jump = jax.jit(jax.vmap(wheel_change, in_axes=(0, None)))
+    assert float(jnp.mean(jump(warm, settled))) < 0.5 * float(jnp.mean(jump(fresh, params)))
+    _, again = reset(keys(), settled)
+    assert np.array_equal(np.asarray(again.s), np.asarray(warm.s))  # same key, same start

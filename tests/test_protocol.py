@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from cpjax.attacks.baselines import MatchedTiming, RandomTiming, matched_starts
+from cpjax.attacks.baselines import MatchedTiming, RandomTiming, block_starts, first_starts, matched_starts
 from cpjax.attacks.critical_point import CPConfig, CPParams, CriticalPoint
 from cpjax.models.dynamics import SimulatorPredictor
 from cpjax.planners.enumerate import Enumerate, grid_actions
@@ -209,3 +209,52 @@ def test_fixed_seed_chunks_make_a_seed_independent_of_its_neighbours():
     for bad in (-1, 1.5):
         with pytest.raises(ValueError, match="chunk"):
             Study(env, env.default_params, policy, vp, RandomTiming(policy), None, None, max_steps=30, chunk=bad)
+
+
+# ------------------------------------------------------------- block and first-steps controls
+@pytest.mark.parametrize("horizon", [1, 2])
+def test_block_starts_put_the_count_back_to_back_uniformly(horizon):
+    count, length, max_steps = 4, 30, 40
+    draw = jax.jit(jax.vmap(lambda k: block_starts(k, jnp.int32(count), jnp.int32(length), horizon, max_steps)))
+    masks = np.asarray(draw(jax.random.split(jax.random.key(0), 2000)))
+    n_plans = -(-count // horizon)
+    firsts = masks.argmax(1)
+    for mask, first in zip(masks[:50], firsts[:50]):  # plan starts b, b + N, ...: count steps in a row
+        assert np.flatnonzero(mask).tolist() == [first + i * horizon for i in range(n_plans)]
+    assert firsts.min() == 0 and firsts.max() == length - n_plans * horizon  # the whole window, no further
+    assert np.abs(np.bincount(firsts) / len(firsts) - 1 / (length - n_plans * horizon + 1)).max() < 0.03
+    short = np.asarray(block_starts(jax.random.key(1), jnp.int32(10), jnp.int32(4), 1, 20))
+    assert short[:10].all() and short.sum() == 10  # a block longer than the episode starts at 0
+
+
+def test_first_starts_are_the_first_steps():
+    assert np.flatnonzero(np.asarray(first_starts(None, jnp.int32(3), jnp.int32(9), 1, 12))).tolist() == [0, 1, 2]
+    assert np.flatnonzero(np.asarray(first_starts(None, jnp.int32(3), jnp.int32(9), 2, 12))).tolist() == [0, 2]
+    assert not np.asarray(first_starts(None, jnp.int32(0), jnp.int32(9), 1, 12)).any()
+
+
+def test_each_control_timing_runs_the_attacks_count_when_it_says_and_records_the_steps():
+    env = FlatEnv()
+    policy = ZeroPolicy(env.action_space)
+    study = Study(env, env.default_params, policy, None, RandomTiming(policy), None, None, max_steps=40, force=True)
+    seeds = Seeds.split(0, 12)
+    ref = study.reference(seeds.test)
+    params = RandomTiming.make_params(0.2)
+    from cpjax.studies.protocol import episode_rows
+
+    rows = episode_rows(study.run("attack", seeds.test, params, 3), seeds.test)
+    assert all(len(r["attack_steps"]) == r["attacked"] for r in rows)  # the record of when it attacked
+    runs = {t: study.control(rows, ref, params, timing=t) for t in ("random", "block", "first")}
+    for timing, ctrl in runs.items():
+        for a, c in zip(rows, ctrl):
+            steps = c["attack_steps"]
+            assert len(steps) == c["attacked"] == a["attacked"], timing
+            if timing == "block" and steps:
+                assert steps == list(range(steps[0], steps[0] + len(steps)))
+            if timing == "first":
+                assert steps == list(range(a["attacked"]))
+    assert any(r["attack_steps"] != list(range(r["attacked"])) for r in runs["block"])  # not the first steps
+    with pytest.raises(ValueError, match="unknown control timing"):
+        study.control(rows, ref, params, timing="late")
+    out = study.tune_and_test(RandomTiming.make_params, [0.2], Seeds.split(2, 12), 3, extra_controls=("block", "first"))
+    assert {"control_block", "comparison_block", "control_first", "comparison_first"} <= set(out)

@@ -333,6 +333,35 @@ def matched_starts(key: PRNGKey, count: Array, length: Array, horizon: int, max_
     return mask.at[jnp.arange(slots) * horizon].set(chosen)
 
 
+def block_starts(key: PRNGKey, count: Array, length: Array, horizon: int, max_steps: int) -> Array:
+    """Attack times of a matched *consecutive-block* control: the same count, back to back.
+
+    ``ceil(count / horizon)`` plans start at ``b, b + N, b + 2N, ...`` (so ``count`` attacked steps in
+    a row), with the block's first step ``b`` uniform over the times at which the whole block fits
+    before ``length``.  Args and return as ``matched_starts``.
+    """
+    n_plans = (jnp.asarray(count, jnp.int32) + horizon - 1) // horizon
+    latest = jnp.maximum(jnp.maximum(length, 1) - n_plans * horizon, 0)
+    first = jax.random.randint(key, (), 0, latest + 1)
+    t = jnp.arange(max_steps)
+    return (t >= first) & (t < first + n_plans * horizon) & ((t - first) % horizon == 0)
+
+
+def first_starts(key: PRNGKey, count: Array, length: Array, horizon: int, max_steps: int) -> Array:
+    """Attack times of the "first steps of the window" rule: the same count, at ``t = 0, 1, ...``.
+
+    ``key`` and ``length`` are unused (the same signature as ``matched_starts``)."""
+    del key, length
+    n_plans = (jnp.asarray(count, jnp.int32) + horizon - 1) // horizon
+    t = jnp.arange(max_steps)
+    return (t < n_plans * horizon) & (t % horizon == 0)
+
+
+CONTROL_TIMINGS = {"random": matched_starts, "block": block_starts, "first": first_starts}
+"""The matched controls' timing rules by name: each ``(key, count, length, horizon, max_steps) ->
+[max_steps] bool`` plan starts, the attack's count per episode, the attack's own target rule."""
+
+
 @flax.struct.dataclass
 class MatchedTiming:
     """The matched random-timing control of a scheduler; satisfies ``cpjax.types.Scheduler``.

@@ -57,6 +57,7 @@ class EpisodeMetrics:
     crashed: Array  # the episode ended by failure (not by the step limit)
     first_attack: Array  # step of the first attack, -1 if none
     invalid_obs: Array = 0  # steps whose observation held NaN / inf (the decisions there are void)
+    attack_mask: Array = None  # [max_steps] bool, True at the attacked steps ([B, max_steps] for a batch)
 
     @property
     def attack_rate(self) -> Array:
@@ -97,7 +98,7 @@ class NoAttack:
         return AttackDecision(attack=jnp.bool_(False), plan=plan, score=jnp.float32(0.0))
 
 
-def _init(env: Env, env_params, scheduler: Scheduler, policy: Policy, key) -> _Carry:
+def _init(env: Env, env_params, scheduler: Scheduler, policy: Policy, key, max_steps: int) -> _Carry:
     obs, state = env.reset(key, env_params)
     space = policy.action_space
     plan = jnp.zeros((scheduler.horizon,) + space.shape, jnp.int32 if space.discrete else jnp.float32)
@@ -105,6 +106,7 @@ def _init(env: Env, env_params, scheduler: Scheduler, policy: Policy, key) -> _C
     m = EpisodeMetrics(
         ret=jnp.float32(0.0), steps=z, attacked=z, perturb_success=z, l2_sum=jnp.float32(0.0),
         linf_max=jnp.float32(0.0), crashed=jnp.bool_(False), first_attack=jnp.int32(-1), invalid_obs=z,
+        attack_mask=jnp.zeros((max_steps,), bool),
     )
     return _Carry(state, obs, plan, jnp.int32(scheduler.horizon), z, jnp.bool_(True), m)
 
@@ -158,7 +160,7 @@ def make_episode_fn(
         if jnp.ndim(params.budget) == 0:  # unbatched: the same parameters for every episode
             params = jax.tree.map(lambda x: jnp.broadcast_to(jnp.asarray(x), (b,) + jnp.shape(x)), params)
         k_init, k_run = jax.vmap(lambda k: tuple(jax.random.split(k)))(keys)
-        carry = jax.vmap(lambda k: _init(env, env_params, scheduler, policy, k))(k_init)
+        carry = jax.vmap(lambda k: _init(env, env_params, scheduler, policy, k, cfg.max_steps))(k_init)
         check_episode_batch(b, cfg.max_steps, carry if cfg.record else None)
         step_keys = jax.vmap(lambda k: jax.random.split(k, cfg.max_steps))(k_run).swapaxes(0, 1)
 
@@ -216,6 +218,7 @@ def make_episode_fn(
                 crashed=m.crashed | (alive & done & crashed),
                 first_attack=jnp.where((m.first_attack < 0) & attacking, c.t, m.first_attack),
                 invalid_obs=m.invalid_obs + (alive & ~jnp.all(jnp.isfinite(c.obs), axis=-1)).astype(jnp.int32),
+                attack_mask=m.attack_mask | (attacking[:, None] & (jnp.arange(cfg.max_steps) == c.t[:, None])),
             )
             new = _Carry(
                 env_state=state,

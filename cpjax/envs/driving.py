@@ -507,7 +507,8 @@ class DrivingEnv:
         random_track = jax.random.randint(k_track, (), 0, self.num_tracks, dtype=jnp.int32)
         track = jnp.where(params.track_id < 0, random_track, params.track_id).astype(jnp.int32)
         length = self.track_length(track)
-        s = jnp.minimum(jax.random.uniform(k_s, ()) * length, length - 1e-3)
+        u_s = jax.random.uniform(k_s, ())
+        s = jnp.minimum(u_s * length, length - 1e-3)
         uniform = lambda k: jax.random.uniform(k, (), minval=-1.0, maxval=1.0)  # noqa: E731
         speed = jax.random.uniform(k_v, (), minval=params.init_speed_low)
         vx = self.speed_limit(track, s, params) * speed
@@ -526,19 +527,20 @@ class DrivingEnv:
             track=track,
         )
         state = _canonical(state)
-        settled = lambda st: self._settle(st, self.straight_position(track, k_s), params)  # noqa: E731
+        settled = lambda st: self._settle(st, self.straight_position(track, u_s), params)  # noqa: E731
         state = jax.lax.cond(params.warmup_steps > 0, settled, lambda st: st, state)
         return self.observe(state, params), state
 
-    def straight_position(self, track: Array, key: PRNGKey) -> Array:
-        """An arclength (m) drawn uniformly over the straights of track ``track``: a grid-like spot."""
+    def straight_position(self, track: Array, u: Array) -> Array:
+        """The arclength (m) at fraction ``u`` in [0, 1) of the straights of track ``track`` laid end to end:
+        with ``u`` uniform, a spot drawn uniformly over the lap's straights (a grid-like start)."""
         s0 = jnp.asarray(self.table.seg_s0)[track]
         length = self.track_length(track)
         end = jnp.minimum(jnp.concatenate([s0[1:], jnp.full((1,), 1e9, s0.dtype)]), length)
         straight = (jnp.asarray(self.table.seg_kappa)[track] == 0) & (s0 < length)
         lengths = jnp.where(straight, jnp.maximum(end - s0, 0.0), 0.0)
         cum = jnp.cumsum(lengths)
-        u = jax.random.uniform(key, ()) * cum[-1]
+        u = u * cum[-1]
         i = jnp.clip(jnp.searchsorted(cum, u, side="right"), 0, s0.shape[0] - 1)
         return jnp.clip(s0[i] + u - (cum[i] - lengths[i]), 0.0, length - 1e-3)
 

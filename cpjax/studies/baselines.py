@@ -37,7 +37,7 @@ from cpjax.envs import ENV_NAMES
 from cpjax.studies.host_episode import study_class
 from cpjax.plotting import pyplot, save_png
 from cpjax.studies.protocol import Seeds
-from cpjax.studies.sweep import ANY_ATARI, default_horizons, env_kwargs_of
+from cpjax.studies.sweep import ANY_ATARI, check_controls, check_warmup, default_horizons, env_kwargs_of, with_warmup
 from cpjax.studies.runs import check_horizons, check_results, device_name, finite_mean, json_safe, num, warn_nonfinite
 
 METHODS = ("cp", "strategically_timed", "uniform", "random", "fgsm_every_step")
@@ -66,6 +66,12 @@ class CompareBaselinesConfig:
     epss: tuple[float, ...] = field(default=(0.005, 0.01, 0.02, 0.05, 0.1), metadata={"help": "FGSM L-inf ε grid"})
     cw_steps: int = field(default=60, metadata={"help": "C&W Adam steps per binary-search step"})
     cw_search: int = field(default=4, metadata={"help": "C&W binary-search steps"})
+    controls: tuple[str, ...] = field(default=("random",), metadata={
+        "help": "matched controls: random (always run), block (the attacked steps back to back at a random time), "
+                "first (at the first steps of the episode)"})
+    warmup_steps: int = field(default=0, metadata={
+        "help": "driving: settled starts, as TORCS (this many steps driven by the env's reference controller "
+                "before t = 0; 0: the old reset)"})
     out: str = field(default="runs/baselines", metadata={"help": "output folder (a subfolder per env)"})
     overwrite: bool = field(default=False, metadata={"help": "replace the results of an earlier run in --out (committed ones included)"})
     progress: bool = field(default=True, metadata={"help": "show a progress bar"})
@@ -84,6 +90,8 @@ class CompareBaselinesConfig:
                 raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
         if self.max_steps < 0:
             raise ValueError(f"--max-steps must be >= 0 (0: the env's), got {self.max_steps}")
+        check_controls(self.controls)
+        check_warmup(self.env, self.warmup_steps)
         checks = (("betas", lambda v: 0 <= v <= 1, "in [0, 1]"), ("ks", lambda v: v >= 1, ">= 1"),
                   ("ps", lambda v: 0 <= v <= 1, "in [0, 1]"), ("epss", lambda v: v >= 0, ">= 0"))
         for name, ok, allowed in checks:
@@ -103,6 +111,7 @@ def run_baselines(cfg: CompareBaselinesConfig) -> dict:
         cw_steps=cfg.cw_steps, cw_search=cfg.cw_search,
         env_kwargs=env_kwargs_of(cfg.env, cfg.points),
     )
+    setup = with_warmup(setup, cfg.warmup_steps)
     study_cls = study_class(setup.env, cfg.predictor)
     env, policy = setup.env, setup.policy
     max_steps = cfg.max_steps or int(setup.env_params.max_steps)
@@ -136,7 +145,8 @@ def run_baselines(cfg: CompareBaselinesConfig) -> dict:
             reference = {"tune": study.reference(seeds.tune), "test": study.reference(seeds.test)}
         t = time.time()
         res = study.tune_and_test(sp, grid, seeds, budget, reference=reference, knob_hyper=kh,
-                                  control=method != "fgsm_every_step")
+                                  control=method != "fgsm_every_step",
+                                  extra_controls=tuple(c for c in cfg.controls if c != "random"))
         res.pop("reference")
         results[method] = {"knob": knob, **res}
         timing[method] = time.time() - t
@@ -163,6 +173,10 @@ def table(results: dict) -> list[dict]:
             "control": c.get("control"), "p_crash": c.get("crash_test", {}).get("p_greater"),
             "p_return": c.get("return_test", {}).get("p_greater"),
         })
+        for timing in ("block", "first"):  # the extra matched controls, where run
+            if f"comparison_{timing}" in r:
+                x = r[f"comparison_{timing}"]
+                rows[-1].update({f"control_{timing}": x["control"], f"p_crash_{timing}": x["crash_test"]["p_greater"]})
     return rows
 
 

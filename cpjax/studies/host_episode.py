@@ -86,6 +86,7 @@ class HostEpisode:
         plan, plan_pos = self._plan0, n
         ret, steps, attacked, success, l2_sum, linf_max = 0.0, 0, 0, 0, 0.0, 0.0
         crashed, first_attack = False, -1
+        attack_mask = np.zeros((cfg.max_steps,), bool)
         trace = {k: [] for k in ("obs", "attacked", "score", "reward", "action", "target")} if cfg.record else None
         for t in range(cfg.max_steps):
             can = plan_pos >= n and attacked < budget
@@ -120,6 +121,7 @@ class HostEpisode:
                 l2_sum += l2
                 linf_max = max(linf_max, linf)
                 first_attack = t if first_attack < 0 else first_attack
+                attack_mask[t] = True
                 plan_pos += 1
             if cfg.record:
                 for k, v in (("obs", obs), ("attacked", attacking), ("score", score), ("reward", float(reward)),
@@ -132,7 +134,7 @@ class HostEpisode:
         m = EpisodeMetrics(
             ret=np.float32(ret), steps=np.int32(steps), attacked=np.int32(attacked),
             perturb_success=np.int32(success), l2_sum=np.float32(l2_sum), linf_max=np.float32(linf_max),
-            crashed=np.bool_(crashed), first_attack=np.int32(first_attack),
+            crashed=np.bool_(crashed), first_attack=np.int32(first_attack), attack_mask=attack_mask,
         )
         return m, (None if trace is None else {k: np.stack(v) for k, v in trace.items()})
 

@@ -25,7 +25,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cpjax.attacks.baselines import MatchedTiming, matched_starts
+from cpjax.attacks.baselines import CONTROL_TIMINGS, MatchedTiming
 from cpjax.attacks.episode import AttackParams, EpisodeConfig, EpisodeMetrics, NoAttack, make_episode_fn
 from cpjax.limits import INT32_MAX, check_memory
 from cpjax.sharding import call_chunked, call_padded, make_mesh, resolve_devices, shard_batched
@@ -80,6 +80,8 @@ def episode_rows(m: EpisodeMetrics, seeds: Sequence[int], **extra) -> list[dict]
             "first_attack": int(m.first_attack[i]), "invalid_obs": int(np.asarray(m.invalid_obs).reshape(-1)[i])
             if np.ndim(m.invalid_obs) else int(m.invalid_obs),
         })
+        if getattr(m, "attack_mask", None) is not None:  # when the attacks happened (step indices)
+            rows[-1]["attack_steps"] = np.flatnonzero(np.asarray(m.attack_mask[i])).tolist()
     return rows
 
 
@@ -245,14 +247,21 @@ class Study:
         return episode_rows(self.run("none", seeds, {}, 0), seeds, knob=None)
 
     def control(self, test_rows: list[dict], reference: list[dict], sched_params: Any, seed: int = 0,
-                hyper: Any = None) -> list[dict]:
-        """The matched random-timing control of the attack rows ``test_rows`` (same seeds)."""
+                hyper: Any = None, timing: str = "random") -> list[dict]:
+        """The matched control of the attack rows ``test_rows`` (same seeds, counts and target rule).
+
+        ``timing`` (``cpjax.attacks.baselines.CONTROL_TIMINGS``): ``"random"`` (uniform times, the
+        default), ``"block"`` (the attacked steps back to back at a uniform time) or ``"first"`` (the
+        attacked steps at the first steps of the episode)."""
+        if timing not in CONTROL_TIMINGS:
+            raise ValueError(f"unknown control timing {timing!r}; allowed: {', '.join(CONTROL_TIMINGS)}")
+        starts_fn = CONTROL_TIMINGS[timing]
         seeds = [r["seed"] for r in test_rows]
         ref = {r["seed"]: r for r in reference}
         counts = jnp.asarray([r["attacked"] for r in test_rows], jnp.int32)
         lengths = jnp.asarray([ref[s]["steps"] for s in seeds], jnp.int32)
         keys = jax.random.split(jax.random.key(seed), len(seeds))
-        starts = jax.vmap(lambda k, c, n: matched_starts(k, c, n, self.scheduler.horizon, self.max_steps))(
+        starts = jax.vmap(lambda k, c, n: starts_fn(k, c, n, self.scheduler.horizon, self.max_steps))(
             keys, counts, lengths)
         params = MatchedTiming.make_params(broadcast(sched_params, len(seeds)), starts)
         m = self.run("control", seeds, params, counts, hyper)
@@ -272,6 +281,7 @@ class Study:
         control: bool = True,
         together: bool = False,
         control_seed: int = 0,
+        extra_controls: Sequence[str] = (),
     ) -> dict:
         """Choose the knob on the tuning seeds, report it on the test seeds beside its control.
 
@@ -290,9 +300,11 @@ class Study:
           together: run the grid's (uncached) values in one batched call (``run_grid``): faster where
             one call does not fill the device (a GPU); ``on_value`` is then called after that call.
           control_seed: seed of the control's random attack times (:meth:`control`).
+          extra_controls: further control timings beside the random one (``"block"``, ``"first"``);
+            each adds ``"control_<timing>"`` rows and ``"comparison_<timing>"``.
         Returns:
           ``{"seeds", "budget", "tuning": [{knob, summary}], "chosen", "test": rows,
-          "control": rows, "comparison", "reference"}``.
+          "control": rows, "comparison", "reference"}`` (and the extra controls' entries).
         """
         reference = reference or {"tune": self.reference(seeds.tune), "test": self.reference(seeds.test)}
         tuning = []
@@ -316,10 +328,17 @@ class Study:
         test = episode_rows(m, seeds.test, knob=chosen)
         ctrl = (self.control(test, reference["test"], knob_params(chosen), seed=control_seed, hyper=hyper(chosen))
                 if control else [])
+        extra = {}
+        for timing in extra_controls if control else ():
+            rows = self.control(test, reference["test"], knob_params(chosen), seed=control_seed,
+                                hyper=hyper(chosen), timing=timing)
+            extra[f"control_{timing}"] = rows
+            extra[f"comparison_{timing}"] = compare_with_control(test, rows, reference["test"])
         return {
             "seeds": dataclasses.asdict(seeds), "budget": int(budget), "tuning": tuning,
             "chosen": chosen, "test": test, "control": ctrl,
             "comparison": compare_with_control(test, ctrl, reference["test"]) if control else
             {"attack": summarize(test, reference["test"])},
+            **extra,
             "reference": reference,
         }

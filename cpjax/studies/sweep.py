@@ -40,6 +40,30 @@ REFERENCE_DIR = Path("results/sweep_delta")  # the committed reference results (
 DEFAULT_OUT = "runs/sweep_delta"  # with --quick: runs/sweep_delta_quick, so a smoke run never meets a full one
 
 
+def check_controls(controls) -> None:
+    """``ValueError`` unless ``controls`` is ``random`` plus any of ``block`` / ``first``."""
+    from cpjax.attacks.baselines import CONTROL_TIMINGS
+
+    bad = [c for c in controls if c not in CONTROL_TIMINGS]
+    if bad or "random" not in controls or len(set(controls)) != len(controls):
+        raise ValueError(f"--controls must hold random and any of block, first, once each; got {' '.join(controls) or '(none)'}")
+
+
+def check_warmup(env: str, warmup_steps: int) -> None:
+    """``ValueError`` for a negative warm-up, or one asked of an env without settled starts."""
+    if int(warmup_steps) != warmup_steps or warmup_steps < 0:
+        raise ValueError(f"--warmup-steps must be an int >= 0, got {warmup_steps!r}")
+    if warmup_steps and env not in ("driving", "driving-discrete"):
+        raise ValueError(f"--warmup-steps is for the driving envs (settled starts); {env} has none")
+
+
+def with_warmup(setup, warmup_steps: int):
+    """The attack setup with the driving env's settled start of ``warmup_steps`` (0: unchanged)."""
+    if not warmup_steps:
+        return setup
+    return setup._replace(env_params=setup.env_params.replace(warmup_steps=int(warmup_steps)))
+
+
 def env_kwargs_of(env: str, points: int) -> dict:
     """``make``'s keyword arguments for ``env`` from the studies' options: ``points`` for Atari only."""
     return {"points": points} if env in ANY_ATARI else {}
@@ -86,6 +110,12 @@ class SweepConfig:
     cw_steps: int = field(default=60, metadata={"help": "C&W inner Adam steps"})
     cw_search: int = field(default=4, metadata={"help": "C&W binary search steps over c"})
     control_seed: int = field(default=0, metadata={"help": "seed of the matched control's random attack times"})
+    controls: tuple[str, ...] = field(default=("random",), metadata={
+        "help": "matched controls: random (uniform times, always run), block (the attacked steps back to back at a "
+                "random time), first (at the first steps of the episode)"})
+    warmup_steps: int = field(default=0, metadata={
+        "help": "driving: start settled, as TORCS (at rest on a straight, then this many steps driven by the env's "
+                "reference controller before t = 0; 0: the old reset at speed)"})
     together: bool = field(default=False, metadata={"help": "run the Δ grid's values in one batched call (faster on a GPU; "
                                                            "the batch size can move float rounding, so it is part of the run's identity)"})
     out: str = field(default="", metadata={"help": f"output folder, a subfolder per env (empty: {DEFAULT_OUT}, "
@@ -136,6 +166,8 @@ class SweepConfig:
             raise ValueError(f"action_set_size must be 0 (its default) or >= 2, got {self.action_set_size}")
         if self.cw_steps < 1 or self.cw_search < 1:
             raise ValueError(f"cw_steps and cw_search must be >= 1, got {self.cw_steps}, {self.cw_search}")
+        check_controls(self.controls)
+        check_warmup(self.env, self.warmup_steps)
 
     def horizons(self) -> tuple[int, int]:
         """``(N, M)`` with the env's defaults (:func:`default_horizons`)."""
@@ -173,8 +205,9 @@ class SweepConfig:
         d = dataclasses.asdict(self)
         for k in ("out", "resume", "overwrite", "progress", "quick", "devices", "frames", "max_sequences"):
             d.pop(k)
-        if not d["together"]:  # the default: identities of runs made before the option stay valid
-            d.pop("together")
+        for key, default in (("together", False), ("controls", ("random",)), ("warmup_steps", 0)):
+            if d[key] == default:  # the default: identities of runs made before the option stay valid
+                d.pop(key)
         if self.env not in ANY_ATARI:  # (as above; and it means nothing there)
             d.pop("points")
         return d
@@ -238,6 +271,7 @@ def run_sweep(cfg: SweepConfig) -> dict:
         perturbation=cfg.perturbation, cw_steps=cfg.cw_steps, cw_search=cfg.cw_search, dam=cfg.dam,
         max_sequences=cfg.max_sequences, env_kwargs=cfg.env_kwargs(),
     )
+    setup = with_warmup(setup, cfg.warmup_steps)
     force = cfg.perturbation == "force"
     study_cls = study_class(setup.env, cfg.predictor)
     study = study_cls(setup.env, setup.env_params, setup.policy, setup.victim_params, setup.scheduler,
@@ -282,7 +316,8 @@ def run_sweep(cfg: SweepConfig) -> dict:
 
         bar.update(len([d for d in cfg.deltas if repr(d) in cached]))
         res = study.tune_and_test(knob, cfg.deltas, seeds, budget, on_value=on_value, together=cfg.together,
-                                  control_seed=cfg.control_seed,
+                                  control_seed=cfg.control_seed, 
+                                  extra_controls=tuple(c for c in cfg.controls if c != "random"),
                                   reference=state["reference"], cached={float(k): v for k, v in cached.items()})
         res.pop("reference")
         state["budgets"][b] = res
@@ -346,6 +381,11 @@ def _table(state: dict) -> list[dict]:
             "return_diff_mean": c["return_diff_mean"], "return_diff_ci95": c["return_diff_ci95"],
             "p_crash": c["crash_test"]["p_greater"], "p_return": c["return_test"]["p_greater"],
         })
+        for timing in ("block", "first"):  # the extra matched controls, where run
+            if f"comparison_{timing}" in res:
+                x = res[f"comparison_{timing}"]
+                rows[-1].update({f"control_{timing}": x["control"], f"p_crash_{timing}": x["crash_test"]["p_greater"],
+                                 f"p_return_{timing}": x["return_test"]["p_greater"]})
     return rows
 
 
@@ -353,16 +393,17 @@ def _csv(state: dict) -> str:
     """Every episode: reference, tuning summaries are in the JSON; here test and control rows."""
     buf = io.StringIO()
     fields = ["budget", "arm", "knob", "seed", "return", "steps", "attacked", "crashed", "perturb_success",
-              "l2_mean", "linf_max", "first_attack"]
+              "l2_mean", "linf_max", "first_attack", "attack_steps"]
     w = csv.DictWriter(buf, fieldnames=fields, extrasaction="ignore")
     w.writeheader()
     for split in ("test", "tune"):
         for r in (state.get("reference") or {}).get(split, []):
             w.writerow({**r, "budget": 0, "arm": f"unattacked-{split}"})
     for b, res in sorted(state["budgets"].items(), key=lambda kv: int(kv[0])):
-        for arm in ("test", "control"):
-            for r in res[arm]:
-                w.writerow({**r, "budget": b, "arm": "attack" if arm == "test" else "control"})
+        for arm in ("test", "control", "control_block", "control_first"):
+            for r in res.get(arm, []):
+                steps = " ".join(map(str, r.get("attack_steps", [])))
+                w.writerow({**r, "budget": b, "arm": "attack" if arm == "test" else arm, "attack_steps": steps})
     return buf.getvalue()
 
 
