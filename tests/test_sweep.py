@@ -100,3 +100,21 @@ def test_compare_with_the_committed_reference(tmp_path):
     assert f"return {ref['table'][0]['attack']['return_mean']:.1f} (reference" in lines[1]
     other = run_sweep(_cfg(tmp_path / "other", budgets=(1,), deltas=(1.0,), m=4))
     assert "not comparable" in compare_with_reference(other, tmp_path / "ref")[0]
+
+
+def test_controls_and_warmup_are_checked_and_join_the_identity_only_when_set():
+    from cpjax.studies.baselines import CompareBaselinesConfig
+
+    old = SweepConfig().numbers()
+    assert "controls" not in old and "warmup_steps" not in old  # runs made before the options still resume
+    new = SweepConfig(controls=("random", "block", "first"), warmup_steps=100).numbers()
+    assert new["controls"] == ("random", "block", "first") and new["warmup_steps"] == 100
+    for cls in (SweepConfig, CompareBaselinesConfig):
+        with pytest.raises(ValueError, match="--controls must hold random"):
+            cls(controls=("block",))
+        with pytest.raises(ValueError, match="--controls must hold random"):
+            cls(controls=("random", "late"))
+        with pytest.raises(ValueError, match="--warmup-steps is for the driving envs"):
+            cls(env="hopper", warmup_steps=10)
+        with pytest.raises(ValueError, match="--warmup-steps must be an int >= 0"):
+            cls(warmup_steps=-1)
