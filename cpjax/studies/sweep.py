@@ -398,7 +398,7 @@ def _csv(state: dict) -> str:
     w.writeheader()
     for split in ("test", "tune"):
         for r in (state.get("reference") or {}).get(split, []):
-            w.writerow({**r, "budget": 0, "arm": f"unattacked-{split}"})
+            w.writerow({**r, "budget": 0, "arm": f"unattacked-{split}", "attack_steps": ""})
     for b, res in sorted(state["budgets"].items(), key=lambda kv: int(kv[0])):
         for arm in ("test", "control", "control_block", "control_first"):
             for r in res.get(arm, []):
