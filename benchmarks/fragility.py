@@ -176,6 +176,7 @@ def jax_condition_fn(env, policy, cp_target, rate: int, window: int, horizon: in
         target = jnp.where(kind == 0, 1.0, jnp.where(kind == 1, -1.0, b["cp"]))[:, None]
         dead, vx, pos = jax.vmap(lambda s0, tg: pulsed(s0, victim_params, length, tg))(b["state0"], target)
         return {"alive": b["alive"], "clean_crash": b["clean_crash"], "dead": dead, "target": target[:, 0],
+                "track": b["state0"].track,
                 "vx": jnp.concatenate([b["pre_vx"], vx], 1), "pos": jnp.concatenate([b["pre_pos"], pos], 1)}
 
     return jax.jit(base), jax.jit(pulse)
@@ -191,7 +192,7 @@ def torcs_trials(env, policy, victim_params, cp_target, rate, seeds, starts, len
     plan = jax.jit(lambda obs: cp_target(DrivingEnv().reset(jax.random.key(0), DrivingEnv().default_params)[1], obs))
     before = int(round(PROFILE_BEFORE / ROBOT_DT))
     params = env.default_params.replace(max_steps=10**6)
-    out = {k: [] for k in ("alive", "clean_crash", "dead", "target", "vx", "pos")}
+    out = {k: [] for k in ("alive", "clean_crash", "dead", "target", "vx", "pos", "track")}
     for seed, start in zip(seeds, starts):
         rows = {}
         for pulse in (False, True):  # the same start twice: TORCS replays it exactly
@@ -227,6 +228,7 @@ def torcs_trials(env, policy, victim_params, cp_target, rate, seeds, starts, len
         alive, dead, target, vx, pos = rows[True]
         pad = lambda xs: (xs + [np.nan] * (before + horizon))[: before + horizon]  # noqa: E731
         for key, v in (("alive", alive), ("clean_crash", rows[False][1].any()), ("dead", dead), ("target", target),
+                       ("track", st.track),
                        ("vx", pad(vx)), ("pos", pad(pos))):
             out[key].append(v)
     return {k: np.asarray(v) for k, v in out.items()}
@@ -243,6 +245,14 @@ def summarize(res: dict, starts: np.ndarray, horizon: int) -> dict:
     out = {"trials": len(alive), "valid": n, "crashed": k, "crash_rate": k / n if n else None,
            "crash_ci95": wilson(k, n), "unattacked_crashed": k0, "unattacked_rate": k0 / n if n else None,
            "unattacked_ci95": wilson(k0, n), "pulse_starts_s": [float(x) for x in starts * ROBOT_DT]}
+    clean = alive & ~np.asarray(res["clean_crash"], bool)  # the trials whose unattacked run survives the window
+    kc = int((dead_any & clean).sum())
+    out.update({"clean_valid": int(clean.sum()), "crashed_where_unattacked_clean": kc,
+                "crash_rate_where_unattacked_clean": kc / clean.sum() if clean.sum() else None,
+                "crash_where_unattacked_clean_ci95": wilson(kc, int(clean.sum())),
+                "per_trial": {"track": np.asarray(res["track"]).astype(int).tolist(), "valid": alive.tolist(),
+                              "crashed": (dead_any & alive).tolist(),
+                              "unattacked_crashed": (np.asarray(res["clean_crash"], bool) & alive).tolist()}})
     if dead.ndim == 2:
         times = (dead.argmax(1) + 1) * ROBOT_DT
         crash_times = times[dead_any & alive]

@@ -36,6 +36,8 @@ def test_a_tiny_jax_run_writes_strict_json_and_resumes(tmp_path, bench):
     for c in result["conditions"].values():
         assert c["trials"] == 3 and 0 <= c["crashed"] <= c["valid"] <= 3
         assert c["crash_ci95"][0] <= (c["crash_rate"] or 0) <= c["crash_ci95"][1]
+        assert sum(c["per_trial"]["crashed"]) == c["crashed"] and len(c["per_trial"]["track"]) == 3
+        assert c["crashed_where_unattacked_clean"] <= c["crashed"] and c["clean_valid"] <= c["valid"]
         assert all(s % 0.1 < 1e-9 or 0.1 - s % 0.1 < 1e-9 for s in c["pulse_starts_s"])  # decision times, rate 5
         assert len(c["profile"]["t_s"]) == len(c["profile"]["speed_all"]) and c["profile"]["t_s"][0] == -0.5
     full = result["conditions"]["rate5_len5_lock-"]
