@@ -28,6 +28,7 @@ import json
 import math
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import jax
@@ -269,18 +270,17 @@ def summarize(res: dict, starts: np.ndarray, horizon: int) -> dict:
     if dead.ndim == 2:
         after = np.concatenate([np.zeros((len(dead), before), bool), np.cumsum(dead, 1) > 1], 1)
         mask &= ~after
+
     def mean(x, rows):
         x = np.where(mask, x, np.nan)[rows][:, cols]
         return [None if not np.isfinite(v) else round(float(v), 4) for v in
                 (np.nanmean(x, 0) if len(x) and np.isfinite(x).any() else np.full(len(cols), np.nan))]
-    with np.errstate(all="ignore"):
-        import warnings
 
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)
-            out["profile"] = {"t_s": [round(float(c - before) * ROBOT_DT, 3) for c in cols],
-                              "speed_all": mean(vx, alive), "speed_crashed": mean(vx, crashed),
-                              "abs_trackpos_all": mean(pos, alive), "abs_trackpos_crashed": mean(pos, crashed)}
+    with warnings.catch_warnings():  # a column without a finite value (no crashed trial) is null, not a warning
+        warnings.simplefilter("ignore", RuntimeWarning)
+        out["profile"] = {"t_s": [round(float(c - before) * ROBOT_DT, 3) for c in cols],
+                          "speed_all": mean(vx, alive), "speed_crashed": mean(vx, crashed),
+                          "abs_trackpos_all": mean(pos, alive), "abs_trackpos_crashed": mean(pos, crashed)}
     target = np.asarray(res["target"], float)[alive]
     out["target_mean"], out["target_abs_mean"] = float(target.mean()) if n else None, float(np.abs(target).mean()) if n else None
     return out
