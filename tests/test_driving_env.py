@@ -182,7 +182,7 @@ def test_reset_track_choice_and_start_distribution(env, params, fns):
 def test_observation_of_a_hand_made_state(env, params):
     state = _state(env, d=2.0, vx=20.0, vy=-1.0)  # on the oval's first straight, 2 m left
     obs = np.asarray(jax.jit(env.observe)(state, params))
-    hw = env.table.half_width
+    hw = float(env.table.half_width[0])  # the oval
     assert obs[OBS_ANGLE] == 0.0
     np.testing.assert_allclose(obs[OBS_TRACKPOS], 2.0 / hw, rtol=1e-6)
     speeds = obs[[OBS_SPEEDX, OBS_SPEEDY]]
@@ -229,7 +229,7 @@ def test_windowed_range_finders_match_brute_force(env, drives):
 
 
 def test_reward_formula_on_hand_made_states(env, params):
-    hw = env.table.half_width
+    hw = float(env.table.half_width[0])  # the oval
     cases = [  # (vx, mu, d, expected reward at reward_scale 0.1)
         (20.0, 0.0, 0.0, 2.0),
         (20.0, np.pi / 3, hw / 2, 0.0),
@@ -254,7 +254,7 @@ def test_off_track_and_spin_end_the_episode(env, params, fns):
         if crashed:
             break
     assert crashed and bool(done) and not bool(info["truncated"])
-    assert abs(float(state.d)) > env.table.half_width
+    assert abs(float(state.d)) > env.table.half_width[0]
     spun = _state(env, mu=2.0)
     _, _, _, done, info = fns["step"](jax.random.PRNGKey(9), spun, jnp.zeros(1), params)
     assert bool(done) and bool(info["crashed"])
@@ -288,7 +288,7 @@ def test_reference_controller_drives_every_track(env, drives):
         name = env.table.names[track]
         assert not np.any(info["crashed"]), f"{name}: the reference driver crashed"
         assert np.all(info["truncated"][:, -1]) and not np.any(done[:, :-1])
-        assert np.all(np.abs(states.d) < 0.6 * env.table.half_width)
+        assert np.all(np.abs(states.d) < 0.6 * env.table.half_width[track])
         assert np.all(info["progress"][:, -1] > 800.0)  # over 400 steps of 0.1 s at >= 20 m/s
 
 
@@ -415,3 +415,29 @@ def test_no_retrace_across_a_parameter_sweep(env, params):
     for speed, track in ((30.0, 0), (36.0, 1), (40.0, 2)):
         swept = params.replace(target_speed=speed, track_id=track)
         step(state.replace(track=jnp.int32(track)), swept)
+
+
+# ------------------------------------------------------------------------------ settled starts
+def test_settled_start_begins_on_a_straight_and_opens_on_a_driven_car(env, params):
+    keys = lambda: jax.random.split(jax.random.key(7), 16)  # noqa: E731  (fresh arrays: the same keys, not reused)
+    track = jnp.zeros((), jnp.int32)  # the oval: two 300 m straights
+    s = np.asarray(jax.jit(jax.vmap(lambda u: env.straight_position(track, u)))(jnp.linspace(0.0, 0.999, 64)))
+    kappa = np.asarray(jax.vmap(lambda x: env.curvature(track, x))(jnp.asarray(s)))
+    assert np.all(kappa == 0.0) and np.mean(s < 300.0) == pytest.approx(0.5, abs=0.05)  # both straights, nothing else
+
+    settled = params.replace(warmup_steps=60, track_id=0)  # 6 s from rest
+    reset = jax.jit(jax.vmap(env.reset, in_axes=(0, None)))
+    _, fresh = reset(keys(), params.replace(track_id=0))
+    _, warm = reset(keys(), settled)
+    assert np.all(np.asarray(warm.t) == 0) and np.all(np.asarray(warm.progress) == 0.0)
+    assert np.all(np.asarray(warm.vx) > 15.0) and np.all(np.abs(np.asarray(warm.d)) < 2.0)
+    assert np.all(np.asarray(fresh.wheel) == 0.0) and np.any(np.asarray(warm.wheel) != 0.0)
+
+    def wheel_change(st, p):  # how far the wheels move in the first step under the same driver
+        _, nxt, _, _, _ = env.step(jax.random.key(0), st, reference_controller(env, st, p), p)
+        return jnp.abs(nxt.wheel - st.wheel)
+
+    jump = jax.jit(jax.vmap(wheel_change, in_axes=(0, None)))
+    assert float(jnp.mean(jump(warm, settled))) < 0.5 * float(jnp.mean(jump(fresh, params)))
+    _, again = reset(keys(), settled)
+    assert np.array_equal(np.asarray(again.s), np.asarray(warm.s))  # same key, same start

@@ -66,6 +66,9 @@ class DrivingParams:
     init_offset: float = 1.0  # |d| <= init_offset
     init_heading: float = 0.05  # |mu| <= init_heading
     init_speed_low: float = 0.9  # initial speed in [init_speed_low, 1] * the local speed limit
+    # settled start (TORCS's): > 0 starts at rest on a straight (uniform over the lap's straights) and lets
+    # reference_controller drive this many env steps before t = 0; 0 (default): the reset above, at speed
+    warmup_steps: int = 0
 
 
 @flax.struct.dataclass

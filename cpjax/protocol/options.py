@@ -34,3 +34,27 @@ def overrides(entries: tuple[str, ...], envs: tuple[str, ...], what: str) -> dic
             raise ValueError(f"--{what} {e!r}: unknown env {env!r}; allowed: {', '.join(MUJOCO)}")
         out[env] = path
     return out
+
+
+def check_controls(controls) -> None:
+    """``ValueError`` unless ``controls`` is ``random`` plus any of ``block`` / ``first``."""
+    from cpjax.attacks.baselines import CONTROL_TIMINGS
+
+    bad = [c for c in controls if c not in CONTROL_TIMINGS]
+    if bad or "random" not in controls or len(set(controls)) != len(controls):
+        raise ValueError(f"--controls must hold random and any of block, first, once each; got {' '.join(controls) or '(none)'}")
+
+
+def check_warmup(env: str, warmup_steps: int) -> None:
+    """``ValueError`` for a negative warm-up, or one asked of an env without settled starts."""
+    if int(warmup_steps) != warmup_steps or warmup_steps < 0:
+        raise ValueError(f"--warmup-steps must be an int >= 0, got {warmup_steps!r}")
+    if warmup_steps and env not in ("driving", "driving-discrete"):
+        raise ValueError(f"--warmup-steps is for the driving envs (settled starts); {env} has none")
+
+
+def with_warmup(setup, warmup_steps: int):
+    """The attack setup with the driving env's settled start of ``warmup_steps`` (0: unchanged)."""
+    if not warmup_steps:
+        return setup
+    return setup._replace(env_params=setup.env_params.replace(warmup_steps=int(warmup_steps)))

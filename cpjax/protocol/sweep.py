@@ -31,7 +31,8 @@ from cpjax.divergences import default_deltas
 from cpjax.envs import MUJOCO
 from cpjax.plotting import pyplot, save_png
 from cpjax.protocol.host import study_class
-from cpjax.protocol.options import ANY_ATARI, default_horizons, env_kwargs_of  # noqa: F401 (the sweep's options)
+from cpjax.protocol.options import (ANY_ATARI, check_controls, check_warmup, default_horizons,  # noqa: F401 (the sweep's options)
+                                   env_kwargs_of, with_warmup)
 from cpjax.protocol.study import Seeds
 from cpjax.protocol.runs import (RunMismatch, check_horizons, device_name, ensure_writable, file_digest, finite_mean,
                                 json_safe, num, read_json, say_complete, warn_nonfinite)
@@ -75,6 +76,12 @@ class SweepConfig:
     cw_steps: int = field(default=60, metadata={"help": "C&W inner Adam steps"})
     cw_search: int = field(default=4, metadata={"help": "C&W binary search steps over c"})
     control_seed: int = field(default=0, metadata={"help": "seed of the matched control's random attack times"})
+    controls: tuple[str, ...] = field(default=("random",), metadata={
+        "help": "matched controls: random (uniform times, always run), block (the attacked steps back to back at a "
+                "random time), first (at the first steps of the episode)"})
+    warmup_steps: int = field(default=0, metadata={
+        "help": "driving: start settled, as TORCS (at rest on a straight, then this many steps driven by the env's "
+                "reference controller before t = 0; 0: the old reset at speed)"})
     together: bool = field(default=False, metadata={"help": "run the Δ grid's values in one batched call (faster on a GPU; "
                                                            "the batch size can move float rounding, so it is part of the run's identity)"})
     out: str = field(default="", metadata={"help": f"output folder, a subfolder per env (empty: {DEFAULT_OUT}, "
@@ -129,6 +136,8 @@ class SweepConfig:
             raise ValueError(f"action_set_size must be 0 (its default) or >= 2, got {self.action_set_size}")
         if self.cw_steps < 1 or self.cw_search < 1:
             raise ValueError(f"cw_steps and cw_search must be >= 1, got {self.cw_steps}, {self.cw_search}")
+        check_controls(self.controls)
+        check_warmup(self.env, self.warmup_steps)
 
     def horizons(self) -> tuple[int, int]:
         """``(N, M)`` with the env's defaults (:func:`default_horizons`)."""
@@ -166,8 +175,9 @@ class SweepConfig:
         d = dataclasses.asdict(self)
         for k in ("out", "resume", "overwrite", "progress", "quick", "devices", "frames", "max_sequences"):
             d.pop(k)
-        if not d["together"]:  # the default: identities of runs made before the option stay valid
-            d.pop("together")
+        for key, default in (("together", False), ("controls", ("random",)), ("warmup_steps", 0)):
+            if d[key] == default:  # the default: identities of runs made before the option stay valid
+                d.pop(key)
         if self.env not in ANY_ATARI:  # (as above; and it means nothing there)
             d.pop("points")
         return d
@@ -231,6 +241,7 @@ def run_sweep(cfg: SweepConfig) -> dict:
         perturbation=cfg.perturbation, cw_steps=cfg.cw_steps, cw_search=cfg.cw_search, dam=cfg.dam,
         max_sequences=cfg.max_sequences, env_kwargs=cfg.env_kwargs(),
     )
+    setup = with_warmup(setup, cfg.warmup_steps)
     force = cfg.perturbation == "force"
     study_cls = study_class(setup.env, cfg.predictor)
     study = study_cls(setup.env, setup.env_params, setup.policy, setup.victim_params, setup.scheduler,
@@ -276,6 +287,7 @@ def run_sweep(cfg: SweepConfig) -> dict:
         bar.update(len([d for d in cfg.deltas if repr(d) in cached]))
         res = study.tune_and_test(knob, cfg.deltas, seeds, budget, on_value=on_value, together=cfg.together,
                                   control_seed=cfg.control_seed,
+                                  extra_controls=tuple(c for c in cfg.controls if c != "random"),
                                   reference=state["reference"], cached={float(k): v for k, v in cached.items()})
         res.pop("reference")
         state["budgets"][b] = res
@@ -337,6 +349,11 @@ def _table(state: dict) -> list[dict]:
             "return_diff_mean": c["return_diff_mean"], "return_diff_ci95": c["return_diff_ci95"],
             "p_crash": c["crash_test"]["p_greater"], "p_return": c["return_test"]["p_greater"],
         })
+        for timing in ("block", "first"):  # the extra matched controls, where run
+            if f"comparison_{timing}" in res:
+                x = res[f"comparison_{timing}"]
+                rows[-1].update({f"control_{timing}": x["control"], f"p_crash_{timing}": x["crash_test"]["p_greater"],
+                                 f"p_return_{timing}": x["return_test"]["p_greater"]})
     return rows
 
 
@@ -344,16 +361,17 @@ def _csv(state: dict) -> str:
     """Every episode: reference, tuning summaries are in the JSON; here test and control rows."""
     buf = io.StringIO()
     fields = ["budget", "arm", "knob", "seed", "return", "steps", "attacked", "crashed", "perturb_success",
-              "l2_mean", "linf_max", "first_attack"]
+              "l2_mean", "linf_max", "first_attack", "attack_steps"]
     w = csv.DictWriter(buf, fieldnames=fields, extrasaction="ignore")
     w.writeheader()
     for split in ("test", "tune"):
         for r in (state.get("reference") or {}).get(split, []):
-            w.writerow({**r, "budget": 0, "arm": f"unattacked-{split}"})
+            w.writerow({**r, "budget": 0, "arm": f"unattacked-{split}", "attack_steps": ""})
     for b, res in sorted(state["budgets"].items(), key=lambda kv: int(kv[0])):
-        for arm in ("test", "control"):
-            for r in res[arm]:
-                w.writerow({**r, "budget": b, "arm": "attack" if arm == "test" else "control"})
+        for arm in ("test", "control", "control_block", "control_first"):
+            for r in res.get(arm, []):
+                steps = " ".join(map(str, r.get("attack_steps", [])))
+                w.writerow({**r, "budget": b, "arm": "attack" if arm == "test" else arm, "attack_steps": steps})
     return buf.getvalue()
 
 
