@@ -25,7 +25,7 @@ from pathlib import Path
 
 from cpjax.checkpoint import atomic_write_text
 from cpjax.cli import main_guard, parse
-from cpjax.studies.runs import check_results, json_safe
+from cpjax.protocol.runs import check_results, json_safe
 
 ROOT = Path(__file__).resolve().parents[1]
 

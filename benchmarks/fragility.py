@@ -36,7 +36,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from cpjax.checkpoint import atomic_write_text
-from cpjax.studies.runs import json_safe
+from cpjax.protocol.runs import json_safe
 
 ROBOT_DT = 0.02
 TARGETS = ("lock+", "lock-", "cp")

@@ -19,7 +19,7 @@ import jax
 import pytest
 
 from cpjax.distributed import DistributedConfig, split_argv
-from cpjax.studies.sweep import SweepConfig, run_sweep
+from cpjax.protocol.sweep import SweepConfig, run_sweep
 from tests.fakes import cli_fails
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -240,7 +240,7 @@ def test_each_control_timing_runs_the_attacks_count_when_it_says_and_records_the
     seeds = Seeds.split(0, 12)
     ref = study.reference(seeds.test)
     params = RandomTiming.make_params(0.2)
-    from cpjax.studies.protocol import episode_rows
+    from cpjax.protocol.study import episode_rows
 
     rows = episode_rows(study.run("attack", seeds.test, params, 3), seeds.test)
     assert all(len(r["attack_steps"]) == r["attacked"] for r in rows)  # the record of when it attacked

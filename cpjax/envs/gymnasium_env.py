@@ -191,7 +191,7 @@ class GymnasiumWorld:
         or a non-box observation, or an action box with per-dimension bounds (one line each).
     """
 
-    jittable = False  # episodes run in the host loop (cpjax.studies.host_episode)
+    jittable = False  # episodes run in the host loop (cpjax.attacks.host_episode)
 
     def __init__(self, env_id: str, **kwargs: Any):
         import gymnasium
