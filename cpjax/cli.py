@@ -270,6 +270,8 @@ DISTRIBUTED: dict[str, str] = {
     "cp-table": "CPTableConfig",
     "baselines": "CompareBaselinesConfig",
     "train-victim": "TrainVictimConfig",
+    "eps-table": "EpsTableConfig",
+    "antagonists": "BudgetsConfig",
 }
 
 
@@ -294,7 +296,9 @@ def _distributed(verb: str, module: str, argv: list[str]) -> list[str]:
         return rest
     cls = getattr(importlib.import_module(module), DISTRIBUTED[verb])
     if os.environ.get(distributed.CHILD_ENV) != "1":
-        parse(cls, rest)  # bad input: one line and exit 2 here, before any process starts
+        cfg = parse(cls, rest)  # bad input: one line and exit 2 here, before any process starts
+        if hasattr(cfg, "check_distributed"):  # what the verb refuses to split over processes
+            cfg.check_distributed()
         raise SystemExit(distributed.supervise(verb, rest, dcfg))
     distributed.initialize(dcfg)
     given = any(a == "--devices" or a.startswith("--devices=") for a in rest)

@@ -10,8 +10,8 @@ end a run whose peer hangs or never joins with one line within the bounded wait.
 import json
 import os
 import signal
-import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -39,19 +39,57 @@ def _flags(out: Path) -> list[str]:
     return [*flags, "--no-progress", "--out", str(out)]
 
 
-def _env() -> dict:
-    """Each process one CPU device, and this session's compilation cache (the later runs read it)."""
-    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=1",
-           "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
+@pytest.fixture
+def launcher(monkeypatch, capfd):
+    """``cpjax ARGV`` run by this process (``cpjax.cli.main``: the launcher and supervisor share this
+    session's imports; only the processes of the run are new), each process of the run given one CPU
+    device and this session's compilation cache (a later run reads what an earlier one compiled).
+
+    ``launcher(argv, fault=(path, process_id, signal))`` sends ``signal`` to the child that runs
+    ``process_id`` once ``path`` was written anew; returns ``(exit code, stdout, stderr, seconds from
+    the signal to the end)``.
+    """
+    monkeypatch.setenv("XLA_FLAGS", "--xla_force_host_platform_device_count=1")
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
     cache = jax.config.jax_compilation_cache_dir
     if cache:
-        env.update(JAX_COMPILATION_CACHE_DIR=cache, JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0")
-    return env
+        monkeypatch.setenv("JAX_COMPILATION_CACHE_DIR", cache)
+        monkeypatch.setenv("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
+    monkeypatch.setattr(sys, "argv", ["cpjax"])
+    monkeypatch.chdir(ROOT)
 
+    def run(argv: list[str], fault: tuple[Path, int, int] | None = None) -> tuple[int, str, str, float]:
+        from cpjax.cli import main
 
-def _start(argv: list[str]) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "cpjax", *argv], cwd=ROOT, env=_env(), stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+        done, sent, failed = threading.Event(), [], []
+        if fault is not None:
+            path, pid, sig = fault
+            after = path.stat().st_mtime if path.exists() else 0.0
+
+            def inject():
+                try:
+                    while not (path.exists() and path.stat().st_mtime > after):
+                        if done.wait(0.05):
+                            return
+                    sent.append(time.time())
+                    os.kill(_child(os.getpid(), pid), sig)
+                except Exception as e:  # reported by the test, not lost in a thread
+                    failed.append(e)
+
+            threading.Thread(target=inject, daemon=True).start()
+        capfd.readouterr()
+        try:
+            main(argv)
+            code = 0
+        except SystemExit as e:
+            code = e.code
+        done.set()
+        out, err = capfd.readouterr()
+        assert not failed, failed
+        assert fault is None or sent, f"{fault[0]} was not written before the run ended: {err}"
+        return code, out, err, time.time() - (sent[0] if sent else 0.0)
+
+    return run
 
 
 def _child(parent: int, process_id: int) -> int:
@@ -67,21 +105,10 @@ def _child(parent: int, process_id: int) -> int:
     raise LookupError(f"no child of {parent} runs process {process_id}")
 
 
-def _when_saved(path: Path, proc: subprocess.Popen, after: float = 0.0, timeout: float = 600) -> None:
-    """Wait until ``path`` was written (after mtime ``after``) while ``proc`` still runs."""
-    t0 = time.time()
-    while not (path.exists() and path.stat().st_mtime > after):
-        assert proc.poll() is None, proc.communicate()
-        assert time.time() - t0 < timeout, f"{path} was not written within {timeout} s"
-        time.sleep(0.05)
-
-
-def _one_line_fault(proc: subprocess.Popen, since: float, bound: float) -> str:
-    """The run ended with exit code 1 and one line on stderr, no traceback, within ``bound`` s of ``since``."""
-    _, err = proc.communicate(timeout=bound + 60)
-    waited = time.time() - since
+def _one_line_fault(code: int, err: str, waited: float, bound: float) -> str:
+    """The run ended with exit code 1 and one line on stderr, no traceback, within ``bound`` s."""
     lines = err.strip().splitlines()
-    assert proc.returncode == 1, err
+    assert code == 1, err
     assert len(lines) == 1 and lines[0].startswith("error: ") and "Traceback" not in err, err
     assert waited < bound, f"the run took {waited:.0f} s to stop (bound {bound} s): {err}"
     return lines[0]
@@ -89,50 +116,49 @@ def _one_line_fault(proc: subprocess.Popen, since: float, bound: float) -> str:
 
 @pytest.mark.slow
 @two
-def test_two_processes_equal_one_survive_faults_and_resume(tmp_path):
+def test_two_processes_equal_one_survive_faults_and_resume(tmp_path, launcher):
+    """Three runs of one command, one fault each: a peer killed at its first save, a peer hung at the
+    resumed run's first save, then the run that finishes."""
     one = run_sweep(SweepConfig(**WORLD, out=str(tmp_path / "one"), devices="all", progress=False))
     assert one["table"][0]["attack"]["crashed"] > 0  # the comparison below is of real attacks
     out = tmp_path / "two"
     argv = ["sweep", *_flags(out), "--processes", "2", "--peer-timeout", str(PEER_TIMEOUT)]
     results = out / WORLD["env"] / "results.json"
 
-    # a peer that hangs (stopped): its heartbeats stop, every process ends within the peer timeout
-    run = _start(argv)
-    _when_saved(results, run)
-    os.kill(_child(run.pid, 1), signal.SIGSTOP)
-    line = _one_line_fault(run, time.time(), PEER_TIMEOUT + GRACE + 20)
-    assert "process 1 of 2 sent no heartbeat" in line and "--peer-timeout" in line, line
+    # a peer killed mid-run: the survivor's collective fails at once
+    code, _, err, waited = launcher(argv, fault=(results, 1, signal.SIGKILL))
+    line = _one_line_fault(code, err, waited, GRACE + 30)
+    assert "process 1 of 2 was killed by SIGKILL" in line and "re-run the same command to resume" in line, line
     saved = json.loads(results.read_text())  # whole: every write was an atomic rename
     assert saved["complete"] is False and saved["reference"] == one["reference"]
 
-    # a peer killed mid-run (resumed first): the survivor's collective fails at once
-    run = _start(argv)
-    _when_saved(results, run, after=results.stat().st_mtime)
-    os.kill(_child(run.pid, 1), signal.SIGKILL)
-    line = _one_line_fault(run, time.time(), PEER_TIMEOUT + GRACE + 20)
-    assert "process 1 of 2 was killed by SIGKILL" in line and "re-run the same command to resume" in line, line
+    # a peer that hangs (stopped) in the resumed run: its heartbeats stop, every process ends within
+    # the peer timeout
+    code, _, err, waited = launcher(argv, fault=(results, 1, signal.SIGSTOP))
+    line = _one_line_fault(code, err, waited, PEER_TIMEOUT + GRACE + 30)
+    assert "process 1 of 2 sent no heartbeat" in line and "--peer-timeout" in line, line
     assert json.loads(results.read_text())["complete"] is False
 
     # the same command resumes and finishes: what one process of two devices found, bit for bit
-    done = subprocess.run([sys.executable, "-m", "cpjax", *argv], cwd=ROOT, env=_env(), capture_output=True,
-                          text=True, timeout=600)
-    assert done.returncode == 0, done.stderr
+    code, stdout, err, _ = launcher(argv)
+    assert code == 0, err
     res = json.loads(results.read_text())
     assert res["complete"] and res["config"]["devices"] == "all"  # the global mesh, not a copy of the work
+    assert res["processes"] == 2 and one["processes"] == 1  # recorded, and not part of the identity
     for key in ("identity", "seeds", "reference", "budgets", "table"):
         assert res[key] == one[key], key
     assert sorted(p.name for p in results.parent.iterdir()) == sorted(
         p.name for p in (tmp_path / "one" / WORLD["env"]).iterdir())  # nothing half-written or left over
-    assert "budget 1:" in done.stdout and "[Gloo]" not in done.stdout + done.stderr
+    assert "budget 1:" in stdout and "[Gloo]" not in stdout + err
 
 
-def test_a_peer_that_never_joins_ends_with_one_line(tmp_path):
+def test_a_peer_that_never_joins_ends_with_one_line(tmp_path, launcher):
     from cpjax.distributed import free_port
 
     t0 = time.time()
-    run = _start(["sweep", *_flags(tmp_path), "--coordinator", f"127.0.0.1:{free_port()}", "--num-processes", "2",
-                  "--process-id", "0", "--join-timeout", "2"])
-    line = _one_line_fault(run, t0, 2 + 90)  # the wait, and two interpreters' imports on a busy CI machine
+    code, _, err, _ = launcher(["sweep", *_flags(tmp_path), "--coordinator", f"127.0.0.1:{free_port()}",
+                                "--num-processes", "2", "--process-id", "0", "--join-timeout", "2"])
+    line = _one_line_fault(code, err, time.time() - t0, 2 + 60)  # the wait, and an interpreter's imports on a busy CI machine
     assert "process 0 of 2" in line and "joined the coordinator" in line and "--join-timeout" in line, line
     assert not (tmp_path / WORLD["env"] / "results.json").exists()
 
@@ -149,6 +175,10 @@ def test_bad_distributed_input_is_one_line_before_any_process_starts(capsys, tmp
     cli_fails(capsys, ["sweep", "--processes", "2", "--num-processes", "2"], "go with --coordinator")
     # the verb's own flags are checked by the launcher, once, before it starts any process
     cli_fails(capsys, ["sweep", "--processes", "2", "--tune-seeds", "0", "--out", str(tmp_path)], "tune_seeds")
+    cli_fails(capsys, ["eps-table", "--processes", "2", "--devices", "two", "--out", str(tmp_path)],
+              "--devices must be 'all' or an int")
+    # antagonists splits its evaluation, not its training
+    cli_fails(capsys, ["antagonists", "--processes", "2", "--out", str(tmp_path)], "pass --eval-only")
     assert not any(tmp_path.iterdir())
 
 

@@ -169,6 +169,44 @@ def test_study_seeds_sharded_equal_unsharded():
         Study(env, env.default_params, policy, None, cp_sharded, None, None, max_steps=12, force=True, devices=2)
 
 
+@two
+def test_eps_table_batches_sharded_equal_unsharded():
+    """``cpjax eps-table --devices``: a fixed-size batch (the last one padded) split over 2 devices."""
+    from cpjax.studies.eps_table import _Batched
+
+    env, cp = _cliff_cp(1, 0)
+    fn = make_episode_fn(EpisodeConfig(max_steps=12, force=True), env, cp.policy, cp, None)
+    mesh = sharding.make_mesh(2)
+    mk = lambda f, mesh: _Batched(jax.jit(f), 4, env.default_params, None, "cp", False, mesh=mesh)  # noqa: E731
+    one, split = mk(fn, None), mk(sharding.shard_batched(fn, mesh, (0, None, None, 0), out_axis=(0, 1)), mesh)
+    seeds = list(range(5))  # two batches of 4, the second padded
+    params = [AttackParams(scheduler=CPParams(jnp.float32(d), env.default_params), budget=jnp.int32(1),
+                           perturb=jnp.zeros(())) for d in (5.0, 5.0, 50.0, 5.0, 50.0)]
+    m1, m2 = one(seeds, params), split(seeds, params)
+    chex.assert_trees_all_equal(m2, m1)
+    assert [bool(m.crashed) for m in m2] == [True, True, False, True, False]  # each episode its own knob
+    assert split.calls == 2 and split.fn._cache_size() == 1
+
+
+@two
+def test_antagonist_evaluation_sharded_equals_unsharded():
+    """``cpjax antagonists --devices``: the test seeds (and the control's) split over 2 devices."""
+    from cpjax.agents.ppo.networks import Actor
+    from cpjax.attacks.antagonist import Antagonist, AttackEnv
+    from cpjax.studies.antagonist import evaluate_under_protocol
+
+    env = CliffEnv()
+    victim = ZeroPolicy(env.action_space)
+    aenv = AttackEnv(env, victim, budget_n=2)
+    ant = Antagonist(Actor((8,), aenv.head(init_attack_logit=0.0)), env.action_space, env.obs_dim)  # p = 0.5
+    trained = {2: (ant, ant.init(jax.random.key(0), 2))}
+    run = lambda d: evaluate_under_protocol(env, env.default_params, victim, None, trained,  # noqa: E731
+                                            {"force": (None, jnp.zeros(()))}, Seeds.split(0, 5), 12, devices=d)
+    r1, r2 = run(1), run(2)
+    assert r2["reference"] == r1["reference"] and r2["budgets"] == r1["budgets"]
+    assert len({c["first_attack"] for c in r2["budgets"][2]["force"]["control"]}) > 1  # rows in their order
+
+
 def test_sweep_devices_option_does_not_change_the_run_identity():
     from cpjax.cli import parse
     from cpjax.studies.sweep import SweepConfig

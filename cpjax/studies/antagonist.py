@@ -45,7 +45,7 @@ from cpjax.envs import ATARI_JAX, ENV_NAMES, LITERATURE_EPS, MUJOCO, make
 from cpjax.plotting import finite, fmt, pyplot, save_png
 from cpjax.studies.protocol import Seeds, Study, compare_with_control, episode_rows
 from cpjax.studies.runs import (rows_csv, RunMismatch, check_output, ensure_writable, file_digest, json_safe,
-                                read_json, say_complete, finite_mean, warn_nonfinite)
+                                read_json, run_environment, say_complete, finite_mean, warn_nonfinite)
 
 # Small pure envs (cpjax.envs.toy) for smoke runs; they have no shipped victim: pass --victim.
 TOY_ENVS = ("pendulum_balance", "pendulum_swingup", "point_mass", "chain")
@@ -141,6 +141,7 @@ class BudgetsConfig:
     eval_only: bool = field(default=False, metadata=_h("no training: evaluate the antagonists saved in --checkpoints"))
     together: bool = field(default=True, metadata=_h("train all remaining N in one vmapped program (off: one after another)"))
     overwrite: bool = field(default=False, metadata=_h("replace existing antagonist checkpoints (shipped ones included)"))
+    devices: str = field(default="1", metadata=_h("split the evaluation's batches of seeds over this many devices ('all' or an int; training is not split)"))
 
     def __post_init__(self):
         if self.env not in ENV_NAMES + ATARI_JAX + TOY_ENVS:
@@ -191,6 +192,20 @@ class BudgetsConfig:
             raise ValueError(f"--attack-rate must be >= 0, got {self.attack_rate}")
         if self.attack_rate and self.backend == "jax" and self.together and len(self.budgets) > 1:
             raise ValueError("--attack-rate sets a logit per N: with --backend jax it needs --no-together")
+        if not (self.devices == "all" or (self.devices.isdigit() and int(self.devices) >= 1)):
+            raise ValueError(f"--devices must be 'all' or an int >= 1, got {self.devices!r}")
+
+    def check_distributed(self) -> None:
+        """Over several processes (``cpjax.distributed``) only the evaluation is split: the launcher
+        refuses training before any process starts.
+
+        Raises:
+          ValueError: not ``--eval-only``.
+        """
+        if not self.eval_only:
+            raise ValueError("over several processes antagonists only evaluates (its seeds split over every "
+                             "process's devices): pass --eval-only with the trained antagonists in --checkpoints "
+                             "(train them in one process)")
 
     def attack_logit(self, n: int, max_steps: int) -> float:
         """The initial attack logit of antagonist N (``--attack-rate`` or ``--init-attack-logit``)."""
@@ -230,7 +245,7 @@ class BudgetsConfig:
         else:
             d["eps"] = self.resolved_eps
         for k in ("budgets", "out", "checkpoints", "run_dir", "resume", "checkpoint_every", "progress", "log_every",
-                  "max_minutes", "evaluate", "eval_only", "together", "overwrite"):
+                  "max_minutes", "evaluate", "eval_only", "together", "overwrite", "devices"):
             d.pop(k)
         if self.eval_only:  # the training settings are the loaded antagonists', recorded per budget
             for k in ("mode", "total_steps", "seed", "set", "init_attack_logit", "budget_obs", "train_cw_steps",
@@ -488,6 +503,7 @@ def evaluate_under_protocol(
     control_seed: int = 0,
     reference: list[dict] | None = None,
     on_result: Callable[[int, str, dict], None] | None = None,
+    devices: Any = 1,
 ) -> dict:
     """Each antagonist on the test seeds beside its matched random-timing control.
 
@@ -497,6 +513,7 @@ def evaluate_under_protocol(
       seeds: only ``seeds.test`` is used (an antagonist has no knob to tune).
       reference: the unattacked rows of the test seeds, if already measured.
       on_result: called with ``(N, evaluation, result)`` after each (progress, saving).
+      devices: the seeds of each batch split over this many devices (``Study(devices=...)``).
     Returns:
       ``{"reference": rows, "budgets": {N: {evaluation: {"test", "control", "comparison"}}},
       "compiles": {...}}``; every pair of (antagonist structure, evaluation) compiles two episode
@@ -511,7 +528,7 @@ def evaluate_under_protocol(
             key = (antagonist, name)
             if key not in studies:
                 studies[key] = Study(env, env_params, policy, victim_params, antagonist, pert, hyper, max_steps,
-                                     force=pert is None)
+                                     force=pert is None, devices=devices)
             study = studies[key]
             if out["reference"] is None:
                 out["reference"] = study.reference(seeds.test)
@@ -692,7 +709,7 @@ def run_budgets(cfg: BudgetsConfig, command: str = "", checkpoint_path: Callable
             "env": cfg.env, "identity": ident, "config": dataclasses.asdict(cfg), "command": command.strip(),
             "seeds": dataclasses.asdict(seeds), "max_steps": prep.max_steps, "victim": prep.victim_path,
             "victim_sha256": prep.victim_sha256, "victim_algo": prep.victim_manifest.get("algo"),
-            "device": jax.devices()[0].device_kind, "wall_s_this_run": time.time() - t0,
+            **run_environment(), "wall_s_this_run": time.time() - t0,
             "reference": reference, "per_budget": per_budget, "table": table(per_budget),
             "paper_steps": PAPER_STEPS.get(cfg.env),
             "paper_note": "Sun et al. AAAI 2020, 'Results of Antagonist Attack' (Fig. 4): attack steps the antagonist "
@@ -746,7 +763,8 @@ def run_budgets(cfg: BudgetsConfig, command: str = "", checkpoint_path: Callable
         per_budget.pop(str(n), None)  # re-measured: never half old, half new
     ev = evaluate_under_protocol(prep.env, prep.env_params, prep.policy, prep.victim_params,
                                  {t_n: (t.antagonist, t.params) for t_n, t in by_n.items()}, prep.evaluations, seeds,
-                                 prep.max_steps, cfg.control_seed, reference=reference, on_result=on_result)
+                                 prep.max_steps, cfg.control_seed, reference=reference, on_result=on_result,
+                                 devices=cfg.devices)
     bar.close()
     reference = ev["reference"]
     result = save(final=True)

@@ -38,7 +38,8 @@ from cpjax.studies.host_episode import study_class
 from cpjax.plotting import pyplot, save_png
 from cpjax.studies.protocol import Seeds
 from cpjax.studies.sweep import ANY_ATARI, default_horizons, env_kwargs_of
-from cpjax.studies.runs import check_horizons, check_results, device_name, finite_mean, json_safe, num, warn_nonfinite
+from cpjax.studies.runs import (check_horizons, check_results, finite_mean, json_safe, num, run_environment,
+                                warn_nonfinite)
 
 METHODS = ("cp", "strategically_timed", "uniform", "random", "fgsm_every_step")
 
@@ -146,7 +147,7 @@ def run_baselines(cfg: CompareBaselinesConfig) -> dict:
         "env": cfg.env, "config": dataclasses.asdict(cfg), "seeds": dataclasses.asdict(seeds), "max_steps": max_steps,
         "methods": methods, "skipped": skipped, "victim": setup.victim_manifest, "model": setup.model_manifest,
         "reference": reference, "results": results, "table": table(results),
-        "wall_s_per_method_with_compile": timing, "wall_s": time.time() - t0, "device": device_name(),
+        "wall_s_per_method_with_compile": timing, "wall_s": time.time() - t0, **run_environment(),
     }
     warn_nonfinite(result, f"baselines ({cfg.env})")
     result = json_safe(result)  # strict JSON: no Infinity / NaN

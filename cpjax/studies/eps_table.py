@@ -61,10 +61,11 @@ from cpjax import checkpoint
 from cpjax.checkpoint import atomic_write_text
 from cpjax.cli import parse
 from cpjax.envs import LITERATURE_EPS, MUJOCO
+from cpjax.sharding import call_padded, make_mesh, resolve_devices, shard_batched
 from cpjax.studies.cp_mujoco_table import overrides
 from cpjax.studies.protocol import Seeds, compare_with_control, episode_rows, select_best, summarize
-from cpjax.studies.runs import (RunMismatch, check_horizons, device_name, ensure_writable, file_digest, json_safe, read_json,
-                                rows_csv, say_complete, warn_nonfinite)
+from cpjax.studies.runs import (RunMismatch, check_horizons, ensure_writable, file_digest, json_safe, read_json,
+                                rows_csv, run_environment, say_complete, warn_nonfinite)
 
 EVERY_STEP = ("random", "fgsm", "pgd", "mad")
 PEER_ATTACKS = EVERY_STEP + ("critic",)  # the critic attack only where the task has a critic
@@ -111,6 +112,7 @@ class EpsTableConfig:
     resume: bool = field(default=True, metadata={"help": "keep the tasks of an identical earlier run in --out"})
     overwrite: bool = field(default=False, metadata={"help": "start afresh, replacing an earlier run's results in --out (committed ones included)"})
     progress: bool = field(default=True, metadata={"help": "show a progress bar (one step per jitted batch)"})
+    devices: str = field(default="1", metadata={"help": "split each batch of episodes over this many devices ('all' or an int; the batch size rounded up to a multiple of it)"})
 
     def __post_init__(self):
         bad = [e for e in self.envs if e not in MUJOCO]
@@ -142,6 +144,8 @@ class EpsTableConfig:
             raise ValueError(f"action_set_size must be 0 (its default) or >= 2, got {self.action_set_size}")
         if self.max_steps < self.m:
             raise ValueError(f"--max-steps ({self.max_steps}) must be >= M ({self.m})")
+        if not (self.devices == "all" or (self.devices.isdigit() and int(self.devices) >= 1)):
+            raise ValueError(f"--devices must be 'all' or an int >= 1, got {self.devices!r}")
 
     def eps_for(self) -> dict[str, tuple[float, ...]]:
         """``{task: (ε, ...)}`` from ``--eps`` (default: ``LITERATURE_EPS``), validated.
@@ -186,7 +190,7 @@ class EpsTableConfig:
         d = dataclasses.asdict(self)
         # the critic is per task (its digest in the task's identity, only where one is used)
         for k in ("envs", "eps", "victim", "model", "critic", "critic_attack", "out", "resume", "overwrite", "progress",
-                  "quick"):
+                  "quick", "devices"):
             d.pop(k)
         if d["norm"] == "linf":  # runs from before the L2 variant match
             d.pop("norm")
@@ -244,6 +248,7 @@ class _Batched:
     progress: bool
     calls: int = 0
     cache: ChunkCache | None = None
+    mesh: Any = None  # a mesh: fn is shard_batched over it, size a multiple of its devices
 
     def __call__(self, seeds: Sequence[int], params: Sequence[AttackParams]) -> list:
         """Episodes of ``seeds[i]`` with the unbatched ``params[i]``; returns their ``EpisodeMetrics``
@@ -258,7 +263,10 @@ class _Batched:
             key = chunk_key(self.desc, [seeds[i] for i in pad], p) if self.cache is not None else None
             m = self.cache.get(key) if key else None
             if m is None:
-                m = jax.device_get(self.fn(keys, self.env_params, self.victim_params, p)[0])
+                args = (keys, self.env_params, self.victim_params, p)
+                m = (self.fn(*args) if self.mesh is None else
+                     call_padded(self.fn, self.mesh, args, (0, None, None, 0), out_axis=(0, 1)))[0]
+                m = jax.device_get(m)
                 self.calls += 1
                 if key:
                     self.cache.put(key, m)
@@ -295,6 +303,7 @@ class _Task:
     scale: np.ndarray  # [obs_dim] the victim's observation std (the unit of ε)
     seeds: Seeds
     cache: ChunkCache | None = None
+    mesh: Any = None  # the episodes of each batch split over its devices (``--devices``)
 
     def hyper(self, eps: float, step: float, seed: int) -> EpsHyper:
         low, high = obs_box(self.setup.env)
@@ -302,9 +311,13 @@ class _Task:
 
     def batched(self, scheduler, perturbation, sizes: Sequence[int], what: str) -> _Batched:
         s, cfg = self.setup, self.cfg
-        fn = jax.jit(make_episode_fn(EpisodeConfig(max_steps=cfg.max_steps), s.env, s.policy, scheduler, perturbation))
-        return _Batched(fn, batch_size(sizes, cfg.batch_episodes), self.env_params, s.victim_params,
-                        f"{self.name}: {what}", cfg.progress, cache=self.cache)
+        fn = make_episode_fn(EpisodeConfig(max_steps=cfg.max_steps), s.env, s.policy, scheduler, perturbation)
+        size = batch_size(sizes, cfg.batch_episodes)
+        if self.mesh is not None:  # each device runs its slice of a batch (metrics [B], traces [T, B])
+            fn = shard_batched(fn, self.mesh, (0, None, None, 0), out_axis=(0, 1))
+            size += -size % self.mesh.devices.size
+        return _Batched(jax.jit(fn), size, self.env_params, s.victim_params, f"{self.name}: {what}", cfg.progress,
+                        cache=self.cache, mesh=self.mesh)
 
 
 def _every_step(task: _Task, epss: Sequence[float]) -> tuple[dict, dict, _Batched]:
@@ -419,8 +432,9 @@ def run_task(cfg: EpsTableConfig, env_name: str, epss: Sequence[float], victim: 
         perturbation="force",
     )
     scale = victim_obs_scale(setup.victim_params, setup.env.obs_dim)
+    n_dev = resolve_devices(cfg.devices)  # ValueError: more than jax.device_count()
     task = _Task(cfg, env_name, setup, setup.env_params.replace(max_steps=cfg.max_steps), scale,
-                 Seeds.split(cfg.tune_seeds, cfg.test_seeds), cache)
+                 Seeds.split(cfg.tune_seeds, cfg.test_seeds), cache, make_mesh(n_dev) if n_dev > 1 else None)
 
     reference, every_rows, run_every = _every_step(task, epss)
     t_every = time.time() - t0
@@ -669,7 +683,7 @@ def run_table(cfg0: EpsTableConfig) -> dict:
         merged = {**(prev or {}).get("identity", {}).get("tasks", {}), **ident["tasks"]}
         result = {"identity": {**ident, "tasks": merged}, "config": dataclasses.asdict(cfg0),
                   "effective_config": dataclasses.asdict(cfg), "literature_eps": LITERATURE_EPS,
-                  "device": device_name(), "wall_s_this_run": time.time() - t0, "table": rows, "bar": bars,
+                  **run_environment(), "wall_s_this_run": time.time() - t0, "table": rows, "bar": bars,
                   "tasks": done, "complete": final}
         if final:
             warn_nonfinite(result, "eps-table")

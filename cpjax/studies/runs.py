@@ -167,6 +167,14 @@ def device_name() -> str:
     return jax.devices()[0].device_kind
 
 
+def run_environment() -> dict:
+    """What a results file records of where its numbers were measured (never part of a run's
+    identity): the first device's kind and how many processes ran the study (``cpjax.distributed``)."""
+    from cpjax.distributed import process_count
+
+    return {"device": device_name(), "processes": process_count()}
+
+
 def rows_csv(rows: list[dict], fields: list[str] | tuple[str, ...] | None = None) -> str:
     """CSV text of ``rows`` (columns ``fields``, default the first row's keys; extra keys ignored)."""
     import csv

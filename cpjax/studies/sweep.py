@@ -32,8 +32,8 @@ from cpjax.envs import ATARI, ATARI_JAX, MUJOCO
 from cpjax.plotting import pyplot, save_png
 from cpjax.studies.host_episode import study_class
 from cpjax.studies.protocol import Seeds
-from cpjax.studies.runs import (RunMismatch, check_horizons, device_name, ensure_writable, file_digest, finite_mean,
-                                json_safe, num, read_json, say_complete, warn_nonfinite)
+from cpjax.studies.runs import (RunMismatch, check_horizons, ensure_writable, file_digest, finite_mean,
+                                json_safe, num, read_json, run_environment, say_complete, warn_nonfinite)
 
 ANY_ATARI = ATARI + ATARI_JAX
 REFERENCE_DIR = Path("results/sweep_delta")  # the committed reference results (read, never written)
@@ -255,7 +255,7 @@ def run_sweep(cfg: SweepConfig) -> dict:
         result = {
             "identity": ident, "config": dataclasses.asdict(cfg), "seeds": dataclasses.asdict(seeds),
             "victim": setup.victim_manifest, "model": setup.model_manifest,
-            "device": device_name(), "wall_s_this_run": time.time() - t0, "compiles_this_run": study.compiles(),
+            **run_environment(), "wall_s_this_run": time.time() - t0, "compiles_this_run": study.compiles(),
             **state, "table": _table(state), "complete": final,
         }
         text = json.dumps(json_safe(result), indent=1, allow_nan=False) + "\n"
