@@ -22,6 +22,7 @@ value and what is allowed.
 from __future__ import annotations
 
 import re
+import sys
 from typing import Any
 
 import flax.struct
@@ -157,17 +158,15 @@ def make_world(name: str, **kwargs: Any):
 
 
 def _is_gymnax(env: Any) -> bool:
-    try:
-        from gymnax.environments.environment import Environment
-    except ImportError:
-        return False
-    return isinstance(env, Environment)
+    # an instance of gymnax's class means gymnax is imported: a factory of another world never pays
+    # for importing gymnax (seconds) just to be told it is not one
+    module = sys.modules.get("gymnax.environments.environment")
+    return module is not None and isinstance(env, module.Environment)
 
 
 def _is_brax(env: Any) -> bool:
-    from brax.envs.base import Env as BraxEnv
-
-    return isinstance(env, BraxEnv)
+    module = sys.modules.get("brax.envs.base")  # likewise
+    return module is not None and isinstance(env, module.Env)
 
 
 def space_of(space: Any, name: str) -> BoxSpace | DiscreteSpace:
