@@ -6,6 +6,10 @@ environments (``make_train(..., devices=...)``).  A batch whose size is not a mu
 count is padded with copies of its last entry and the padding is dropped after (``pad_batch`` /
 ``unpad``); the padded entries are ordinary, valid work whose results nobody reads.
 
+A study can split both at once on a 2-D mesh (:func:`make_mesh_2d`, axes ``(PROC, DEV)``, one row
+per process): its seeds over ``PROC``, each CP decision's candidates over ``DEV``, the devices of
+one process (``Study(mesh=...)`` with ``CPConfig(devices=D, axis=DEV)``).
+
     mesh = make_mesh("all")                      # or make_mesh(2)
     run = jax.jit(shard_batched(make_episode_fn(...), mesh, (0, None, None, 0), out_axis=(0, 1)))
     metrics, trace = call_padded(run, mesh, (keys, env_params, victim_params, params), (0, None, None, 0), (0, 1))
@@ -23,9 +27,10 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
 from cpjax.types import PyTree
 
 AXIS = "d"  # the one mesh axis: data / candidates
+PROC, DEV = "proc", "dev"  # the 2-D mesh's axes: seeds over the processes, candidates over each one's devices
 
-__all__ = ["AXIS", "resolve_devices", "make_mesh", "batch_sharding", "replicated", "pad_batch", "unpad",
-           "shard_batch", "shard_batched", "call_padded", "uncommitted"]
+__all__ = ["AXIS", "PROC", "DEV", "resolve_devices", "make_mesh", "make_mesh_2d", "batch_sharding", "replicated",
+           "pad_batch", "unpad", "shard_batch", "shard_batched", "call_padded", "uncommitted"]
 
 
 def resolve_devices(devices: int | str | None) -> int:
@@ -61,6 +66,26 @@ def make_mesh(devices: int | str | Sequence[jax.Device] | None = "all") -> Mesh:
     else:
         devs = jax.devices()[: resolve_devices(devices)]
     return Mesh(devs, (AXIS,))
+
+
+def make_mesh_2d(rows: int | None = None) -> Mesh:
+    """A 2-D mesh ``(PROC, DEV)`` over every device: ``rows`` rows (default: one per process), each
+    row the devices of one process, in process order.
+
+    Args:
+      rows: a multiple of ``jax.process_count()`` that divides every process's device count; more rows
+        than processes split each process's devices into several rows (one process of forced host
+        devices then lays out what several processes would).
+    Raises:
+      ValueError: ``rows`` that does not split the devices so.
+    """
+    procs, local = jax.process_count(), jax.local_device_count()
+    rows = procs if rows is None else int(rows)
+    if rows < 1 or rows % procs or local % (rows // procs):
+        raise ValueError(f"a 2-D mesh of {rows} rows over {procs} process(es) of {local} device(s) each: rows must "
+                         f"be a multiple of {procs} that splits each process's devices evenly")
+    devs = sorted(jax.devices(), key=lambda d: (d.process_index, d.id))
+    return Mesh(np.array(devs, dtype=object).reshape(rows, -1), (PROC, DEV))
 
 
 def batch_sharding(mesh: Mesh, axis: int = 0) -> NamedSharding:
@@ -173,32 +198,43 @@ def uncommitted(tree: PyTree) -> PyTree:
     return jax.tree.map(lambda x: jnp.asarray(np.asarray(x)) if isinstance(x, jax.Array) and x.committed else x, tree)
 
 
-def _spec(axis: int | None) -> P:
-    """A batch axis (``in_axes`` style: an int, or ``None`` for replicated) as a ``PartitionSpec``."""
-    return P() if axis is None else P(*([None] * axis), AXIS)
+def _spec(axis: int | None, name: str = AXIS) -> P:
+    """A batch axis (``in_axes`` style: an int, or ``None`` for replicated) as a ``PartitionSpec``
+    over the mesh axis ``name``."""
+    return P() if axis is None else P(*([None] * axis), name)
+
+
+def _batch_axis(mesh: Mesh) -> str:
+    """The mesh axis a batch is split over: ``AXIS`` (1-D), ``PROC`` (2-D)."""
+    return PROC if PROC in mesh.axis_names else AXIS
 
 
 def shard_batched(fn: Callable, mesh: Mesh, in_axes: Sequence[int | None], out_axis: Any = 0) -> Callable:
-    """``fn`` run on every device on its slice of the batch (``shard_map``, no collectives).
+    """``fn`` run on every device on its slice of the batch (``shard_map``; no collectives of its own).
 
     ``fn`` must treat the entries of its batch independently (a ``vmap`` of single-instance code),
-    so that running it per slice equals running it on the whole batch.
+    so that running it per slice equals running it on the whole batch.  On a 2-D mesh
+    (:func:`make_mesh_2d`) the batch is split over ``PROC`` and every device of a row gets the row's
+    slice: ``fn`` may split its own work over ``DEV`` (collectives over ``DEV``, e.g. a CP with
+    ``CPConfig(axis=DEV)``) and must return the same outputs on every device of a row.
 
     Args:
       in_axes: per positional argument, the batch axis (``0``) or ``None`` (replicated).
       out_axis: the batch axis of the outputs (an int, or a pytree prefix of ints / ``None``).
     """
-    out_specs = jax.tree.map(_spec, out_axis, is_leaf=lambda a: a is None)
-    in_specs = tuple(_spec(a) for a in in_axes)
+    name = _batch_axis(mesh)
+    out_specs = jax.tree.map(lambda a: _spec(a, name), out_axis, is_leaf=lambda a: a is None)
+    in_specs = tuple(_spec(a, name) for a in in_axes)
     return jax.shard_map(fn, mesh=mesh, in_specs=in_specs, out_specs=out_specs, check_vma=False)
 
 
 def call_padded(fn: Callable, mesh: Mesh, args: tuple, in_axes: Sequence[int | None], out_axis: Any = 0) -> Any:
     """Calls a :func:`shard_batched` ``fn`` on a batch of any size: pads the batched arguments to a
-    multiple of the device count, and drops the padding from the outputs (along ``out_axis``)."""
+    multiple of the batch axis's size (the device count; a 2-D mesh's rows), and drops the padding
+    from the outputs (along ``out_axis``)."""
     from cpjax.distributed import gather
 
-    padded, b = _pad_args(args, in_axes, mesh.devices.size)
+    padded, b = _pad_args(args, in_axes, mesh.shape[_batch_axis(mesh)])
     out = gather(fn(*padded))  # over several processes: every process gets the whole batch's outputs
     if b is None:
         return out

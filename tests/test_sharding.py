@@ -20,7 +20,7 @@ from cpjax.models.dynamics import SimulatorPredictor
 from cpjax.planners.enumerate import Enumerate
 from cpjax.studies.protocol import Seeds, Study, episode_rows
 
-from fakes import CRITICAL_T, CliffEnv, ZeroPolicy, divergence_x
+from fakes import CRITICAL_T, CliffEnv, SeededCliffEnv, ZeroPolicy, divergence_x
 
 two = pytest.mark.skipif(jax.device_count() < 2, reason="needs >= 2 devices (XLA_FLAGS=--xla_force_host_platform_device_count=2)")
 
@@ -72,13 +72,13 @@ def test_shard_batch_pads_or_refuses():
 
 
 # ------------------------------------------------------------------------------- CP candidates
-def _cliff_cp(devices, chunk, select="argmax", horizon=1):
-    env = CliffEnv()
+def _cliff_cp(devices, chunk, select="argmax", horizon=1, env=None, axis=""):
+    env = env or CliffEnv()
     # DAM = 10 |a| at the critical step: the largest (a = 1) is the last candidate, the first
     # above Δ = 5 the fifth: both lie in the second device's share
     acts = np.linspace(-0.3, 1.0, 7, dtype=np.float32)[:, None]
     planner = Enumerate(acts, horizon=horizon)
-    cfg = CPConfig(horizon_n=horizon, horizon_m=2, chunk_size=chunk, select=select, devices=devices)
+    cfg = CPConfig(horizon_n=horizon, horizon_m=2, chunk_size=chunk, select=select, devices=devices, axis=axis)
     return env, CriticalPoint(cfg, SimulatorPredictor(env), ZeroPolicy(env.action_space), divergence_x, planner)
 
 
@@ -167,6 +167,37 @@ def test_study_seeds_sharded_equal_unsharded():
     _, cp_sharded = _cliff_cp(2, 0)
     with pytest.raises(ValueError, match="not both"):
         Study(env, env.default_params, policy, None, cp_sharded, None, None, max_steps=12, force=True, devices=2)
+
+
+@two
+@pytest.mark.parametrize("rows, select", [(1, "first"), (2, "argmax"), (4, "argmax")])
+def test_study_on_a_2d_mesh_equals_unsharded(rows, select):
+    """Seeds over the mesh's rows (processes), each decision's 7 candidates over a row's devices
+    (3 + 4 over two: the chosen ones in the second share); 5 seeds, padded to a multiple of the rows."""
+    if jax.device_count() % rows:
+        pytest.skip(f"{rows} rows need a multiple of {rows} devices")
+    env = SeededCliffEnv()
+    mesh = sharding.make_mesh_2d(rows)
+    _, cp1 = _cliff_cp(1, 0, select, env=env)
+    _, cp2 = _cliff_cp(mesh.shape[sharding.DEV], 0, select, env=env, axis=sharding.DEV)
+    mk = lambda cp, mesh: Study(env, env.default_params, cp.policy, None, cp, None, None, max_steps=12,  # noqa: E731
+                                force=True, mesh=mesh)
+    s1, s2 = mk(cp1, None), mk(cp2, mesh)
+    seeds = Seeds.split(0, 5).test
+    knob = CPParams(jnp.float32(0.5), env.default_params)
+    m1, m2 = s1.run("attack", seeds, knob, 1), s2.run("attack", seeds, knob, 1)
+    chex.assert_trees_all_equal(m2, m1)
+    assert len(set(np.asarray(m2.ret).tolist())) == 5  # every seed its own episode
+    rows1 = episode_rows(m1, seeds)
+    ref1, ref2 = s1.reference(seeds), s2.reference(seeds)
+    assert ref2 == ref1
+    assert s2.control(rows1, ref2, knob) == s1.control(rows1, ref1, knob)
+    with pytest.raises(ValueError, match="CPConfig\\(axis='dev'"):
+        mk(cp1, mesh)
+    with pytest.raises(ValueError, match="only on a study's 2-D mesh"):
+        mk(cp2, None)
+    with pytest.raises(ValueError, match="rows must be a multiple"):
+        sharding.make_mesh_2d(3)
 
 
 @two

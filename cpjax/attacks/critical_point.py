@@ -24,7 +24,11 @@ iterative planner scores with the parameters of the call, never with captured on
 ``CPConfig.devices`` > 1 splits the chunks over devices (``shard_map`` on ``cpjax.sharding``'s mesh):
 each device scans a contiguous share of the candidates and the running reductions of the devices are
 combined in candidate order, so the decision is the unsharded one.  It applies to the attack's own
-scoring (not to a planner's ``Scored``); inputs must not be committed to one device.
+scoring (not to a planner's ``Scored``); inputs must not be committed to one device.  With
+``CPConfig.axis`` the attack makes no mesh of its own: it splits its candidates over that axis of the
+``shard_map`` it runs in (``axis_index`` for its share, an ``all_gather`` of the devices' reductions),
+as a study on a 2-D mesh does (``cpjax.sharding.make_mesh_2d``: seeds over ``PROC``, candidates over
+``DEV``).
 """
 
 from __future__ import annotations
@@ -54,6 +58,7 @@ class CPConfig:
     memory_budget_mb: float = flax.struct.field(pytree_node=False, default=256.0)
     dam: str = flax.struct.field(pytree_node=False, default="abs")  # abs | increase (DAM_RULES)
     devices: int = flax.struct.field(pytree_node=False, default=1)  # candidates split over n devices; 0: all
+    axis: str = flax.struct.field(pytree_node=False, default="")  # "": a mesh of its own; else an enclosing shard_map's axis of `devices` devices
 
     def validate(self) -> "CPConfig":
         if self.horizon_n < 1:
@@ -73,6 +78,8 @@ class CPConfig:
             raise ValueError(f"memory_budget_mb must be > 0, got {self.memory_budget_mb}")
         if self.devices < 0:
             raise ValueError(f"devices must be >= 0 (0 = all, 1 = unsharded), got {self.devices}")
+        if self.axis and self.devices < 1:
+            raise ValueError(f"axis={self.axis!r} needs devices = that axis's size (>= 1), got {self.devices}")
         return self
 
 
@@ -133,7 +140,8 @@ class CriticalPoint:
         self.divergence = divergence
         self.planner = planner
         self.horizon = cfg.horizon_n
-        self._mesh = None if cfg.devices == 1 else make_mesh(cfg.devices)  # ValueError: too many devices
+        self._mesh = None if cfg.devices == 1 or cfg.axis else make_mesh(cfg.devices)  # ValueError: too many devices
+        self._n_dev = cfg.devices if cfg.axis else 1 if self._mesh is None else self._mesh.devices.size
 
     # ------------------------------------------------------------------ single-candidate pieces
     def rollout_trace(
@@ -230,7 +238,7 @@ class CriticalPoint:
         """
         k = self.planner.num_candidates
         largest = self.cfg.chunk_size or self._budget_chunk(z0)
-        d = 1 if self._mesh is None else self._mesh.devices.size
+        d = self._n_dev
         share = -(-k // d)
         n_chunks = d * -(-share // min(largest, share))
         return -(-k // n_chunks), n_chunks
@@ -292,7 +300,7 @@ class CriticalPoint:
                 dams = jnp.where(idx < k, jax.vmap(dam_of)(idx), -jnp.inf)
                 return fold(carry, idx, dams), None
 
-            if self._mesh is None:
+            if self._n_dev == 1:
                 (best_dam, best_idx, first_idx, first_dam), _ = jax.lax.scan(
                     chunk, init, jnp.arange(n_chunks, dtype=jnp.int32)
                 )
@@ -313,7 +321,10 @@ class CriticalPoint:
     def _over_devices(self, fn, n_chunks: int) -> PyTree:
         """``fn(chunk_ids [n_chunks / D])`` on each device of the mesh for its contiguous share of the
         chunks; the outputs (a leading axis each) concatenated in device order."""
-        share = n_chunks // self._mesh.devices.size
+        share = n_chunks // self._n_dev
+        if self.cfg.axis:  # inside a shard_map over that axis: this device's share, then every device's
+            out = fn(jax.lax.axis_index(self.cfg.axis) * share + jnp.arange(share, dtype=jnp.int32))
+            return jax.tree.map(lambda x: jax.lax.all_gather(x, self.cfg.axis, tiled=True), out)
 
         def body():
             return fn(jax.lax.axis_index(AXIS) * share + jnp.arange(share, dtype=jnp.int32))
@@ -379,6 +390,6 @@ class CriticalPoint:
             cands = jax.vmap(lambda i: self.planner.candidate(prepared, jnp.minimum(i, k - 1)))(idx)
             return jax.vmap(lambda a: self.damage(params.predictor, victim_params, z0, t_base, a))(cands)
 
-        if self._mesh is not None:
+        if self._n_dev > 1:
             return self._over_devices(lambda ids: jax.lax.map(chunk, ids), n_chunks).reshape(-1)[:k]
         return jax.lax.map(chunk, jnp.arange(n_chunks, dtype=jnp.int32)).reshape(-1)[:k]

@@ -28,7 +28,7 @@ import numpy as np
 from cpjax.attacks.baselines import MatchedTiming, matched_starts
 from cpjax.attacks.episode import AttackParams, EpisodeConfig, EpisodeMetrics, NoAttack, make_episode_fn
 from cpjax.limits import INT32_MAX, check_memory
-from cpjax.sharding import call_chunked, call_padded, make_mesh, resolve_devices, shard_batched
+from cpjax.sharding import DEV, PROC, call_chunked, call_padded, make_mesh, resolve_devices, shard_batched
 from cpjax.studies.stats import fisher_exact, mean_ci, sign_flip_test
 
 TUNE_OFFSET = 10_000  # tuning seeds are TUNE_OFFSET + i, test seeds are i: never the same
@@ -163,6 +163,10 @@ class Study:
         (``cpjax.sharding.call_chunked``), so that a seed's episode is the same whichever seeds run
         beside it (on a CPU, XLA's kernels, and with them the last bits of an MJX episode, change
         with the batch size; hopper's return then moves by ~0.2 % and a fall can flip).
+      mesh: a 2-D mesh (``cpjax.sharding.make_mesh_2d``): the seeds split over its ``PROC`` rows and
+        each CP decision's candidates over the ``DEV`` devices of a row; the scheduler's
+        ``CPConfig`` then has ``axis=DEV`` and ``devices`` = that axis's size.  Excludes ``devices``
+        > 1 and ``chunk``.
     """
 
     env: Any
@@ -176,6 +180,7 @@ class Study:
     force: bool = False
     devices: Any = 1
     chunk: int = 0
+    mesh: Any = None
     _fns: dict = field(default_factory=dict, repr=False)
 
     def __post_init__(self):
@@ -187,6 +192,20 @@ class Study:
         if n > 1 and getattr(getattr(self.scheduler, "cfg", None), "devices", 1) != 1:
             raise ValueError("shard either the seeds (Study devices) or the CP candidates (CPConfig.devices), not both")
         self._mesh = make_mesh(n) if n > 1 else None
+        cp_cfg = getattr(self.scheduler, "cfg", None)
+        if self.mesh is not None:
+            if n > 1 or self.chunk:
+                raise ValueError("a 2-D mesh excludes devices > 1 and chunk: it splits the seeds over its rows")
+            if tuple(self.mesh.axis_names) != (PROC, DEV):
+                raise ValueError(f"mesh must be a 2-D ({PROC!r}, {DEV!r}) mesh (cpjax.sharding.make_mesh_2d), got "
+                                 f"axes {tuple(self.mesh.axis_names)}")
+            want = self.mesh.shape[DEV]
+            if getattr(cp_cfg, "axis", None) != DEV or cp_cfg.devices != want:
+                raise ValueError(f"on a 2-D mesh the scheduler splits its candidates over {DEV!r}: it needs "
+                                 f"CPConfig(axis={DEV!r}, devices={want})")
+            self._mesh = self.mesh
+        elif getattr(cp_cfg, "axis", ""):
+            raise ValueError(f"a CP with CPConfig(axis={cp_cfg.axis!r}) runs only on a study's 2-D mesh (mesh=...)")
 
     def _fn(self, which: str) -> Callable:
         if which not in self._fns:
