@@ -24,7 +24,8 @@ from tests.fakes import cli_fails
 
 ROOT = Path(__file__).resolve().parents[1]
 WORLD = dict(env="tests.fakes:make_seeded_cliff", victim="tests.fakes:make_zero_victim", predictor="sim",
-             perturbation="force", deltas=(0.5, 3.0), tune_seeds=3, test_seeds=5, budgets=(1,))
+             perturbation="force", deltas=(0.5, 3.0), tune_seeds=3, test_seeds=3, budgets=(1,))
+# as many tuning as test seeds: one batch shape (4, padded over 2 devices), one compile per episode function
 PEER_TIMEOUT = 5  # seconds: the bounded wait the fault tests allow for (plus start-up and the supervisor's grace)
 GRACE = 5  # cpjax.distributed.GRACE_S
 

@@ -238,13 +238,20 @@ def test_antagonist_evaluation_sharded_equals_unsharded():
     assert len({c["first_attack"] for c in r2["budgets"][2]["force"]["control"]}) > 1  # rows in their order
 
 
-def test_sweep_devices_option_does_not_change_the_run_identity():
+def test_the_devices_options_do_not_change_the_run_identity():
     from cpjax.cli import parse
     from cpjax.studies.sweep import SweepConfig
 
     cfg = parse(SweepConfig, ["--devices", "all"])
     assert cfg.devices == "all" and "devices" not in cfg.numbers()
     assert cfg.numbers() == SweepConfig().numbers()
+    from cpjax.studies.antagonist import BudgetsConfig
+    from cpjax.studies.eps_table import EpsTableConfig
+
+    for cls in (EpsTableConfig, BudgetsConfig):
+        assert cls(devices="all").numbers() == cls().numbers(), cls
+        with pytest.raises(ValueError, match="--devices must be 'all' or an int >= 1"):
+            cls(devices="0.5")
 
 
 # -------------------------------------------------------------------------------------------- PPO

@@ -593,6 +593,10 @@ def markdown(result: dict) -> str:
 def plot(result: dict, path: Path) -> None:
     """Attacked return (95 % CI) vs N, the antagonist beside its matched control, one panel per
     evaluation; labels: crashes; the unattacked return as a band."""
+    from cpjax.distributed import is_writer
+
+    if not is_writer():  # over several processes only process 0 draws and writes it
+        return
     plt = pyplot()
     rows = result["table"]
     if not rows:

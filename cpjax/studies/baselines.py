@@ -176,6 +176,10 @@ def plot(result: dict, path: Path) -> None:
     without a control (FGSM attacks every step: no timing to match) says so in its slot; the tick
     labels carry each method's Fisher p (crashes, method > its control).
     """
+    from cpjax.distributed import is_writer
+
+    if not is_writer():  # over several processes only process 0 draws and writes it
+        return
     plt = pyplot()
     rows = result["table"]
     n_seeds = len(result["seeds"]["test"])

@@ -25,7 +25,8 @@ drop with at most 5 attacked steps (issue 11's bar).
 
 Everything of a task runs in three compiled episode functions (every-step attacks and the
 unattacked reference in one, ``pgd.Choice``; ε-CP; its control), each called on fixed-size batches
-of episodes whose knobs (ε, Δ, budget, which attack) are traced per episode.  Results go to a run
+of episodes whose knobs (ε, Δ, budget, which attack) are traced per episode; ``--devices`` splits
+each batch over devices (over several processes, the global mesh: ``docs/distributed.md``).  Results go to a run
 folder (``runs/eps_table`` by default; ``results.json``, ``results.csv``, ``table.md``, written
 atomically after every task); a re-run resumes the tasks of an identical run (configuration and
 checkpoint contents) and refuses to mix with any other.  Inside a task, every finished batch of

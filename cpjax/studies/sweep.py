@@ -398,6 +398,10 @@ def plot_sweep(result: dict, path: Path) -> None:
     Budgets whose curves coincide stay visible: each has its own marker and line style and a small
     horizontal offset; crash labels sit beside their own point, bar labels above the error bars.
     """
+    from cpjax.distributed import is_writer
+
+    if not is_writer():  # over several processes only process 0 draws and writes it
+        return
     plt = pyplot()
     budgets = sorted(result["budgets"], key=int)
     if not budgets:
