@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import typing
 
-from cpjax.config import _say_interrupted, main_guard
+from cpjax.config import _say_interrupted, main_guard, parse
 
 
 # ------------------------------------------------------------------------------ the cpjax command
@@ -53,6 +53,8 @@ DISTRIBUTED: dict[str, str] = {
     "cp-table": "CPTableConfig",
     "baselines": "CompareBaselinesConfig",
     "train-victim": "TrainVictimConfig",
+    "eps-table": "EpsTableConfig",
+    "antagonists": "BudgetsConfig",
 }
 
 
@@ -77,7 +79,9 @@ def _distributed(verb: str, module: str, argv: list[str]) -> list[str]:
         return rest
     cls = getattr(importlib.import_module(module), DISTRIBUTED[verb])
     if os.environ.get(distributed.CHILD_ENV) != "1":
-        parse(cls, rest)  # bad input: one line and exit 2 here, before any process starts
+        cfg = parse(cls, rest)  # bad input: one line and exit 2 here, before any process starts
+        if hasattr(cfg, "check_distributed"):  # what the verb refuses to split over processes
+            cfg.check_distributed()
         raise SystemExit(distributed.supervise(verb, rest, dcfg))
     distributed.initialize(dcfg)
     given = any(a == "--devices" or a.startswith("--devices=") for a in rest)

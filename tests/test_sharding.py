@@ -20,7 +20,7 @@ from cpjax.models.dynamics import SimulatorPredictor
 from cpjax.planners.enumerate import Enumerate
 from cpjax.protocol.study import Seeds, Study, episode_rows
 
-from fakes import CRITICAL_T, CliffEnv, ZeroPolicy, divergence_x
+from fakes import CRITICAL_T, CliffEnv, SeededCliffEnv, ZeroPolicy, divergence_x
 
 two = pytest.mark.skipif(jax.device_count() < 2, reason="needs >= 2 devices (XLA_FLAGS=--xla_force_host_platform_device_count=2)")
 
@@ -72,13 +72,13 @@ def test_shard_batch_pads_or_refuses():
 
 
 # ------------------------------------------------------------------------------- CP candidates
-def _cliff_cp(devices, chunk, select="argmax", horizon=1):
-    env = CliffEnv()
+def _cliff_cp(devices, chunk, select="argmax", horizon=1, env=None, axis=""):
+    env = env or CliffEnv()
     # DAM = 10 |a| at the critical step: the largest (a = 1) is the last candidate, the first
     # above Δ = 5 the fifth: both lie in the second device's share
     acts = np.linspace(-0.3, 1.0, 7, dtype=np.float32)[:, None]
     planner = Enumerate(acts, horizon=horizon)
-    cfg = CPConfig(horizon_n=horizon, horizon_m=2, chunk_size=chunk, select=select, devices=devices)
+    cfg = CPConfig(horizon_n=horizon, horizon_m=2, chunk_size=chunk, select=select, devices=devices, axis=axis)
     return env, CriticalPoint(cfg, SimulatorPredictor(env), ZeroPolicy(env.action_space), divergence_x, planner)
 
 
@@ -172,10 +172,89 @@ def test_study_seeds_sharded_equal_unsharded():
 def test_sweep_devices_option_does_not_change_the_run_identity():
     from cpjax.config import parse
     from cpjax.protocol.sweep import SweepConfig
+@two
+@pytest.mark.parametrize("rows, select", [(1, "first"), (2, "argmax"), (4, "argmax")])
+def test_study_on_a_2d_mesh_equals_unsharded(rows, select):
+    """Seeds over the mesh's rows (processes), each decision's 7 candidates over a row's devices
+    (3 + 4 over two: the chosen ones in the second share); 5 seeds, padded to a multiple of the rows."""
+    if jax.device_count() % rows:
+        pytest.skip(f"{rows} rows need a multiple of {rows} devices")
+    env = SeededCliffEnv()
+    mesh = sharding.make_mesh_2d(rows)
+    _, cp1 = _cliff_cp(1, 0, select, env=env)
+    _, cp2 = _cliff_cp(mesh.shape[sharding.DEV], 0, select, env=env, axis=sharding.DEV)
+    mk = lambda cp, mesh: Study(env, env.default_params, cp.policy, None, cp, None, None, max_steps=12,  # noqa: E731
+                                force=True, mesh=mesh)
+    s1, s2 = mk(cp1, None), mk(cp2, mesh)
+    seeds = Seeds.split(0, 5).test
+    knob = CPParams(jnp.float32(0.5), env.default_params)
+    m1, m2 = s1.run("attack", seeds, knob, 1), s2.run("attack", seeds, knob, 1)
+    chex.assert_trees_all_equal(m2, m1)
+    assert len(set(np.asarray(m2.ret).tolist())) == 5  # every seed its own episode
+    rows1 = episode_rows(m1, seeds)
+    ref1, ref2 = s1.reference(seeds), s2.reference(seeds)
+    assert ref2 == ref1
+    assert s2.control(rows1, ref2, knob) == s1.control(rows1, ref1, knob)
+    with pytest.raises(ValueError, match="CPConfig\\(axis='dev'"):
+        mk(cp1, mesh)
+    with pytest.raises(ValueError, match="only on a study's 2-D mesh"):
+        mk(cp2, None)
+    with pytest.raises(ValueError, match="rows must be a multiple"):
+        sharding.make_mesh_2d(3)
+
+
+@two
+def test_eps_table_batches_sharded_equal_unsharded():
+    """``cpjax eps-table --devices``: a fixed-size batch (the last one padded) split over 2 devices."""
+    from cpjax.studies.eps_table import _Batched
+
+    env, cp = _cliff_cp(1, 0)
+    fn = make_episode_fn(EpisodeConfig(max_steps=12, force=True), env, cp.policy, cp, None)
+    mesh = sharding.make_mesh(2)
+    mk = lambda f, mesh: _Batched(jax.jit(f), 4, env.default_params, None, "cp", False, mesh=mesh)  # noqa: E731
+    one, split = mk(fn, None), mk(sharding.shard_batched(fn, mesh, (0, None, None, 0), out_axis=(0, 1)), mesh)
+    seeds = list(range(5))  # two batches of 4, the second padded
+    params = [AttackParams(scheduler=CPParams(jnp.float32(d), env.default_params), budget=jnp.int32(1),
+                           perturb=jnp.zeros(())) for d in (5.0, 5.0, 50.0, 5.0, 50.0)]
+    m1, m2 = one(seeds, params), split(seeds, params)
+    chex.assert_trees_all_equal(m2, m1)
+    assert [bool(m.crashed) for m in m2] == [True, True, False, True, False]  # each episode its own knob
+    assert split.calls == 2 and split.fn._cache_size() == 1
+
+
+@two
+def test_antagonist_evaluation_sharded_equals_unsharded():
+    """``cpjax antagonists --devices``: the test seeds (and the control's) split over 2 devices."""
+    from cpjax.agents.ppo.networks import Actor
+    from cpjax.attacks.antagonist import Antagonist, AttackEnv
+    from cpjax.studies.antagonist import evaluate_under_protocol
+
+    env = CliffEnv()
+    victim = ZeroPolicy(env.action_space)
+    aenv = AttackEnv(env, victim, budget_n=2)
+    ant = Antagonist(Actor((8,), aenv.head(init_attack_logit=0.0)), env.action_space, env.obs_dim)  # p = 0.5
+    trained = {2: (ant, ant.init(jax.random.key(0), 2))}
+    run = lambda d: evaluate_under_protocol(env, env.default_params, victim, None, trained,  # noqa: E731
+                                            {"force": (None, jnp.zeros(()))}, Seeds.split(0, 5), 12, devices=d)
+    r1, r2 = run(1), run(2)
+    assert r2["reference"] == r1["reference"] and r2["budgets"] == r1["budgets"]
+    assert len({c["first_attack"] for c in r2["budgets"][2]["force"]["control"]}) > 1  # rows in their order
+
+
+def test_the_devices_options_do_not_change_the_run_identity():
+    from cpjax.cli import parse
+    from cpjax.studies.sweep import SweepConfig
 
     cfg = parse(SweepConfig, ["--devices", "all"])
     assert cfg.devices == "all" and "devices" not in cfg.numbers()
     assert cfg.numbers() == SweepConfig().numbers()
+    from cpjax.studies.antagonist import BudgetsConfig
+    from cpjax.studies.eps_table import EpsTableConfig
+
+    for cls in (EpsTableConfig, BudgetsConfig):
+        assert cls(devices="all").numbers() == cls().numbers(), cls
+        with pytest.raises(ValueError, match="--devices must be 'all' or an int >= 1"):
+            cls(devices="0.5")
 
 
 # -------------------------------------------------------------------------------------------- PPO

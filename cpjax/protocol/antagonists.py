@@ -316,6 +316,7 @@ def evaluate_under_protocol(
     control_seed: int = 0,
     reference: list[dict] | None = None,
     on_result: Callable[[int, str, dict], None] | None = None,
+    devices: Any = 1,
 ) -> dict:
     """Each antagonist on the test seeds beside its matched random-timing control.
 
@@ -325,6 +326,7 @@ def evaluate_under_protocol(
       seeds: only ``seeds.test`` is used (an antagonist has no knob to tune).
       reference: the unattacked rows of the test seeds, if already measured.
       on_result: called with ``(N, evaluation, result)`` after each (progress, saving).
+      devices: the seeds of each batch split over this many devices (``Study(devices=...)``).
     Returns:
       ``{"reference": rows, "budgets": {N: {evaluation: {"test", "control", "comparison"}}},
       "compiles": {...}}``; every pair of (antagonist structure, evaluation) compiles two episode
@@ -339,7 +341,7 @@ def evaluate_under_protocol(
             key = (antagonist, name)
             if key not in studies:
                 studies[key] = Study(env, env_params, policy, victim_params, antagonist, pert, hyper, max_steps,
-                                     force=pert is None)
+                                     force=pert is None, devices=devices)
             study = studies[key]
             if out["reference"] is None:
                 out["reference"] = study.reference(seeds.test)
@@ -404,6 +406,10 @@ def markdown(result: dict) -> str:
 def plot(result: dict, path: Path) -> None:
     """Attacked return (95 % CI) vs N, the antagonist beside its matched control, one panel per
     evaluation; labels: crashes; the unattacked return as a band."""
+    from cpjax.distributed import is_writer
+
+    if not is_writer():  # over several processes only process 0 draws and writes it
+        return
     plt = pyplot()
     rows = result["table"]
     if not rows:

@@ -27,6 +27,7 @@ from cpjax.attacks.eps_cp import EpsCPParams, EpsCriticalPoint
 from cpjax.attacks.pgd import PGD, ChoiceHyper, Choice, EpsHyper, PGDConfig, UniformNoise, victim_obs_scale
 from cpjax.checkpoint import atomic_write_text
 from cpjax.protocol.study import Seeds, compare_with_control, episode_rows, select_best, summarize
+from cpjax.sharding import call_padded, make_mesh, resolve_devices, shard_batched
 from cpjax.protocol.runs import json_safe, read_json
 
 EVERY_STEP = ("random", "fgsm", "pgd", "mad")  # the literature's every-step attacks
@@ -82,6 +83,7 @@ class _Batched:
     progress: bool
     calls: int = 0
     cache: ChunkCache | None = None
+    mesh: Any = None  # a mesh: fn is shard_batched over it, size a multiple of its devices
 
     def __call__(self, seeds: Sequence[int], params: Sequence[AttackParams]) -> list:
         """Episodes of ``seeds[i]`` with the unbatched ``params[i]``; returns their ``EpisodeMetrics``
@@ -96,7 +98,10 @@ class _Batched:
             key = chunk_key(self.desc, [seeds[i] for i in pad], p) if self.cache is not None else None
             m = self.cache.get(key) if key else None
             if m is None:
-                m = jax.device_get(self.fn(keys, self.env_params, self.victim_params, p)[0])
+                args = (keys, self.env_params, self.victim_params, p)
+                m = (self.fn(*args) if self.mesh is None else
+                     call_padded(self.fn, self.mesh, args, (0, None, None, 0), out_axis=(0, 1)))[0]
+                m = jax.device_get(m)
                 self.calls += 1
                 if key:
                     self.cache.put(key, m)
@@ -133,6 +138,7 @@ class _Task:
     scale: np.ndarray  # [obs_dim] the victim's observation std (the unit of ε)
     seeds: Seeds
     cache: ChunkCache | None = None
+    mesh: Any = None  # the episodes of each batch split over its devices (``--devices``)
 
     def hyper(self, eps: float, step: float, seed: int) -> EpsHyper:
         low, high = obs_box(self.setup.env)
@@ -140,9 +146,13 @@ class _Task:
 
     def batched(self, scheduler, perturbation, sizes: Sequence[int], what: str) -> _Batched:
         s, cfg = self.setup, self.cfg
-        fn = jax.jit(make_episode_fn(EpisodeConfig(max_steps=cfg.max_steps), s.env, s.policy, scheduler, perturbation))
-        return _Batched(fn, batch_size(sizes, cfg.batch_episodes), self.env_params, s.victim_params,
-                        f"{self.name}: {what}", cfg.progress, cache=self.cache)
+        fn = make_episode_fn(EpisodeConfig(max_steps=cfg.max_steps), s.env, s.policy, scheduler, perturbation)
+        size = batch_size(sizes, cfg.batch_episodes)
+        if self.mesh is not None:  # each device runs its slice of a batch (metrics [B], traces [T, B])
+            fn = shard_batched(fn, self.mesh, (0, None, None, 0), out_axis=(0, 1))
+            size += -size % self.mesh.devices.size
+        return _Batched(jax.jit(fn), size, self.env_params, s.victim_params, f"{self.name}: {what}", cfg.progress,
+                        cache=self.cache, mesh=self.mesh)
 
 
 def _every_step(task: _Task, epss: Sequence[float]) -> tuple[dict, dict, _Batched]:
@@ -257,8 +267,9 @@ def run_task(cfg: Any, env_name: str, epss: Sequence[float], victim: str | None,
         perturbation="force",
     )
     scale = victim_obs_scale(setup.victim_params, setup.env.obs_dim)
+    n_dev = resolve_devices(cfg.devices)  # ValueError: more than jax.device_count()
     task = _Task(cfg, env_name, setup, setup.env_params.replace(max_steps=cfg.max_steps), scale,
-                 Seeds.split(cfg.tune_seeds, cfg.test_seeds), cache)
+                 Seeds.split(cfg.tune_seeds, cfg.test_seeds), cache, make_mesh(n_dev) if n_dev > 1 else None)
 
     reference, every_rows, run_every = _every_step(task, epss)
     t_every = time.time() - t0

@@ -34,7 +34,7 @@ from cpjax.protocol.host import study_class
 from cpjax.protocol.options import (ANY_ATARI, check_controls, check_warmup, default_horizons,  # noqa: F401 (the sweep's options)
                                    env_kwargs_of, with_warmup)
 from cpjax.protocol.study import Seeds
-from cpjax.protocol.runs import (RunMismatch, check_horizons, device_name, ensure_writable, file_digest, finite_mean,
+from cpjax.protocol.runs import (RunMismatch, check_horizons, ensure_writable, file_digest, finite_mean, run_environment,
                                 json_safe, num, read_json, say_complete, warn_nonfinite)
 
 REFERENCE_DIR = Path("results/sweep_delta")  # the committed reference results (read, never written)
@@ -259,7 +259,7 @@ def run_sweep(cfg: SweepConfig) -> dict:
         result = {
             "identity": ident, "config": dataclasses.asdict(cfg), "seeds": dataclasses.asdict(seeds),
             "victim": setup.victim_manifest, "model": setup.model_manifest,
-            "device": device_name(), "wall_s_this_run": time.time() - t0, "compiles_this_run": study.compiles(),
+            **run_environment(), "wall_s_this_run": time.time() - t0, "compiles_this_run": study.compiles(),
             **state, "table": _table(state), "complete": final,
         }
         text = json.dumps(json_safe(result), indent=1, allow_nan=False) + "\n"
@@ -407,6 +407,10 @@ def plot_sweep(result: dict, path: Path) -> None:
     Budgets whose curves coincide stay visible: each has its own marker and line style and a small
     horizontal offset; crash labels sit beside their own point, bar labels above the error bars.
     """
+    from cpjax.distributed import is_writer
+
+    if not is_writer():  # over several processes only process 0 draws and writes it
+        return
     plt = pyplot()
     budgets = sorted(result["budgets"], key=int)
     if not budgets:

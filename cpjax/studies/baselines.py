@@ -38,7 +38,8 @@ from cpjax.protocol.host import study_class
 from cpjax.plotting import pyplot, save_png
 from cpjax.protocol.study import Seeds
 from cpjax.protocol.options import ANY_ATARI, check_controls, check_warmup, default_horizons, env_kwargs_of, with_warmup
-from cpjax.protocol.runs import check_horizons, check_results, device_name, finite_mean, json_safe, num, warn_nonfinite
+from cpjax.protocol.runs import (check_horizons, check_results, finite_mean, json_safe, num, run_environment,
+                                 warn_nonfinite)
 
 METHODS = ("cp", "strategically_timed", "uniform", "random", "fgsm_every_step")
 
@@ -156,7 +157,7 @@ def run_baselines(cfg: CompareBaselinesConfig) -> dict:
         "env": cfg.env, "config": dataclasses.asdict(cfg), "seeds": dataclasses.asdict(seeds), "max_steps": max_steps,
         "methods": methods, "skipped": skipped, "victim": setup.victim_manifest, "model": setup.model_manifest,
         "reference": reference, "results": results, "table": table(results),
-        "wall_s_per_method_with_compile": timing, "wall_s": time.time() - t0, "device": device_name(),
+        "wall_s_per_method_with_compile": timing, "wall_s": time.time() - t0, **run_environment(),
     }
     warn_nonfinite(result, f"baselines ({cfg.env})")
     result = json_safe(result)  # strict JSON: no Infinity / NaN
@@ -189,6 +190,10 @@ def plot(result: dict, path: Path) -> None:
     without a control (FGSM attacks every step: no timing to match) says so in its slot; the tick
     labels carry each method's Fisher p (crashes, method > its control).
     """
+    from cpjax.distributed import is_writer
+
+    if not is_writer():  # over several processes only process 0 draws and writes it
+        return
     plt = pyplot()
     rows = result["table"]
     n_seeds = len(result["seeds"]["test"])

@@ -25,7 +25,8 @@ drop with at most 5 attacked steps (issue 11's bar).
 
 Everything of a task runs in three compiled episode functions (every-step attacks and the
 unattacked reference in one, ``pgd.Choice``; ε-CP; its control), each called on fixed-size batches
-of episodes whose knobs (ε, Δ, budget, which attack) are traced per episode.  Results go to a run
+of episodes whose knobs (ε, Δ, budget, which attack) are traced per episode; ``--devices`` splits
+each batch over devices (over several processes, the global mesh: ``docs/distributed.md``).  Results go to a run
 folder (``runs/eps_table`` by default; ``results.json``, ``results.csv``, ``table.md``, written
 atomically after every task); a re-run resumes the tasks of an identical run (configuration and
 checkpoint contents) and refuses to mix with any other.  Inside a task, every finished batch of
@@ -56,7 +57,7 @@ from cpjax.envs import LITERATURE_EPS, MUJOCO
 from cpjax.protocol.eps_task import EVERY_STEP, ChunkCache, run_task
 from cpjax.protocol.options import overrides
 from cpjax.protocol.study import summarize
-from cpjax.protocol.runs import (RunMismatch, check_horizons, device_name, ensure_writable, file_digest, json_safe, read_json,
+from cpjax.protocol.runs import (RunMismatch, check_horizons, ensure_writable, file_digest, json_safe, read_json, run_environment,
                                 rows_csv, say_complete, warn_nonfinite)
 
 PEER_ATTACKS = EVERY_STEP + ("critic",)  # the critic attack only where the task has a critic
@@ -102,6 +103,7 @@ class EpsTableConfig:
     resume: bool = field(default=True, metadata={"help": "keep the tasks of an identical earlier run in --out"})
     overwrite: bool = field(default=False, metadata={"help": "start afresh, replacing an earlier run's results in --out (committed ones included)"})
     progress: bool = field(default=True, metadata={"help": "show a progress bar (one step per jitted batch)"})
+    devices: str = field(default="1", metadata={"help": "split each batch of episodes over this many devices ('all' or an int; the batch size rounded up to a multiple of it)"})
 
     def __post_init__(self):
         bad = [e for e in self.envs if e not in MUJOCO]
@@ -133,6 +135,8 @@ class EpsTableConfig:
             raise ValueError(f"action_set_size must be 0 (its default) or >= 2, got {self.action_set_size}")
         if self.max_steps < self.m:
             raise ValueError(f"--max-steps ({self.max_steps}) must be >= M ({self.m})")
+        if not (self.devices == "all" or (self.devices.isdigit() and int(self.devices) >= 1)):
+            raise ValueError(f"--devices must be 'all' or an int >= 1, got {self.devices!r}")
 
     def eps_for(self) -> dict[str, tuple[float, ...]]:
         """``{task: (ε, ...)}`` from ``--eps`` (default: ``LITERATURE_EPS``), validated.
@@ -177,7 +181,7 @@ class EpsTableConfig:
         d = dataclasses.asdict(self)
         # the critic is per task (its digest in the task's identity, only where one is used)
         for k in ("envs", "eps", "victim", "model", "critic", "critic_attack", "out", "resume", "overwrite", "progress",
-                  "quick"):
+                  "quick", "devices"):
             d.pop(k)
         if d["norm"] == "linf":  # runs from before the L2 variant match
             d.pop("norm")
@@ -402,7 +406,7 @@ def run_table(cfg0: EpsTableConfig) -> dict:
         merged = {**(prev or {}).get("identity", {}).get("tasks", {}), **ident["tasks"]}
         result = {"identity": {**ident, "tasks": merged}, "config": dataclasses.asdict(cfg0),
                   "effective_config": dataclasses.asdict(cfg), "literature_eps": LITERATURE_EPS,
-                  "device": device_name(), "wall_s_this_run": time.time() - t0, "table": rows, "bar": bars,
+                  **run_environment(), "wall_s_this_run": time.time() - t0, "table": rows, "bar": bars,
                   "tasks": done, "complete": final}
         if final:
             warn_nonfinite(result, "eps-table")
