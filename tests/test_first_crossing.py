@@ -28,7 +28,7 @@ def test_a_short_hopper_run_writes_both_curves(tmp_path):
 
 @pytest.mark.parametrize("args, needle", [
     (["--env", "inverted_pendulum"], "inverted_pendulum"),
-    (["--horizon-m", "0"], "--m"),
+    (["--horizon-m", "0"], "--horizon-m"),
     (["--deltas", "-1"], "-1"),
 ])
 def test_bad_input_is_one_line(capsys, args, needle):

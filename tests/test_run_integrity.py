@@ -238,7 +238,7 @@ def _identity_cases(tmp):
         "budgets": ({}, (1,)), "quick": ({}, True), "max_steps": ({}, 100), "select": ({}, "first"),
         "action_set": ({}, "grid"), "action_set_size": ({}, 5), "divergence": ({}, "track_pos"), "dam": ({}, "increase"),
         "perturbation": ({}, "force"), "cw_steps": ({}, 10), "cw_search": ({}, 2), "control_seed": ({}, 1),
-        "together": ({}, True),
+        "together": ({}, True), "controls": ({}, ("random", "block")), "warmup_steps": ({}, 20),
     }, {"out", "resume", "overwrite", "progress", "devices", "frames", "max_sequences", "points"})  # points: Atari only
     ant = antagonist.BudgetsConfig(env="hopper", budgets=(1,))
     host = {"backend": "host"}
@@ -253,18 +253,18 @@ def _identity_cases(tmp):
         "eps": ({"evaluations": ("eps",)}, 0.1), "eps_steps": ({"evaluations": ("eps",)}, 5),
         "eps_step": ({"evaluations": ("eps",)}, 0.5), "cw_steps": ({}, 10), "cw_search": ({}, 2), "eval_only": ({}, True),
     }, {"budgets", "out", "checkpoints", "run_dir", "resume", "checkpoint_every", "progress", "log_every",
-        "max_minutes", "evaluate", "together", "overwrite"})  # the trained antagonists' files are checked per N
+        "max_minutes", "evaluate", "together", "overwrite", "devices"})  # the trained antagonists' files are checked per N
     eps = eps_table.EpsTableConfig(envs=("hopper",))
     cases["eps-table"] = (eps, lambda c: eps_table.run_identity(c.effective(), eps_table.resolve_checkpoints(c.effective())), {
         "envs": ({}, ("walker2d",)), "eps": ({}, ("0.1",)), "norm": ({"eps": ("0.1",)}, "l2"),
-        "victim": ({"critic_attack": False}, (hopper_victim,)),
+        "victim": ({"critic_attack": False, "predictor": "native"}, (hopper_victim,)),  # no model borrowed for it
         "model": ({}, (_changed_copy(ship("hopper", "model"), tmp / "hopper_model"),)), "predictor": ({}, "native"),
         "critic": ({}, (_changed_copy(ship("hopper", "critic"), tmp / "hopper_critic"),)), "critic_attack": ({}, False),
         "tune_seeds": ({}, 5), "test_seeds": ({}, 5), "budgets": ({}, (1,)), "deltas": ({}, (0.5,)), "n": ({}, 2),
         "m": ({}, 6), "action_set": ({}, "grid"), "action_set_size": ({}, 3), "divergence": ({}, "height"),
         "target": ({}, "random"), "pgd_steps": ({}, 5), "pgd_step": ({}, 0.5), "reach_steps": ({}, 5),
         "max_steps": ({}, 500), "batch_episodes": ({}, 50), "control_seed": ({}, 1), "quick": ({}, True),
-    }, {"out", "resume", "overwrite", "progress"})
+    }, {"out", "resume", "overwrite", "progress", "devices"})
     blocks = eps_blocks.EpsBlocksConfig()
     cases["eps-blocks"] = (blocks, lambda c: c.identity(zoo.victim_digest(c.victim or None, c.env)), {
         "env": ({}, "walker2d"), "victim": ({}, hopper_victim), "eps": ({}, 0.1), "ks": ({}, (1,)), "stride": ({}, 3),
@@ -303,4 +303,6 @@ def test_every_identity_field_changes_the_identity(tmp_path, verb):
                  tuple: lambda v: v + v[:1]}[type(f.default)](f.default)
         if verb == "antagonists" and name == "budgets":
             value = (1, 2)
+        if name == "devices":  # validated: 'all' or an int
+            value = "all"
         assert identity(dataclasses.replace(base, **{name: value})) == identity(base), name

@@ -206,7 +206,7 @@ def test_study_on_a_2d_mesh_equals_unsharded(rows, select):
 @two
 def test_eps_table_batches_sharded_equal_unsharded():
     """``cpjax eps-table --devices``: a fixed-size batch (the last one padded) split over 2 devices."""
-    from cpjax.studies.eps_table import _Batched
+    from cpjax.protocol.eps_task import _Batched
 
     env, cp = _cliff_cp(1, 0)
     fn = make_episode_fn(EpisodeConfig(max_steps=12, force=True), env, cp.policy, cp, None)
