@@ -15,6 +15,18 @@ import numpy as np
 from cpjax import checkpoint
 from cpjax.types import PyTree
 
+
+class RolloutSchedule:
+    """The iteration arithmetic of an on-policy config with ``num_envs``, ``rollout_len`` and ``total_steps``."""
+
+    @property
+    def steps_per_iter(self) -> int:
+        return self.num_envs * self.rollout_len
+
+    @property
+    def num_iters(self) -> int:
+        return max(1, self.total_steps // self.steps_per_iter)
+
 __all__ = [
     "checkpoint_exists",
     "config_dict",

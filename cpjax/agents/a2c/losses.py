@@ -14,6 +14,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
+from cpjax.agents.common import RolloutSchedule
 from cpjax.limits import check_ranges
 from cpjax.types import Array
 
@@ -21,7 +22,7 @@ __all__ = ["A2CConfig", "nstep_returns", "a2c_objective", "make_rmsprop"]
 
 
 @dataclasses.dataclass(frozen=True)
-class A2CConfig:
+class A2CConfig(RolloutSchedule):
     """A2C hyper-parameters (one update of the whole ``num_envs × rollout_len`` batch per iteration)."""
 
     num_envs: int = 16  # B parallel envs
@@ -46,14 +47,6 @@ class A2CConfig:
                      unit=("gamma",))
         if not 0.0 < self.rms_decay < 1.0:
             raise ValueError(f"A2CConfig.rms_decay must be in (0, 1), got {self.rms_decay}")
-
-    @property
-    def steps_per_iter(self) -> int:
-        return self.num_envs * self.rollout_len
-
-    @property
-    def num_iters(self) -> int:
-        return max(1, self.total_steps // self.steps_per_iter)
 
 
 def nstep_returns(reward: Array, done: Array, last_value: Array, gamma: float) -> Array:

@@ -43,6 +43,7 @@ from cpjax.agents.ppo.export import export_policy, load_checkpoint, save_checkpo
 from cpjax.agents.ppo.losses import Batch, gae, ppo_loss
 from cpjax.agents.ppo.networks import PPONetworks, make_ppo_networks
 from cpjax.envs.wrappers import AutoReset, EpisodeStats, VecEnv
+from cpjax.agents.common import RolloutSchedule
 from cpjax.limits import check_ranges
 from cpjax.sharding import batch_sharding, make_mesh, replicated, resolve_devices
 from cpjax.types import Array, Env, Params, PRNGKey, PyTree
@@ -60,7 +61,7 @@ __all__ = [
 
 
 @dataclasses.dataclass(frozen=True)
-class PPOConfig:
+class PPOConfig(RolloutSchedule):
     """PPO hyper-parameters; defaults run on a laptop CPU in a minute on small envs."""
 
     num_envs: int = 16  # B parallel envs
@@ -106,14 +107,6 @@ class PPOConfig:
         check_ranges(self, positive=("lr", "clip", "max_grad_norm", "reward_scale"),
                      nonnegative=("ent_coef", "vf_coef", "total_steps"), unit=("gamma", "gae_lambda"),
                      sizes=("actor_hidden", "critic_hidden"))
-
-    @property
-    def steps_per_iter(self) -> int:
-        return self.num_envs * self.rollout_len
-
-    @property
-    def num_iters(self) -> int:
-        return max(1, self.total_steps // self.steps_per_iter)
 
 
 @flax.struct.dataclass
